@@ -1,0 +1,82 @@
+"""One exception hierarchy for forte_torch.
+
+Every error that forte_torch raises on purpose derives from :class:`ForteError`, so a sweep
+can catch exactly the failures the toolkit knows about and let real bugs surface.
+Subclasses that describe bad input also derive from :class:`ValueError` (or
+:class:`ImportError` for a missing optional dependency), so generic handlers keep working.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "ConfigError",
+    "EstimatorError",
+    "ForteError",
+    "MissingDependencyError",
+    "NotSPDError",
+    "PlanError",
+    "PlanParseError",
+    "PlannerError",
+    "PlannerTimeoutError",
+    "PlantError",
+    "SceneError",
+    "ShapeError",
+]
+
+
+class ForteError(Exception):
+    """Base class of every error raised by forte_torch."""
+
+
+class ConfigError(ForteError, ValueError):
+    """A configuration value is out of range or of the wrong kind."""
+
+
+class ShapeError(ForteError, ValueError):
+    """A tensor has the wrong shape; the message names the expected one."""
+
+
+class NotSPDError(ForteError, ValueError):
+    """A matrix that must be symmetric positive definite is not."""
+
+
+class EstimatorError(ForteError):
+    """A stiffness estimator was misused (e.g. wrong batch, wrong dtype)."""
+
+
+class SceneError(ForteError, ValueError):
+    """Unknown scene, or scene parameters out of range."""
+
+
+class PlantError(ForteError):
+    """The physics simulation blew up (NaN state, huge accelerations, MuJoCo warnings).
+
+    Attributes:
+        step: the physics step index at which the failure was detected, if known.
+        state: a small dict describing the state at failure (q, dq, warnings), if known.
+    """
+
+    def __init__(self, message: str, *, step: int | None = None, state: dict | None = None):
+        super().__init__(message)
+        self.step = step
+        self.state = state or {}
+
+
+class PlanError(ForteError, ValueError):
+    """A phase plan is invalid and could not be repaired."""
+
+
+class PlanParseError(PlanError):
+    """Raw model text could not be parsed into a phase plan."""
+
+
+class PlannerError(ForteError):
+    """A planner failed (model raised, unknown planner name, ...)."""
+
+
+class PlannerTimeoutError(PlannerError):
+    """A planner ran past its time limit."""
+
+
+class MissingDependencyError(ForteError, ImportError):
+    """An optional dependency is not installed; the message gives the install command."""

@@ -1,0 +1,95 @@
+"""Small shared types: stiffness-prior levels and the scene facts a validator may read."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+from forte_torch.exceptions import ConfigError
+
+__all__ = ["DEFAULT_PRIOR_LEVELS", "SceneFacts", "StiffnessLevel"]
+
+
+class StiffnessLevel(str, Enum):
+    """Discrete per-axis stiffness prior emitted by the phase plan (paper §II-C)."""
+
+    LOW = "LOW"
+    MEDIUM = "MEDIUM"
+    HIGH = "HIGH"
+
+    @classmethod
+    def parse(cls, value: StiffnessLevel | str) -> StiffnessLevel:
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).upper())
+        except ValueError:
+            raise ConfigError(
+                f"unknown stiffness level {value!r}; accepted: LOW, MEDIUM, HIGH"
+            ) from None
+
+
+#: Default stiffness [N/m] of each prior level. The paper starts every run at MEDIUM.
+DEFAULT_PRIOR_LEVELS: dict[StiffnessLevel, float] = {
+    StiffnessLevel.LOW: 50.0,
+    StiffnessLevel.MEDIUM: 200.0,
+    StiffnessLevel.HIGH: 800.0,
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneFacts:
+    """What a scene declares about itself, in closed form.
+
+    The validator may read these (the paper reads the declared slide-joint stiffness);
+    language-model prompts must never see ``declared_stiffness``.
+
+    Attributes:
+        scene: registry name, e.g. ``"spring_button"``.
+        task_family: ``"spring"``, ``"force_hold"`` or ``"wall_lift"``.
+        objects: names of the objects present (``"button"``, ``"box"``, ``"wall"``...).
+        press_axis: unit vector (world frame) along which the end effector pushes into the
+            contact, e.g. ``(0, 0, -1)`` for the button.
+        contact_point: world position [m] of the contact surface at rest.
+        declared_stiffness: the scene's declared stiffness along ``press_axis`` [N/m], if any.
+        target_depth: the task's target penetration d* [m], if any.
+        force_band: the task's declared force band [N], if any (e.g. (3, 8) for the wall).
+        force_budget: nominal per-axis force the OSC can exert [N] (paper: 7.5).
+        object_mass: mass of the manipulated object [kg], if any.
+        friction: friction coefficient of the object-wall pair, if any.
+        description: one-paragraph text description for prompts (no stiffness numbers).
+    """
+
+    scene: str
+    task_family: str
+    objects: tuple[str, ...] = ()
+    press_axis: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    contact_point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    declared_stiffness: float | None = None
+    target_depth: float | None = None
+    force_band: tuple[float, float] | None = None
+    force_budget: float = 7.5
+    object_mass: float | None = None
+    friction: float | None = None
+    description: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.task_family not in ("spring", "force_hold", "wall_lift"):
+            raise ConfigError(
+                f"unknown task_family {self.task_family!r}; accepted: spring, force_hold, wall_lift"
+            )
+        norm = sum(c * c for c in self.press_axis) ** 0.5
+        if abs(norm - 1.0) > 1e-6:
+            raise ConfigError(f"press_axis must be a unit vector, got norm {norm:.6g}")
+        if self.declared_stiffness is not None and not self.declared_stiffness > 0:
+            raise ConfigError(f"declared_stiffness must be > 0 N/m, got {self.declared_stiffness}")
+        if self.force_budget <= 0:
+            raise ConfigError(f"force_budget must be > 0 N, got {self.force_budget}")
+
+    @property
+    def target_force(self) -> float | None:
+        """F* = k d* [N] where both are declared."""
+        if self.declared_stiffness is None or self.target_depth is None:
+            return None
+        return self.declared_stiffness * self.target_depth
