@@ -1,0 +1,293 @@
+"""The Energy-Aware MPPI cost, eq. (3) of the paper, one term at a time.
+
+For a predicted end-effector position ``x`` (task frame, world-aligned by default) the
+stage cost is::
+
+    J(x) = ||x - x_goal||^2_Q                       tracking
+         + lambda_E * delta^T Sigma_hat delta          interaction energy
+         + rho   * ReLU(F_pred - F_max)^2              force upper bound
+         + gamma * ReLU(F_min - F_pred)^2              contact maintenance
+
+with ``F_pred = |n^T Sigma_hat delta|``.
+
+Penetration ``delta`` (the definition every term uses)
+-----------------------------------------------------
+Let ``x_c`` be the contact point (the object's contact surface at rest, e.g. the top
+centre of the button cap) and ``n`` the phase's unit contact normal pointing INTO the
+surface (``(0, 0, -1)`` to press a button downward). With ``e = x - x_c`` the signed depth
+is ``d = n^T e`` and::
+
+    delta = e   if d > 0   (the EE is past the surface: in contact)
+    delta = 0   otherwise  (out of contact: no energy, no force)
+
+This is the same ``delta = x_ee - x_contact`` the stiffness estimator fits ``F ~ Sigma delta``
+with, so the cost predicts force with the estimate exactly as it was identified. Out of
+contact ``delta`` is exactly zero, so the energy and the force vanish there and the contact
+term equals ``gamma * F_min^2``. At the surface (``d = 0``) the lateral part of ``e`` makes
+``delta`` jump; the jump is zero when the EE meets the surface on the normal through
+``x_c`` (the usual case), and its gradient is that of the in-contact branch for ``d > 0``.
+Sign convention: ``F = Sigma delta`` is the force the EE exerts ON the environment [N].
+
+Shapes: positions ``(B, N, H, 3)`` [m]; one parameter set per problem ``b`` of the
+batch (see :class:`CostParams`). Every term is differentiable in every weight and in
+``Sigma_hat``. Letters: B problems, N samples, H horizon.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import NamedTuple
+
+import torch
+
+from forte_torch._tensor import check_trailing_shape
+from forte_torch.exceptions import ConfigError, ShapeError
+
+__all__ = [
+    "CostParams",
+    "CostTerms",
+    "cost_terms",
+    "penetration",
+    "predicted_force",
+]
+
+
+class CostTerms(NamedTuple):
+    """The four terms of eq. (3), each of the same shape (e.g. ``(B, N, H)`` or ``(B, N)``).
+
+    Units: tracking [Q * m^2], energy [lambda_E * J*2], the force terms [rho or gamma * N^2].
+    """
+
+    tracking: torch.Tensor
+    energy: torch.Tensor
+    force_upper: torch.Tensor
+    contact: torch.Tensor
+
+    @property
+    def total(self) -> torch.Tensor:
+        """The summed cost, same shape as each term."""
+        return self.tracking + self.energy + self.force_upper + self.contact
+
+    def sum_horizon(self) -> CostTerms:
+        """Sum every ``(..., H)`` term over its last (horizon) dimension."""
+        return CostTerms(*(t.sum(dim=-1) for t in self))
+
+
+def _as_batched(value, trailing: tuple[int, ...], name: str,
+                dtype, device) -> torch.Tensor:
+    t = torch.as_tensor(value, dtype=dtype, device=device) if not isinstance(
+        value, torch.Tensor) else value.to(dtype=dtype, device=device)
+    if trailing:
+        check_trailing_shape(t, trailing, name)
+        if t.ndim == len(trailing):
+            t = t.unsqueeze(0)
+        if t.ndim != len(trailing) + 1:
+            raise ShapeError(f"{name} must have shape {trailing} or (B, {', '.join(map(str, trailing))}), got {tuple(t.shape)}")
+    else:
+        if t.ndim == 0:
+            t = t.reshape(1)
+        if t.ndim != 1:
+            raise ShapeError(f"{name} must be a scalar or of shape (B,), got {tuple(t.shape)}")
+    return t
+
+
+@dataclass(frozen=True, kw_only=True)
+class CostParams:
+    """Per-phase weights of eq. (3), batched over B independent problems.
+
+    Build it with :meth:`create` from plain numbers (one problem) or tensors (a batch);
+    it is decoupled from the pydantic phase plan on purpose. Every field holds a tensor
+    with a leading batch dim B (B = 1 for a single problem); fields may require grad.
+
+    Attributes:
+        q: ``(B, 3)`` per-axis tracking weights [1/m^2 cost units], >= 0.
+        lambda_e: ``(B,)`` energy weight lambda_E, >= 0.
+        rho: ``(B,)`` force-upper-bound weight [1/N^2], >= 0.
+        gamma: ``(B,)`` contact-maintenance weight [1/N^2], >= 0.
+        f_min: ``(B,)`` lower end of the force band [N], >= 0.
+        f_max: ``(B,)`` upper end of the force band [N], >= f_min.
+        normal: ``(B, 3)`` unit contact normal pointing INTO the surface (task frame).
+        goal: ``(B, 3)`` goal position x_goal [m] (task frame).
+    """
+
+    q: torch.Tensor
+    lambda_e: torch.Tensor
+    rho: torch.Tensor
+    gamma: torch.Tensor
+    f_min: torch.Tensor
+    f_max: torch.Tensor
+    normal: torch.Tensor
+    goal: torch.Tensor
+
+    def __post_init__(self) -> None:
+        b = self.q.shape[0]
+        for f in fields(self):
+            t = getattr(self, f.name)
+            if not isinstance(t, torch.Tensor):
+                raise ConfigError(f"CostParams.{f.name} must be a tensor; use CostParams.create(...)")
+            if t.shape[0] != b:
+                raise ShapeError(
+                    f"CostParams fields must share the batch size B={b}; {f.name} has shape {tuple(t.shape)}")
+        with torch.no_grad():
+            for name in ("q", "lambda_e", "rho", "gamma", "f_min"):
+                t = getattr(self, name)
+                if bool((t < 0).any()) or not bool(torch.isfinite(t).all()):
+                    raise ConfigError(f"CostParams.{name} must be finite and >= 0, got {t.tolist()}")
+            if bool((self.f_max < self.f_min).any()):
+                raise ConfigError(
+                    f"force band needs f_max >= f_min, got f_min={self.f_min.tolist()}, f_max={self.f_max.tolist()}")
+            norm = self.normal.norm(dim=-1)
+            if bool(((norm - 1).abs() > 1e-4).any()):
+                raise ConfigError(f"CostParams.normal must be unit vectors, got norms {norm.tolist()}")
+
+    @classmethod
+    def create(
+        cls,
+        *,
+        q,
+        lambda_e,
+        rho,
+        gamma,
+        f_min,
+        f_max,
+        normal,
+        goal,
+        dtype: torch.dtype | None = None,
+        device: torch.device | str | None = None,
+    ) -> CostParams:
+        """Build from numbers, sequences or tensors; scalars broadcast to ``(1,)``.
+
+        ``q`` may be a scalar (same weight on each axis), ``(3,)`` or ``(B, 3)``; ``normal``
+        and ``goal`` are ``(3,)`` or ``(B, 3)``; the scalar weights are scalars or ``(B,)``.
+        Any field of batch 1 broadcasts to the largest B. ``dtype``/``device`` default to
+        those of the first tensor argument, else float32 / CPU.
+        """
+        args = dict(q=q, lambda_e=lambda_e, rho=rho, gamma=gamma, f_min=f_min, f_max=f_max,
+                    normal=normal, goal=goal)
+        first = next((v for v in args.values() if isinstance(v, torch.Tensor)), None)
+        if dtype is None:
+            dtype = first.dtype if first is not None and first.is_floating_point() else torch.float32
+        if device is None:
+            device = first.device if first is not None else torch.device("cpu")
+        qt = torch.as_tensor(q, dtype=dtype, device=device) if not isinstance(q, torch.Tensor) else q.to(dtype=dtype, device=device)
+        if qt.ndim == 0:
+            qt = qt.expand(3)
+        out = {
+            "q": _as_batched(qt, (3,), "q", dtype, device),
+            "normal": _as_batched(normal, (3,), "normal", dtype, device),
+            "goal": _as_batched(goal, (3,), "goal", dtype, device),
+        }
+        for name in ("lambda_e", "rho", "gamma", "f_min", "f_max"):
+            out[name] = _as_batched(args[name], (), name, dtype, device)
+        b = max(t.shape[0] for t in out.values())
+        for name, t in out.items():
+            if t.shape[0] not in (1, b):
+                raise ShapeError(f"{name} has batch {t.shape[0]}, expected 1 or {b}")
+            if t.shape[0] == 1 and b > 1:
+                out[name] = t.expand(b, *t.shape[1:])
+        return cls(**out)
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.q.shape[0])
+
+    def index(self, i: int | slice) -> CostParams:
+        """The problems ``i`` of the batch (keeps the batch dim)."""
+        sl = slice(i, i + 1) if isinstance(i, int) else i
+        return CostParams(**{f.name: getattr(self, f.name)[sl] for f in fields(self)})
+
+    @staticmethod
+    def stack(items: list[CostParams]) -> CostParams:
+        """Concatenate several parameter sets along the batch dim."""
+        return CostParams(**{f.name: torch.cat([getattr(p, f.name) for p in items], 0)
+                             for f in fields(CostParams)})
+
+    def to(self, dtype: torch.dtype | None = None, device=None) -> CostParams:
+        return CostParams(**{f.name: getattr(self, f.name).to(dtype=dtype, device=device)
+                             for f in fields(self)})
+
+
+def penetration(positions: torch.Tensor, x_contact: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+    """Penetration delta of each position past the contact surface (see module docstring).
+
+    Args:
+        positions: ``(B, ..., 3)`` EE positions [m], task frame.
+        x_contact: ``(B, 3)`` contact point [m].
+        normal: ``(B, 3)`` unit normal pointing into the surface.
+
+    Returns:
+        ``(B, ..., 3)`` delta [m]: ``x - x_c`` where ``n^T (x - x_c) > 0``, else 0.
+    """
+    extra = positions.ndim - 2
+    shape = (positions.shape[0],) + (1,) * extra + (3,)
+    e = positions - x_contact.reshape(shape)
+    depth = (e * normal.reshape(shape)).sum(-1, keepdim=True)
+    return e * (depth > 0).to(e.dtype)
+
+
+def predicted_force(delta: torch.Tensor, sigma_hat: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+    """F_pred = |n^T Sigma_hat delta| [N], the predicted normal force.
+
+    Args:
+        delta: ``(B, ..., 3)`` penetration [m].
+        sigma_hat: ``(B, 3, 3)`` stiffness estimate [N/m] (SPD).
+        normal: ``(B, 3)`` unit contact normal.
+
+    Returns:
+        ``(B, ...)`` force magnitude [N].
+    """
+    extra = delta.ndim - 2
+    sn = (sigma_hat.transpose(-1, -2) @ normal.unsqueeze(-1)).squeeze(-1)  # (B, 3) = Sigma^T n
+    return (delta * sn.reshape((sn.shape[0],) + (1,) * extra + (3,))).sum(-1).abs()
+
+
+def _as_sigma(sigma_hat: torch.Tensor, batch: int) -> torch.Tensor:
+    check_trailing_shape(sigma_hat, (3, 3), "sigma_hat")
+    if sigma_hat.ndim == 2:
+        sigma_hat = sigma_hat.unsqueeze(0)
+    if sigma_hat.ndim != 3 or sigma_hat.shape[0] not in (1, batch):
+        raise ShapeError(f"sigma_hat must be (3, 3) or (B={batch}, 3, 3), got {tuple(sigma_hat.shape)}")
+    return sigma_hat.expand(batch, 3, 3)
+
+
+def cost_terms(
+    positions: torch.Tensor,
+    params: CostParams,
+    x_contact: torch.Tensor,
+    sigma_hat: torch.Tensor,
+) -> CostTerms:
+    """The four stage-cost terms of eq. (3) at every predicted position.
+
+    Args:
+        positions: ``(B, N, H, 3)`` (or any ``(B, ..., 3)``) predicted EE positions [m].
+        params: the per-problem weights, batch B (or 1, broadcast).
+        x_contact: ``(B, 3)`` or ``(3,)`` contact point [m].
+        sigma_hat: ``(B, 3, 3)`` or ``(3, 3)`` stiffness estimate [N/m].
+
+    Returns:
+        :class:`CostTerms` of shape ``(B, N, H)`` (the shape of ``positions`` minus the last dim).
+    """
+    check_trailing_shape(positions, (3,), "positions")
+    if positions.ndim < 2:
+        raise ShapeError(f"positions must be (B, ..., 3), got {tuple(positions.shape)}")
+    b = positions.shape[0]
+    if params.batch_size not in (1, b):
+        raise ShapeError(f"params has batch {params.batch_size}, positions has batch {b}")
+    sigma = _as_sigma(sigma_hat, b)
+    xc = x_contact.reshape(-1, 3).expand(b, 3)
+    extra = positions.ndim - 2
+    bshape = (b,) + (1,) * extra
+
+    def per(t: torch.Tensor) -> torch.Tensor:
+        return t.expand(b, *t.shape[1:]).reshape(bshape + t.shape[1:])
+
+    normal = params.normal.expand(b, 3)
+    delta = penetration(positions, xc, normal)                       # (B, N, H, 3)
+    err = positions - per(params.goal)
+    tracking = (err * err * per(params.q)).sum(-1)
+    sd = torch.einsum("bij,b...j->b...i", sigma, delta)                # Sigma delta, (B, N, H, 3)
+    energy = per(params.lambda_e) * (delta * sd).sum(-1)
+    force = (sd * normal.reshape((*bshape, 3))).sum(-1).abs()        # |n^T Sigma delta|
+    upper = per(params.rho) * torch.relu(force - per(params.f_max)).square()
+    lower = per(params.gamma) * torch.relu(per(params.f_min) - force).square()
+    return CostTerms(tracking, energy, upper, lower)

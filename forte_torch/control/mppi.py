@@ -1,0 +1,407 @@
+"""Energy-Aware MPPI (Williams et al.) over the task-space contact model, batched in torch.
+
+Functional core :func:`mppi_step` (pure: tensors in, :class:`MPPIResult` out) and a thin
+stateful shell :class:`EnergyAwareMPPI` that keeps the plan between control steps and the
+seeded generator.
+
+One control step, for each of B independent problems:
+
+1. Sample N action sequences ``V = clip(mean + eps)``, ``eps ~ N(0, Sigma_u)`` per step.
+   Warm start: the first ``round(warm_start_fraction * N)`` samples are centred on the
+   previous plan shifted by one step, the others on the phase's action prior (constant over
+   the horizon). With ``include_nominal`` the first sample of each half is its mean itself.
+2. Roll every sample through :func:`forte_torch.control.rollout.rollout_positions` and score
+   it with eq. (3) summed over the horizon: ``S`` of shape ``(B, N)``.
+3. Weights ``w = exp(-(S - min S) / lambda) / sum(...)``; the new plan is ``sum_n w_n V_n``
+   (a convex combination, so it stays inside the action bounds). The action is its first
+   step.
+
+NaN costs count as +inf. A problem whose costs are all non-finite is flagged
+(``valid = False``): its weights are zero and its plan is the previous plan shifted by one
+step (zeros if that is not finite either), so no NaN action is ever returned.
+
+Everything is differentiable (for a fixed noise draw): the expected cost ``sum_n w_n S_n``
+has autograd gradients in lambda_E, rho, gamma, Q, Sigma_hat and the nominal plan.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+
+from forte_torch.control.cost import CostParams, CostTerms, cost_terms
+from forte_torch.control.rollout import ContactState, rollout_positions
+from forte_torch.exceptions import ConfigError, ShapeError
+
+__all__ = [
+    "EnergyAwareMPPI",
+    "MPPIConfig",
+    "MPPIResult",
+    "mppi_step",
+    "noise_factor",
+    "refine_plan",
+    "sample_cost",
+]
+
+
+@dataclass(frozen=True, kw_only=True)
+class MPPIConfig:
+    """Settings of :class:`EnergyAwareMPPI` (validated here, resolved once at construction).
+
+    Attributes:
+        num_samples: N >= 2.
+        horizon: H >= 1 control steps.
+        dt: control period [s] (20 Hz -> 0.05).
+        temperature: lambda > 0 of the weights exp(-(S - min S) / lambda) [cost units].
+        noise_std: per-axis std [m] of the action noise (scalar or 3 values); ignored when
+            ``noise_covariance`` is given.
+        noise_covariance: optional (3, 3) symmetric PSD covariance Sigma_u [m^2].
+        max_offset: action bound [m] per axis (scalar or 3 values): u in [-max, max].
+        warm_start_fraction: share of samples centred on the shifted previous plan, [0, 1].
+        include_nominal: make the first sample of each group its noise-free mean.
+        iterations: sampling updates per control step (>= 1).
+        refine_steps: autograd steps on the plan after sampling (0 = off).
+        refine_step_size: length [m] of each normalised refine step (largest component).
+        seed: seed of the controller's own torch.Generator.
+        compile: wrap the rollout + cost in torch.compile (opt-in).
+    """
+
+    num_samples: int = 128
+    horizon: int = 24
+    dt: float = 0.05
+    temperature: float = 1.0
+    noise_std: float | tuple[float, float, float] = 0.01
+    noise_covariance: tuple[tuple[float, float, float], ...] | None = None
+    max_offset: float | tuple[float, float, float] = 0.05
+    warm_start_fraction: float = 0.5
+    include_nominal: bool = True
+    iterations: int = 1
+    refine_steps: int = 0
+    refine_step_size: float = 2e-3
+    seed: int = 0
+    compile: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.num_samples, int) or self.num_samples < 2:
+            raise ConfigError(f"num_samples must be an int >= 2 (MPPI weights need several samples), got {self.num_samples!r}")
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ConfigError(f"horizon must be an int >= 1, got {self.horizon!r}")
+        if not self.dt > 0:
+            raise ConfigError(f"dt must be > 0 s, got {self.dt!r}")
+        if not self.temperature > 0:
+            raise ConfigError(f"temperature (lambda) must be > 0, got {self.temperature!r}")
+        if not 0.0 <= self.warm_start_fraction <= 1.0:
+            raise ConfigError(f"warm_start_fraction must lie in [0, 1], got {self.warm_start_fraction!r}")
+        if not isinstance(self.iterations, int) or self.iterations < 1:
+            raise ConfigError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        if not isinstance(self.refine_steps, int) or self.refine_steps < 0:
+            raise ConfigError(f"refine_steps must be an int >= 0, got {self.refine_steps!r}")
+        if not self.refine_step_size > 0:
+            raise ConfigError(f"refine_step_size must be > 0 m, got {self.refine_step_size!r}")
+        mo = torch.as_tensor(self.max_offset, dtype=torch.float64).reshape(-1)
+        if mo.numel() not in (1, 3) or not bool((mo > 0).all()):
+            raise ConfigError(f"max_offset must be one or three values > 0 m, got {self.max_offset!r}")
+        noise_factor(self)  # raises on a bad covariance / std
+
+    @property
+    def num_warm(self) -> int:
+        """Number of samples centred on the shifted previous plan."""
+        return round(self.warm_start_fraction * self.num_samples)
+
+
+def noise_factor(config: MPPIConfig) -> torch.Tensor:
+    """``L`` (3, 3) float64 with ``L L^T = Sigma_u``; raises ConfigError if Sigma_u is not PSD."""
+    if config.noise_covariance is not None:
+        cov = torch.as_tensor(config.noise_covariance, dtype=torch.float64)
+        if cov.shape != (3, 3):
+            raise ConfigError(f"noise_covariance must be 3x3, got shape {tuple(cov.shape)}")
+        if not bool(torch.isfinite(cov).all()):
+            raise ConfigError("noise_covariance must be finite")
+        if not torch.allclose(cov, cov.T, atol=1e-12, rtol=1e-9):
+            raise ConfigError(f"noise_covariance must be symmetric, got {cov.tolist()}")
+        evals, evecs = torch.linalg.eigh(cov)
+        if float(evals.min()) < -1e-12 * max(1.0, float(evals.abs().max())):
+            raise ConfigError(
+                f"noise_covariance must be positive semi-definite; its eigenvalues are {evals.tolist()}")
+        if float(evals.max()) <= 0:
+            raise ConfigError("noise_covariance is zero: MPPI needs some exploration noise")
+        return evecs * evals.clamp_min(0).sqrt()
+    std = torch.as_tensor(config.noise_std, dtype=torch.float64).reshape(-1)
+    if std.numel() not in (1, 3) or not bool(torch.isfinite(std).all()) or not bool((std >= 0).all()) or not bool((std > 0).any()):
+        raise ConfigError(f"noise_std must be one or three finite values >= 0 (not all zero) [m], got {config.noise_std!r}")
+    return torch.diag(std.expand(3).clone())
+
+
+class MPPIResult(NamedTuple):
+    """What one MPPI control step returns (B problems, N samples, H horizon).
+
+    Attributes:
+        action: ``(B, 3)`` first action of the plan [m] (target offset); never NaN.
+        plan: ``(B, H, 3)`` the updated plan [m].
+        weights: ``(B, N)`` sample weights; each row sums to 1 (zeros where not ``valid``).
+        costs: ``(B, N)`` total cost S of each sample (non-finite costs reported as +inf).
+        cost_terms: :class:`CostTerms` of ``(B, N)``, each term summed over the horizon.
+        samples: ``(B, N, H, 3)`` the sampled action sequences [m].
+        expected_cost: ``(B,)`` ``sum_n w_n S_n`` (differentiable).
+        valid: ``(B,)`` bool; False where every cost was inf/NaN (fallback plan used).
+        ess: ``(B,)`` effective sample size ``1 / sum w^2``.
+    """
+
+    action: torch.Tensor
+    plan: torch.Tensor
+    weights: torch.Tensor
+    costs: torch.Tensor
+    cost_terms: CostTerms
+    samples: torch.Tensor
+    expected_cost: torch.Tensor
+    valid: torch.Tensor
+    ess: torch.Tensor
+
+
+def sample_cost(state: ContactState, params: CostParams, actions: torch.Tensor) -> CostTerms:
+    """Roll ``actions`` ``(B, N, H, 3)`` out and return eq. (3) per sample, ``(B, N)`` per term."""
+    pos = rollout_positions(state, params.normal.expand(state.batch_size, 3), actions)
+    return cost_terms(pos, params, state.x_contact, state.sigma_hat).sum_horizon()
+
+
+def shift_plan(plan: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
+    """Drop the first step of ``plan`` ``(B, H, 3)`` and append ``fill`` ``(B, 3)``."""
+    return torch.cat([plan[:, 1:], fill.unsqueeze(1)], dim=1)
+
+
+def mppi_step(
+    plan: torch.Tensor,
+    action_prior: torch.Tensor,
+    state: ContactState,
+    params: CostParams,
+    *,
+    noise_l: torch.Tensor,
+    max_offset: torch.Tensor,
+    num_samples: int,
+    num_warm: int,
+    temperature: float,
+    include_nominal: bool = True,
+    generator: torch.Generator | None = None,
+    cost_fn: Callable[[ContactState, CostParams, torch.Tensor], CostTerms] = sample_cost,
+) -> MPPIResult:
+    """One MPPI update (pure function; the caller shifts the plan beforehand).
+
+    Args:
+        plan: ``(B, H, 3)`` nominal plan [m], already shifted to this step; it is also the
+            fallback when every cost is non-finite.
+        action_prior: ``(B, 3)`` the phase's action prior [m per step].
+        state, params: rollout inputs and eq. (3) weights (batch B).
+        noise_l: ``(3, 3)`` factor of the noise covariance (``L L^T = Sigma_u``) [m].
+        max_offset: ``(3,)`` action bound [m].
+        num_samples, num_warm: N and how many of them are centred on ``plan``.
+        temperature: lambda > 0.
+        include_nominal: first sample of each group is its noise-free mean.
+        generator: torch.Generator for the noise (None: the global RNG).
+        cost_fn: ``(state, params, actions (B, N, H, 3)) -> CostTerms (B, N)``.
+    """
+    b, h, _ = plan.shape
+    dt, dev = plan.dtype, plan.device
+    eps = torch.randn((b, num_samples, h, 3), generator=generator, dtype=dt, device=dev)
+    eps = eps @ noise_l.to(dtype=dt, device=dev).T                             # (B, N, H, 3)
+    if include_nominal:
+        keep = torch.ones(num_samples, 1, 1, dtype=dt, device=dev)
+        keep[0] = 0
+        if num_warm < num_samples:
+            keep[num_warm] = 0
+        eps = eps * keep
+    nw = num_warm
+    means = torch.cat([plan.unsqueeze(1).expand(b, nw, h, 3),
+                       action_prior.reshape(b, 1, 1, 3).expand(b, num_samples - nw, h, 3)], dim=1)
+    bound = max_offset.to(dtype=dt, device=dev)
+    samples = torch.clamp(means + eps, -bound, bound)                          # (B, N, H, 3)
+    terms = cost_fn(state, params, samples)
+    raw = terms.total                                                          # (B, N)
+    costs = torch.where(torch.isnan(raw), torch.full_like(raw, float("inf")), raw)
+    finite = torch.isfinite(costs)
+    valid = finite.any(dim=-1)                                                 # (B,)
+    weights = torch.softmax(-costs / temperature, dim=-1)     # = exp(-(S - min S)/lambda) / sum
+    weights = torch.where(valid.unsqueeze(-1), weights, torch.zeros_like(weights))
+    weights = torch.where(finite, weights, torch.zeros_like(weights))
+    new_plan = torch.einsum("bn,bnhd->bhd", weights, samples)
+    fallback = torch.where(torch.isfinite(plan), plan, torch.zeros_like(plan))
+    ok = valid.reshape(b, 1, 1) & torch.isfinite(new_plan)
+    new_plan = torch.where(ok, new_plan, fallback)
+    expected = (weights * torch.where(finite, costs, torch.zeros_like(costs))).sum(-1)
+    ess = 1.0 / (weights.square().sum(-1)).clamp_min(torch.finfo(dt).tiny)
+    return MPPIResult(
+        action=new_plan[:, 0],
+        plan=new_plan,
+        weights=weights,
+        costs=costs,
+        cost_terms=terms,
+        samples=samples,
+        expected_cost=expected,
+        valid=valid,
+        ess=torch.where(valid, ess, torch.zeros_like(ess)),
+    )
+
+
+def refine_plan(
+    plan: torch.Tensor,
+    state: ContactState,
+    params: CostParams,
+    *,
+    steps: int,
+    step_size: float,
+    max_offset: torch.Tensor,
+    cost_fn: Callable[[ContactState, CostParams, torch.Tensor], CostTerms] = sample_cost,
+) -> torch.Tensor:
+    """A few normalised gradient steps on the plan ``(B, H, 3)``; keeps the best per problem.
+
+    Each step moves the plan by ``step_size`` [m] along ``-grad / max|grad|`` and clips it to
+    the bounds. The plan returned is, per problem, the lowest-cost one seen (so never worse).
+    Runs under ``torch.enable_grad`` and returns a detached tensor.
+    """
+    bound = max_offset.to(dtype=plan.dtype, device=plan.device)
+    best = plan.detach()
+    with torch.enable_grad():
+        p = best.clone().requires_grad_(True)
+        best_cost = None
+        for _ in range(steps + 1):
+            c = cost_fn(state, params, p.unsqueeze(1)).total[:, 0]             # (B,)
+            c_d = torch.where(torch.isfinite(c), c, torch.full_like(c, float("inf"))).detach()
+            if best_cost is None:
+                best_cost = c_d
+            else:
+                better = c_d < best_cost
+                best = torch.where(better.reshape(-1, 1, 1), p.detach(), best)
+                best_cost = torch.where(better, c_d, best_cost)
+            (g,) = torch.autograd.grad(c.sum(), p)
+            g = torch.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
+            scale = g.abs().amax(dim=(1, 2), keepdim=True).clamp_min(torch.finfo(p.dtype).tiny)
+            p = torch.clamp(p.detach() - step_size * g / scale, -bound, bound).requires_grad_(True)
+    return best
+
+
+class EnergyAwareMPPI:
+    """Stateful shell: keeps the plan between control steps and a seeded generator.
+
+    Typical use, each control step::
+
+        result = mppi.step(state, params, action_prior)   # MPPIResult
+        target = x_ee + result.action                      # what the OSC tracks
+
+    The batch size B, dtype and device come from ``state``; a change of any of them (or
+    :meth:`reset`) starts from a plan equal to the action prior.
+    """
+
+    def __init__(self, config: MPPIConfig | None = None) -> None:
+        self.config = config or MPPIConfig()
+        self._noise_l = noise_factor(self.config)
+        mo = torch.as_tensor(self.config.max_offset, dtype=torch.float64).reshape(-1).expand(3)
+        self._max_offset = mo.clone()
+        self._generators: dict[str, torch.Generator] = {}
+        self._plan: torch.Tensor | None = None
+        self._cost_fn: Callable = sample_cost
+        if self.config.compile:
+            self._cost_fn = torch.compile(sample_cost, dynamic=False)
+
+    @property
+    def plan(self) -> torch.Tensor | None:
+        """The current plan ``(B, H, 3)`` [m] (None before the first step)."""
+        return self._plan
+
+    def reset(self, plan: torch.Tensor | None = None, *, seed: int | None = None) -> None:
+        """Forget the plan (or set it to ``plan`` ``(B, H, 3)``); optionally reseed."""
+        if plan is not None:
+            if plan.ndim != 3 or plan.shape[1:] != (self.config.horizon, 3):
+                raise ShapeError(f"plan must be (B, {self.config.horizon}, 3), got {tuple(plan.shape)}")
+            plan = plan.detach().clone()
+        self._plan = plan
+        if seed is not None:
+            self.config = _replace_seed(self.config, seed)
+            self._generators.clear()
+        elif plan is None:
+            self._generators.clear()
+
+    def _generator(self, device: torch.device) -> torch.Generator:
+        key = str(device)
+        gen = self._generators.get(key)
+        if gen is None:
+            gen = torch.Generator(device=device)
+            gen.manual_seed(self.config.seed)
+            self._generators[key] = gen
+        return gen
+
+    def step(
+        self,
+        state: ContactState,
+        params: CostParams,
+        action_prior: torch.Tensor | None = None,
+        *,
+        nominal: torch.Tensor | None = None,
+    ) -> MPPIResult:
+        """One control step for B problems.
+
+        Args:
+            state: :class:`ContactState` of batch B (its dtype/device set the computation's).
+            params: :class:`CostParams` of batch B or 1.
+            action_prior: ``(B, 3)`` or ``(3,)`` the phase's action prior [m per step];
+                default zeros.
+            nominal: optional ``(B, H, 3)`` plan to use instead of the stored one shifted
+                (it may require grad: the result is then differentiable in it).
+        """
+        cfg = self.config
+        b = state.batch_size
+        dt, dev = state.x_ee.dtype, state.x_ee.device
+        if action_prior is None:
+            prior = torch.zeros(b, 3, dtype=dt, device=dev)
+        else:
+            prior = action_prior.to(dtype=dt, device=dev).reshape(-1, 3).expand(b, 3)
+        bound = self._max_offset.to(dtype=dt, device=dev)
+        prior = torch.clamp(prior, -bound, bound)
+        if params.batch_size not in (1, b):
+            raise ShapeError(f"params has batch {params.batch_size}, state has batch {b}")
+        if nominal is not None:
+            if nominal.shape != (b, cfg.horizon, 3):
+                raise ShapeError(f"nominal must be ({b}, {cfg.horizon}, 3), got {tuple(nominal.shape)}")
+            plan = nominal
+        elif (self._plan is None or self._plan.shape[0] != b or self._plan.dtype != dt
+              or self._plan.device != dev):
+            plan = prior.unsqueeze(1).expand(b, cfg.horizon, 3)
+        else:
+            plan = shift_plan(self._plan, prior)
+        gen = self._generator(dev)
+        result = None
+        for _ in range(cfg.iterations):
+            result = mppi_step(
+                plan, prior, state, params,
+                noise_l=self._noise_l, max_offset=bound,
+                num_samples=cfg.num_samples, num_warm=cfg.num_warm,
+                temperature=cfg.temperature, include_nominal=cfg.include_nominal,
+                generator=gen, cost_fn=self._cost_fn,
+            )
+            plan = result.plan
+        assert result is not None
+        if cfg.refine_steps > 0:
+            refined = refine_plan(result.plan, state, params, steps=cfg.refine_steps,
+                                  step_size=cfg.refine_step_size, max_offset=bound)
+            result = result._replace(plan=refined, action=refined[:, 0])
+        self._plan = result.plan.detach()
+        return result
+
+    def predict(self, state: ContactState, params: CostParams, plan: torch.Tensor | None = None):
+        """Roll a plan ``(B, H, 3)`` (default: the stored one) through the model.
+
+        Returns ``(positions (B, H, 3) [m], terms CostTerms of (B, H))`` for logging.
+        """
+        plan = self._plan if plan is None else plan
+        if plan is None:
+            raise ShapeError("no plan yet: call step() first or pass plan=")
+        pos = rollout_positions(state, params.normal.expand(state.batch_size, 3), plan.unsqueeze(1))
+        terms = cost_terms(pos, params, state.x_contact, state.sigma_hat)
+        return pos[:, 0], CostTerms(*(t[:, 0] for t in terms))
+
+
+def _replace_seed(config: MPPIConfig, seed: int) -> MPPIConfig:
+    from dataclasses import replace
+
+    return replace(config, seed=seed)
