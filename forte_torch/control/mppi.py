@@ -186,6 +186,7 @@ def mppi_step(
     include_nominal: bool = True,
     generator: torch.Generator | None = None,
     cost_fn: Callable[[ContactState, CostParams, torch.Tensor], CostTerms] = sample_cost,
+    noise: torch.Tensor | None = None,
 ) -> MPPIResult:
     """One MPPI update (pure function; the caller shifts the plan beforehand).
 
@@ -201,10 +202,17 @@ def mppi_step(
         include_nominal: first sample of each group is its noise-free mean.
         generator: torch.Generator for the noise (None: the global RNG).
         cost_fn: ``(state, params, actions (B, N, H, 3)) -> CostTerms (B, N)``.
+        noise: optional ``(B, N, H, 3)`` standard-normal draws to use instead of sampling
+            (then ``generator`` is unused); they are scaled by ``noise_l`` here.
     """
     b, h, _ = plan.shape
     dt, dev = plan.dtype, plan.device
-    eps = torch.randn((b, num_samples, h, 3), generator=generator, dtype=dt, device=dev)
+    if noise is None:
+        eps = torch.randn((b, num_samples, h, 3), generator=generator, dtype=dt, device=dev)
+    elif noise.shape != (b, num_samples, h, 3):
+        raise ShapeError(f"noise must be ({b}, {num_samples}, {h}, 3), got {tuple(noise.shape)}")
+    else:
+        eps = noise.to(dtype=dt, device=dev)
     eps = eps @ noise_l.to(dtype=dt, device=dev).T                             # (B, N, H, 3)
     if include_nominal:
         keep = torch.ones(num_samples, 1, 1, dtype=dt, device=dev)
