@@ -55,7 +55,8 @@ class MPPIConfig:
         num_samples: N >= 2.
         horizon: H >= 1 control steps.
         dt: control period [s] (20 Hz -> 0.05).
-        temperature: lambda > 0 of the weights exp(-(S - min S) / lambda) [cost units].
+        temperature: lambda > 0 of the weights exp(-(S - min S) / lambda) [cost units];
+            the default 0.05 suits eq. (3) costs of O(0.01..10) per horizon.
         noise_std: per-axis std [m] of the action noise (scalar or 3 values); ignored when
             ``noise_covariance`` is given.
         noise_covariance: optional (3, 3) symmetric PSD covariance Sigma_u [m^2].
@@ -72,7 +73,7 @@ class MPPIConfig:
     num_samples: int = 128
     horizon: int = 24
     dt: float = 0.05
-    temperature: float = 1.0
+    temperature: float = 0.05
     noise_std: float | tuple[float, float, float] = 0.01
     noise_covariance: tuple[tuple[float, float, float], ...] | None = None
     max_offset: float | tuple[float, float, float] = 0.05
