@@ -1,0 +1,126 @@
+"""``forte plan``: write phase plans ahead of time into a plan cache.
+
+Example: ``forte plan --task spring_button --k 200 --planner smollm2 --seed 0 1 --out plans``.
+Each sample writes a cache entry (model id, prompt and its hash, raw text, parsed plan,
+validator repairs), the raw text as ``.raw.txt`` and the validated plan as ``.plan.json``,
+and prints the validator's repairs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from forte_torch.exceptions import ConfigError
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "write validated phase plans (and the raw model text) into a plan cache"
+
+
+def _param(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--param wants name=value, got {text!r}")
+    key, value = text.split("=", 1)
+    try:
+        return key, float(value)
+    except ValueError:
+        return key, value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--task", required=True, help="scene name, e.g. spring_button")
+    p.add_argument("--k", type=float, default=None, help="scene stiffness parameter k [N/m]")
+    p.add_argument("--param", type=_param, action="append", default=[],
+                   metavar="NAME=VALUE", help="other scene parameter (repeatable)")
+    p.add_argument("--planner", default="smollm2",
+                   help="scripted, smollm2, transformers or cached (default smollm2)")
+    p.add_argument("--model", default=None, help="local model folder (planner transformers)")
+    p.add_argument("--seed", type=int, nargs="+", default=[0], help="sampling seed(s)")
+    p.add_argument("--greedy", action="store_true", help="greedy decoding instead of sampling")
+    p.add_argument("--temperature", type=float, default=0.7)
+    p.add_argument("--n-phases", type=int, default=3)
+    p.add_argument("--max-new-tokens", type=int, default=1024)
+    p.add_argument("--timeout", type=float, default=180.0, help="seconds per plan")
+    p.add_argument("--threads", type=int, default=1, help="torch threads while generating")
+    p.add_argument("--out", default="plans", help="output folder (the plan cache)")
+    p.add_argument("--cache-dir", default=None,
+                   help="where GGUF models are converted (default $FORTE_TORCH_CACHE or "
+                        "~/.cache/forte_torch)")
+
+
+def _planner(args: argparse.Namespace, seed: int) -> Any:
+    from forte_torch.planning.planners import (
+        PLANNERS,
+        CachedPlanner,
+        ScriptedPlanner,
+        TransformersPlanner,
+        TransformersPlannerConfig,
+    )
+
+    if args.planner == "scripted":
+        return ScriptedPlanner()
+    if args.planner == "cached":
+        return CachedPlanner(args.out, seed=seed)
+    if args.planner in ("smollm2", "transformers"):
+        if args.planner == "transformers" and not args.model:
+            raise ConfigError("--planner transformers needs --model <local folder>")
+        cfg = TransformersPlannerConfig(
+            model="smollm2" if args.planner == "smollm2" else args.model,
+            seed=seed, do_sample=not args.greedy, temperature=args.temperature,
+            n_phases=args.n_phases, max_new_tokens=args.max_new_tokens,
+            timeout_s=args.timeout, num_threads=args.threads, cache_dir=args.cache_dir)
+        return TransformersPlanner(cfg)
+    raise ConfigError(f"unknown planner {args.planner!r}; available: {', '.join(PLANNERS)}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from forte_torch.planning.planners import propose, write_cache_entry
+    from forte_torch.planning.prompts import PlanContext
+    from forte_torch.sim.scenes import scene_facts
+
+    params = dict(args.param)
+    if args.k is not None:
+        params["k"] = args.k
+    facts = scene_facts(args.task, **params)
+    out = Path(args.out)
+    ctx = PlanContext(facts=facts, n_phases=args.n_phases)
+    failures = 0
+    base = _planner(args, args.seed[0])
+    for seed in args.seed:
+        # Transformers planners share one loaded model across seeds.
+        planner = base.with_config(seed=seed) if hasattr(base, "with_config") else \
+            _planner(args, seed)
+        prop = propose(planner, ctx)
+        if hasattr(base, "with_config"):
+            base = planner
+        o = prop.output
+        if o.raw_text is None:
+            failures += 1
+            print(f"[seed {seed}] planner failed: {prop.failure}")
+            continue
+        path = out / "x.json"
+        if args.planner != "cached":
+            path = write_cache_entry(out, o, facts, validated=prop.outcome)
+        else:
+            path = out / str(o.meta.get("cache_file", "cached.json"))
+        stem = path.with_suffix("")
+        stem.with_suffix(".raw.txt").write_text(o.raw_text, encoding="utf-8")
+        print(f"[seed {seed}] {o.model_id}: {o.elapsed_s:.1f} s, "
+              f"{o.meta.get('new_tokens', '?')} tokens -> {path}")
+        print(f"  raw text: {stem.with_suffix('.raw.txt')}")
+        if not prop.ok:
+            failures += 1
+            print(f"  REJECTED ({prop.failure}); no plan written")
+            continue
+        assert prop.plan is not None
+        plan_path = stem.with_suffix(".plan.json")
+        plan_path.write_text(json.dumps(prop.plan.model_dump(mode="json"), indent=1) + "\n",
+                             encoding="utf-8")
+        print(f"  validated plan: {plan_path}")
+        print(f"  validator repairs: {len(prop.repairs)}")
+        for r in prop.repairs:
+            print(f"    {r.field}: {json.dumps(r.old)} -> {json.dumps(r.new)}  ({r.reason})")
+    return 1 if failures == len(args.seed) else 0

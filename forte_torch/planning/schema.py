@@ -1,0 +1,246 @@
+"""The phase plan a language model emits (paper §II-C), as pydantic v2 models.
+
+Every number is bounded, NaN and infinities are refused, unknown keys are refused and every
+name is a pattern or a Literal. The bounds matter twice: they reject nonsense at parse time,
+and, exported as JSON schema, they stop constrained decoding from emitting numbers such as
+``-6e+8818`` (which JSON parses as -inf).
+
+Units: forces [N], distances [m], the action prior is a per-control-step end-effector target
+offset [m] (world frame), each component within +/-0.05 m (the OSC's per-action limit).
+Per-axis triples are ordered x, y, z in the task frame.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from forte_torch.exceptions import ConfigError
+from forte_torch.types import StiffnessLevel
+
+__all__ = [
+    "ACTION_PRIOR_LIMIT_M",
+    "MAX_PHASES",
+    "NAME_PATTERN",
+    "TEXT_PATTERN",
+    "ContactStrategy",
+    "ForceThresholdTrigger",
+    "InitialTrigger",
+    "Phase",
+    "PhasePlan",
+    "ProximityTrigger",
+    "TaskFrame",
+    "Trigger",
+    "plan_json_schema",
+    "plan_json_schema_text",
+]
+
+#: Bound on each action-prior component [m per control step].
+ACTION_PRIOR_LIMIT_M = 0.05
+#: Most phases a plan may hold.
+MAX_PHASES = 6
+#: Phase names and trigger targets: lower-case identifiers.
+NAME_PATTERN = r"^[a-z][a-z0-9_]{0,23}$"
+#: Free text (recovery hints): printable characters only, no quotes, backslashes or control
+#: characters (xgrammar 0.2.9 lets raw control characters into unconstrained strings).
+TEXT_PATTERN = r"^[A-Za-z0-9 ,.;:()_+=<>/-]{0,120}$"
+
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+Name = Annotated[str, Field(pattern=NAME_PATTERN)]
+Weight = Annotated[float, Field(ge=0.0, le=1000.0)]
+Force = Annotated[float, Field(ge=0.0, le=100.0)]
+PriorStep = Annotated[float, Field(ge=-ACTION_PRIOR_LIMIT_M, le=ACTION_PRIOR_LIMIT_M)]
+Axis = Literal["x", "y", "z"]
+Sign = Literal["+", "-"]
+TaskFamily = Literal["spring", "force_hold", "wall_lift"]
+
+
+class InitialTrigger(BaseModel):
+    """The first phase is active from the start."""
+
+    model_config = _STRICT
+    kind: Literal["initial"] = "initial"
+
+
+class ForceThresholdTrigger(BaseModel):
+    """Enter the phase once the contact-normal force reaches ``target_N`` [N]."""
+
+    model_config = _STRICT
+    kind: Literal["force_threshold"] = "force_threshold"
+    target_N: Annotated[float, Field(ge=0.0, le=100.0)]
+
+
+class ProximityTrigger(BaseModel):
+    """Enter the phase once the end effector is within ``distance_m`` [m] of ``target``.
+
+    ``target`` names what the distance is measured to: an object of the scene (``button``,
+    ``box``, ``wall``) or a face of one (``box_face``). The validator rejects targets that
+    are not in the scene.
+    """
+
+    model_config = _STRICT
+    kind: Literal["proximity"] = "proximity"
+    distance_m: Annotated[float, Field(ge=0.0, le=0.5)]
+    target: Name
+
+
+Trigger = Annotated[
+    InitialTrigger | ForceThresholdTrigger | ProximityTrigger, Field(discriminator="kind")
+]
+
+
+class ContactStrategy(BaseModel):
+    """Where and how the hand meets the manipulated body.
+
+    ``face_axis`` and ``sign`` name the body face whose outward normal is ``sign * axis``
+    (``z``, ``+`` is the top face). ``standoff_m`` is the approach distance off that face,
+    ``vertical_offset_m`` shifts the contact point along world z.
+    """
+
+    model_config = _STRICT
+    face_axis: Axis
+    sign: Sign
+    standoff_m: Annotated[float, Field(ge=0.0, le=0.2)]
+    vertical_offset_m: Annotated[float, Field(ge=-0.2, le=0.2)]
+    gripper: Literal["open", "closed"]
+
+
+class Phase(BaseModel):
+    """One phase: the MPPI cost numbers of eq. (3) plus its contact strategy and trigger.
+
+    Attributes:
+        name: identifier; revisions resume at the phase of the same name.
+        Q: task-tracking weight per axis (3,).
+        lambda_E: interaction-energy weight.
+        rho: force-upper-bound weight.
+        gamma: contact-maintenance weight.
+        force_band: [F_min, F_max] [N]. The schema does not order the pair; the validator
+            repairs an inverted band.
+        contact: the contact strategy.
+        action_prior: per-control-step EE target offset [m] (3,), each within +/-0.05.
+        trigger: the predicate that makes this phase active.
+    """
+
+    model_config = _STRICT
+    name: Name
+    Q: Annotated[list[Weight], Field(min_length=3, max_length=3)]
+    lambda_E: Weight
+    rho: Weight
+    gamma: Weight
+    force_band: Annotated[list[Force], Field(min_length=2, max_length=2)]
+    contact: ContactStrategy
+    action_prior: Annotated[list[PriorStep], Field(min_length=3, max_length=3)]
+    trigger: Trigger
+
+    @property
+    def f_min(self) -> float:
+        return float(self.force_band[0])
+
+    @property
+    def f_max(self) -> float:
+        return float(self.force_band[1])
+
+
+class TaskFrame(BaseModel):
+    """Orientation of the task frame: a yaw [deg] about world z of the reference frame."""
+
+    model_config = _STRICT
+    reference: Literal["world", "object"]
+    yaw_deg: Annotated[float, Field(ge=-180.0, le=180.0)]
+
+
+class PhasePlan(BaseModel):
+    """A whole plan: family, per-axis stiffness prior, task frame, phases, recovery hints."""
+
+    model_config = _STRICT
+    task_family: TaskFamily
+    stiffness_prior: Annotated[list[StiffnessLevel], Field(min_length=3, max_length=3)]
+    task_frame: TaskFrame
+    phases: Annotated[list[Phase], Field(min_length=1, max_length=MAX_PHASES)]
+    recovery_hints: Annotated[
+        list[Annotated[str, Field(pattern=TEXT_PATTERN)]], Field(max_length=4)
+    ] = Field(default_factory=list)
+
+    def phase_index(self, name: str) -> int | None:
+        """Index of the phase called ``name``, or None."""
+        for i, phase in enumerate(self.phases):
+            if phase.name == name:
+                return i
+        return None
+
+    def to_json(self) -> str:
+        return self.model_dump_json()
+
+    def to_cost_numbers(self, phase_index: int) -> dict[str, Any]:
+        """The numbers the MPPI cost reads for one phase, as plain floats and strings."""
+        if not 0 <= phase_index < len(self.phases):
+            raise ConfigError(
+                f"phase_index {phase_index} out of range; this plan has {len(self.phases)} phases"
+            )
+        p = self.phases[phase_index]
+        return {
+            "Q": [float(v) for v in p.Q],
+            "lambda_E": float(p.lambda_E),
+            "rho": float(p.rho),
+            "gamma": float(p.gamma),
+            "F_min": p.f_min,
+            "F_max": p.f_max,
+            "face_axis": p.contact.face_axis,
+            "sign": p.contact.sign,
+            "standoff_m": float(p.contact.standoff_m),
+            "vertical_offset_m": float(p.contact.vertical_offset_m),
+            "gripper": p.contact.gripper,
+            "action_prior": [float(v) for v in p.action_prior],
+            "stiffness_prior": [lvl.value for lvl in self.stiffness_prior],
+        }
+
+
+def plan_json_schema(n_phases: int | None = None) -> dict[str, Any]:
+    """JSON schema of :class:`PhasePlan`, as constrained decoding uses it.
+
+    Args:
+        n_phases: if given, fix the number of phases (min = max = n). Left free, small models
+            tend to stop after one phase.
+    """
+    schema = copy.deepcopy(PhasePlan.model_json_schema())
+    if n_phases is not None:
+        if not isinstance(n_phases, int) or not 1 <= n_phases <= MAX_PHASES:
+            raise ConfigError(f"n_phases must be an int in [1, {MAX_PHASES}], got {n_phases!r}")
+        schema["properties"]["phases"]["minItems"] = n_phases
+        schema["properties"]["phases"]["maxItems"] = n_phases
+    _tighten(schema)
+    return schema
+
+
+def _tighten(node: Any) -> None:
+    """Make every object key required (decoding must emit the trigger ``kind`` and the
+    hints) and drop titles and descriptions, which only lengthen the prompt."""
+    if isinstance(node, dict):
+        node.pop("title", None)
+        node.pop("description", None)
+        node.pop("default", None)
+        if "oneOf" in node and "discriminator" in node:
+            # The branches are disjoint by their ``kind`` const, so anyOf is exact; xgrammar
+            # cannot prove oneOf disjoint and warns.
+            node.pop("discriminator")
+            node["anyOf"] = node.pop("oneOf")
+        props = node.get("properties")
+        if isinstance(props, dict):
+            node["required"] = list(props)
+            for value in props.values():
+                _tighten(value)
+        for key, value in node.items():
+            if key != "properties":
+                _tighten(value)
+    elif isinstance(node, list):
+        for item in node:
+            _tighten(item)
+
+
+def plan_json_schema_text(n_phases: int | None = None) -> str:
+    """:func:`plan_json_schema` as compact JSON text."""
+    return json.dumps(plan_json_schema(n_phases), separators=(",", ":"))
