@@ -47,6 +47,7 @@ __all__ = [
     "CostParams",
     "CostTerms",
     "cost_terms",
+    "horizon_cost_terms",
     "penetration",
     "predicted_force",
 ]
@@ -291,3 +292,46 @@ def cost_terms(
     upper = per(params.rho) * torch.relu(force - per(params.f_max)).square()
     lower = per(params.gamma) * torch.relu(per(params.f_min) - force).square()
     return CostTerms(tracking, energy, upper, lower)
+
+
+def horizon_cost_terms(
+    rel: torch.Tensor,
+    params: CostParams,
+    x_contact: torch.Tensor,
+    sigma_hat: torch.Tensor,
+) -> CostTerms:
+    """Eq. (3) summed over the horizon, fused for the MPPI hot path.
+
+    Same numbers as ``cost_terms(x_c + rel, ...).sum_horizon()`` but from positions
+    relative to the contact point in the rollout's horizon-major layout, with one batched
+    matmul for every linear form (Sigma e, Q e, n^T Sigma e, n^T e, o^T Q e).
+
+    Args:
+        rel: ``(B, H, N, 3)`` ``e = x - x_c`` [m] (from ``rollout_relative``).
+        params: weights, batch B (or 1).
+        x_contact: ``(B, 3)`` contact point [m].
+        sigma_hat: ``(B, 3, 3)`` stiffness estimate [N/m].
+
+    Returns:
+        :class:`CostTerms`, each ``(B, N)``.
+    """
+    b, h, n, _ = rel.shape
+    sigma = _as_sigma(sigma_hat, b)
+    nrm = params.normal.expand(b, 3)
+    q = params.q.expand(b, 3)
+    off = x_contact.reshape(-1, 3).expand(b, 3) - params.goal.expand(b, 3)   # x_c - x_goal
+    st = sigma.transpose(-1, -2)
+    w = torch.cat([st, torch.diag_embed(q), (st @ nrm.unsqueeze(-1)), nrm.unsqueeze(-1),
+                   (2 * q * off).unsqueeze(-1)], dim=-1)                      # (B, 3, 9)
+    e = rel.reshape(b, h * n, 3)
+    y = torch.bmm(e, w)                                                       # (B, HN, 9)
+    quad = (e.unsqueeze(-2) * y[..., :6].reshape(b, h * n, 2, 3)).sum(-1)     # e'Se, e'Qe
+    inside = y[..., 7] > 0
+    col = lambda t: t.expand(b).reshape(b, 1)  # noqa: E731
+    tracking = quad[..., 1] + y[..., 8] + (q * off * off).sum(-1, keepdim=True)
+    energy = col(params.lambda_e) * torch.where(inside, quad[..., 0], 0.0)
+    force = torch.where(inside, y[..., 6].abs(), 0.0)
+    upper = col(params.rho) * (force - col(params.f_max)).clamp_min(0.0).square()
+    lower = col(params.gamma) * (col(params.f_min) - force).clamp_min(0.0).square()
+    sums = torch.stack([tracking, energy, upper, lower]).reshape(4, b, h, n).sum(2)  # (4, B, N)
+    return CostTerms(sums[0], sums[1], sums[2], sums[3])

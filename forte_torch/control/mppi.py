@@ -32,8 +32,8 @@ from typing import NamedTuple
 
 import torch
 
-from forte_torch.control.cost import CostParams, CostTerms, cost_terms
-from forte_torch.control.rollout import ContactState, rollout_positions
+from forte_torch.control.cost import CostParams, CostTerms, cost_terms, horizon_cost_terms
+from forte_torch.control.rollout import ContactState, rollout_positions, rollout_relative
 from forte_torch.exceptions import ConfigError, ShapeError
 
 __all__ = [
@@ -164,8 +164,8 @@ class MPPIResult(NamedTuple):
 
 def sample_cost(state: ContactState, params: CostParams, actions: torch.Tensor) -> CostTerms:
     """Roll ``actions`` ``(B, N, H, 3)`` out and return eq. (3) per sample, ``(B, N)`` per term."""
-    pos = rollout_positions(state, params.normal.expand(state.batch_size, 3), actions)
-    return cost_terms(pos, params, state.x_contact, state.sigma_hat).sum_horizon()
+    rel = rollout_relative(state, params.normal.expand(state.batch_size, 3), actions)
+    return horizon_cost_terms(rel, params, state.x_contact, state.sigma_hat)
 
 
 def shift_plan(plan: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:

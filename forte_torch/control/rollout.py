@@ -54,6 +54,7 @@ __all__ = [
     "osc_settling_fraction",
     "predict_step",
     "rollout_positions",
+    "rollout_relative",
 ]
 
 
@@ -160,8 +161,8 @@ def contact_step_matrices(sigma_hat: torch.Tensor, k_c: torch.Tensor, alpha: tor
     return eye - a * ag[..., :3], a * ag[..., 3:]
 
 
-def rollout_positions(state: ContactState, normal: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-    """Predicted EE positions after each action of each sample.
+def rollout_relative(state: ContactState, normal: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Predicted positions relative to the contact point, horizon-major (the hot path).
 
     Args:
         state: the :class:`ContactState` (batch B).
@@ -169,7 +170,7 @@ def rollout_positions(state: ContactState, normal: torch.Tensor, actions: torch.
         actions: ``(B, N, H, 3)`` target offsets [m].
 
     Returns:
-        ``(B, N, H, 3)`` positions [m]: entry h is the position after applying ``u_h``.
+        ``(B, H, N, 3)`` ``e = x - x_c`` [m] after each action (note the H-before-N layout).
     """
     check_trailing_shape(actions, (3,), "actions")
     if actions.ndim != 4:
@@ -182,17 +183,31 @@ def rollout_positions(state: ContactState, normal: torch.Tensor, actions: torch.
     # e_k @ W gives [contact part | free part | n.e]; u_k @ U gives the u-dependent parts.
     w = torch.cat([m.transpose(-1, -2), eye, nrm], dim=-1)                   # (B, 3, 7)
     wu = torch.cat([g.transpose(-1, -2), a * eye, nrm], dim=-1)              # (B, 3, 7)
-    # (H, B, N, 7): all u-products for the horizon, time-major so each step is contiguous.
-    add = torch.bmm(actions.transpose(1, 2).reshape(b, h * n, 3), wu).reshape(b, h, n, 7).transpose(0, 1).contiguous()
+    # (B, H, N, 7): all u-products for the horizon, time-major so each step is contiguous.
+    add = torch.bmm(actions.transpose(1, 2).reshape(b, h * n, 3), wu).reshape(b, h, n, 7)
     e = (state.x_ee - state.x_contact).unsqueeze(1).expand(b, n, 3)
     out = []
     for k in range(h):
-        z = torch.baddbmm(add[k], e, w)                                       # (B, N, 7)
+        z = torch.baddbmm(add[:, k], e, w)                                    # (B, N, 7)
         zc, zf, depth = torch.split(z, (3, 3, 1), dim=-1)
         e = torch.where(depth > 0, zc, zf)
         out.append(e)
-    rel = torch.stack(out, dim=2)                                             # (B, N, H, 3)
-    return rel + state.x_contact.reshape(b, 1, 1, 3)
+    return torch.stack(out, dim=1)                                            # (B, H, N, 3)
+
+
+def rollout_positions(state: ContactState, normal: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Predicted EE positions after each action of each sample.
+
+    Args:
+        state: the :class:`ContactState` (batch B).
+        normal: ``(B, 3)`` unit contact normal, into the surface.
+        actions: ``(B, N, H, 3)`` target offsets [m].
+
+    Returns:
+        ``(B, N, H, 3)`` positions [m]: entry h is the position after applying ``u_h``.
+    """
+    rel = rollout_relative(state, normal, actions).transpose(1, 2)
+    return rel + state.x_contact.reshape(-1, 1, 1, 3)
 
 
 def predict_step(state: ContactState, normal: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

@@ -141,3 +141,21 @@ def test_scalar_q_broadcasts_and_stack():
     both = CostParams.stack([p, _params()])
     assert both.batch_size == 2
     assert_close(both.index(1).q, _params().q)
+
+
+def test_fused_horizon_cost_equals_reference():
+    from forte_torch.control.cost import horizon_cost_terms
+
+    g = torch.Generator().manual_seed(9)
+    b, n, h = 2, 6, 5
+    pos = 0.02 * torch.randn(b, n, h, 3, generator=g, dtype=torch.float64)
+    xc = torch.tensor([[0.0, 0.0, 0.001], [0.01, 0.0, -0.002]], dtype=torch.float64)
+    a = torch.randn(b, 3, 3, generator=g, dtype=torch.float64)
+    sig = 100 * (a @ a.mT) + 50 * torch.eye(3, dtype=torch.float64)
+    p = _params(goal=torch.tensor([[0.0, 0.01, -0.02], [0.0, 0.0, 0.0]], dtype=torch.float64),
+                f_min=0.5, f_max=1.0)
+    ref = cost_terms(pos, p, xc, sig).sum_horizon()
+    rel = (pos - xc.reshape(b, 1, 1, 3)).transpose(1, 2)
+    fused = horizon_cost_terms(rel, p, xc, sig)
+    for tf, tr in zip(fused, ref, strict=True):
+        assert_close(tf, tr)
