@@ -1,0 +1,165 @@
+"""Per-family validators: the paper's failure modes, each repair asserted; idempotence."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from forte_torch.exceptions import ConfigError
+from forte_torch.planning.outcome import process_raw_text
+from forte_torch.planning.schema import PhasePlan
+from forte_torch.planning.validators import (
+    InfeasibleTaskError,
+    check_feasibility,
+    get_validator,
+    spring_band,
+    validate_plan,
+)
+
+from conftest import scripted_plan_dict, spring_facts, wall_facts
+
+
+def _repairs_by_field(result):
+    return {r.field: r for r in result.repairs}
+
+
+@pytest.mark.parametrize("k,band", [(50, (0.7, 1.3)), (200, (2.8, 5.2)), (800, (11.2, 20.8))])
+def test_spring_band_rule_reference_values(k, band):
+    lo, hi = spring_band(k * 0.02)
+    assert (lo, hi) == pytest.approx(band)
+
+
+def test_proximity_trigger_to_a_box_face_in_the_spring_scene_is_replaced():
+    data = scripted_plan_dict(spring_facts())
+    data["phases"][1]["trigger"] = {"kind": "proximity", "distance_m": 0.05, "target": "box_face"}
+    res = validate_plan(PhasePlan.model_validate(data), spring_facts())
+    r = _repairs_by_field(res)["phases.1.trigger"]
+    assert r.old["target"] == "box_face"
+    assert r.new == {"kind": "force_threshold", "target_N": 0.5}
+    assert "box_face" in r.reason and "not in the scene" in r.reason
+    assert res.plan.phases[1].trigger.kind == "force_threshold"
+
+
+@pytest.mark.parametrize("k", [50.0, 200.0, 800.0])
+def test_force_band_outside_the_achievable_range_is_clipped(k):
+    data = scripted_plan_dict(spring_facts(k))
+    data["phases"][1]["force_band"] = [30.0, 60.0]
+    res = validate_plan(PhasePlan.model_validate(data), spring_facts(k))
+    r = _repairs_by_field(res)["phases.1.force_band"]
+    assert r.old == [30.0, 60.0]
+    assert r.new == list(spring_band(0.02 * k))
+    assert res.plan.phases[1].force_band == list(spring_band(0.02 * k))
+
+
+def test_wrong_contact_axis_is_pinned():
+    data = scripted_plan_dict(spring_facts())
+    data["phases"][1]["contact"]["face_axis"] = "x"
+    data["phases"][1]["contact"]["sign"] = "-"
+    res = validate_plan(PhasePlan.model_validate(data), spring_facts())
+    rep = _repairs_by_field(res)
+    assert (rep["phases.1.contact.face_axis"].old, rep["phases.1.contact.face_axis"].new) == ("x", "z")
+    assert (rep["phases.1.contact.sign"].old, rep["phases.1.contact.sign"].new) == ("-", "+")
+
+
+def test_spring_press_numbers_get_floors_and_a_push():
+    data = scripted_plan_dict(spring_facts())
+    ph = data["phases"][1]
+    ph.update(rho=0.0, gamma=0.0, lambda_E=0.0, action_prior=[0.0, 0.0, 0.02])
+    res = validate_plan(PhasePlan.model_validate(data), spring_facts())
+    p = res.plan.phases[1]
+    assert p.rho >= 10 and p.gamma >= 10 and p.lambda_E >= 1
+    assert -p.action_prior[2] >= 0.004 - 1e-9
+    assert _repairs_by_field(res)["phases.1.action_prior"].old == [0.0, 0.0, 0.02]
+
+
+def test_box_wall_absent_object_and_axis():
+    facts = wall_facts("force_hold")
+    data = scripted_plan_dict(facts)
+    data["phases"][1]["trigger"] = {"kind": "proximity", "distance_m": 0.03, "target": "button"}
+    data["phases"][2]["contact"]["face_axis"] = "z"
+    data["phases"][2]["force_band"] = [1.0, 20.0]
+    res = validate_plan(PhasePlan.model_validate(data), facts)
+    rep = _repairs_by_field(res)
+    assert rep["phases.1.trigger.target"].new == "box"
+    assert rep["phases.2.contact.face_axis"].new == "y"
+    assert res.plan.phases[2].contact.sign == "-"
+    assert rep["phases.2.force_band"].new == [3.0, 7.5]  # task band capped by the budget
+
+
+def test_wall_lift_infeasible_reports_the_numbers():
+    facts = wall_facts("wall_lift", mass=0.57)
+    feas = check_feasibility(facts)
+    assert not feas.feasible
+    assert feas.required_N == pytest.approx(0.57 * 9.81 / 0.5)
+    assert "11.18" in feas.message and "7.50" in feas.message
+    plan = PhasePlan.model_validate(scripted_plan_dict(wall_facts("wall_lift", mass=0.09)))
+    with pytest.raises(InfeasibleTaskError) as info:
+        validate_plan(plan, facts)
+    assert info.value.feasibility.required_N == pytest.approx(11.1834)
+    out = process_raw_text(plan.to_json(), facts)
+    assert out.stage.value == "validate" and isinstance(out.error, InfeasibleTaskError)
+
+
+def test_wall_lift_feasible_band_floor():
+    facts = wall_facts("wall_lift", mass=0.09)
+    assert check_feasibility(facts).feasible
+    data = scripted_plan_dict(facts)
+    data["phases"][2]["force_band"] = [0.5, 3.0]
+    res = validate_plan(PhasePlan.model_validate(data), facts)
+    need = round(0.09 * 9.81 / 0.5, 6)
+    assert res.plan.phases[2].force_band[0] == pytest.approx(need)
+
+
+def test_unknown_family_lists_valid_ones():
+    with pytest.raises(ConfigError, match="spring, force_hold, wall_lift"):
+        get_validator("juggling")
+
+
+_levels = st.sampled_from(["LOW", "MEDIUM", "HIGH"])
+_f = st.floats(0.0, 100.0, allow_nan=False)
+_trig = st.one_of(
+    st.just({"kind": "initial"}),
+    st.builds(lambda t: {"kind": "force_threshold", "target_N": t}, _f),
+    st.builds(lambda d, n: {"kind": "proximity", "distance_m": d, "target": n},
+              st.floats(0.0, 0.5), st.sampled_from(["button", "box", "wall", "box_face", "lid"])),
+)
+_phase = st.builds(
+    lambda name, q, lam, rho, gam, band, ax, sg, so, vo, prior, trig: {
+        "name": name, "Q": q, "lambda_E": lam, "rho": rho, "gamma": gam, "force_band": band,
+        "contact": {"face_axis": ax, "sign": sg, "standoff_m": so, "vertical_offset_m": vo,
+                    "gripper": "open"},
+        "action_prior": prior, "trigger": trig},
+    st.from_regex(r"\A[a-z][a-z0-9_]{0,10}\Z"), st.lists(st.floats(0, 1000), min_size=3, max_size=3),
+    st.floats(0, 1000), st.floats(0, 1000), st.floats(0, 1000), st.lists(_f, min_size=2, max_size=2),
+    st.sampled_from("xyz"), st.sampled_from("+-"), st.floats(0, 0.2), st.floats(-0.2, 0.2),
+    st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3), _trig,
+)
+_plan = st.builds(
+    lambda fam, lv, phases: {"task_family": fam, "stiffness_prior": lv,
+                             "task_frame": {"reference": "world", "yaw_deg": 0.0},
+                             "phases": phases, "recovery_hints": []},
+    st.sampled_from(["spring", "force_hold", "wall_lift"]),
+    st.lists(_levels, min_size=3, max_size=3), st.lists(_phase, min_size=1, max_size=6))
+_facts = st.sampled_from([spring_facts(50.0), spring_facts(200.0), spring_facts(800.0),
+                          wall_facts("force_hold"), wall_facts("wall_lift", mass=0.09)])
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_plan, _facts)
+def test_validators_are_idempotent_and_output_valid(data, facts):
+    plan = PhasePlan.model_validate(data)
+    first = validate_plan(plan, facts)
+    second = validate_plan(first.plan, facts)
+    assert second.repairs == ()
+    assert second.plan == first.plan
+    for i, ph in enumerate(first.plan.phases):
+        assert ph.f_min <= ph.f_max
+        assert (ph.trigger.kind == "initial") == (i == 0)
+        if ph.trigger.kind == "proximity":
+            assert ph.trigger.target in facts.objects
+    for r in first.repairs:
+        assert r.old != r.new and r.reason
+    json.dumps([r.to_dict() for r in first.repairs])
