@@ -1,0 +1,289 @@
+"""Torque-level operational-space control (OSC) of the end effector, in torch.
+
+Control law (Khatib's OSC, translation + orientation, world frame)::
+
+    e      = [x* - x ; orientation_error(R, R*)]           (6,)   [m ; rad]
+    xdot   = J dq                                            (6,)   [m/s ; rad/s]
+    Lambda = (J M^-1 J^T)^-1                                 (6, 6) [kg, kg m^2]
+    F      = Lambda (Kp e - Kd xdot)                         (6,)   [N ; N m]
+    tau    = J^T F + N^T M (kn (q0 - q) - dn dq) + bias      (7,)   [N m]
+    N^T    = I - J^T Jbar^T,  Jbar = M^-1 J^T Lambda          (dynamically consistent null space)
+
+clipped to the Panda's torque limits. ``bias`` is gravity + Coriolis (MuJoCo's
+``qfrc_bias``). Kd = 2 zeta sqrt(Kp) (zeta = ``damping_ratio``; the paper's Kp = 150, zeta = 1).
+
+Action semantics (pinned project-wide): the MPPI action ``u`` (3,) [m] is the commanded
+offset of the EE position target from the current *measured* EE position, clipped per axis
+to +/- ``max_offset`` (0.05 m, the authors' semantics). The orientation target is fixed (the
+home orientation, gripper pointing down). Within one 20 Hz control step the target is held
+while the OSC runs at the physics rate.
+
+Force budget: the paper's "about 7.5 N per axis" is ``kp * max_offset`` and ignores Lambda;
+:attr:`OSCConfig.nominal_force_budget` reports it. The force that one action can really ask
+for in quasi-static contact is ``K_c u`` with the task-space controller stiffness
+``K_c = kp (J_p M^-1 J_p^T)^-1`` (:func:`task_stiffness`, 3x3, N/m). An optional hard clip
+of the translational task force, :attr:`OSCConfig.force_limit`, is off by default: setting it
+to 7.5 N would make the k = 800 button's 16 N target unreachable.
+
+Static contact: with the EE at rest and an external force f on it (no moment),
+``f = -K_c (x* - x)``: the end effector pushes on the environment with ``K_c (x* - x)``.
+
+Two implementations of the same law are given: :func:`osc_torque` (torch, batched, the
+reference used in tests, with J from :mod:`forte_torch.kinematics`) and
+:func:`osc_torque_numpy` (NumPy, one state, used by the plant's 500 Hz inner loop for speed).
+Tests check that they agree.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from forte_torch._tensor import check_trailing_shape
+from forte_torch.exceptions import ConfigError
+
+__all__ = [
+    "PANDA_TORQUE_LIMITS",
+    "OSCConfig",
+    "OSCOutput",
+    "clip_action",
+    "orientation_error",
+    "orientation_error_numpy",
+    "osc_torque",
+    "osc_torque_numpy",
+    "task_stiffness",
+]
+
+#: Franka's documented joint torque limits [N m].
+PANDA_TORQUE_LIMITS: tuple[float, ...] = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class OSCConfig:
+    """Gains and limits of the OSC.
+
+    Attributes:
+        kp: translational stiffness gain [1/s^2] (paper: 150).
+        damping_ratio: zeta of the translational axes (paper: 1).
+        kp_rot: rotational stiffness gain [1/s^2] (paper: 150).
+        damping_ratio_rot: zeta of the rotational axes.
+        null_kp: posture gain of the null-space term [1/s^2].
+        null_damping_ratio: zeta of the posture term.
+        max_offset: per-axis clip of the action (target offset) [m] (paper: 0.05).
+        max_rot_error: clip of the orientation error norm [rad] (paper: 0.5).
+        force_limit: optional per-axis clip of the translational task force [N]; None = off.
+        torque_limits: per-joint torque limits [N m].
+    """
+
+    kp: float = 150.0
+    damping_ratio: float = 1.0
+    kp_rot: float = 150.0
+    damping_ratio_rot: float = 1.0
+    null_kp: float = 10.0
+    null_damping_ratio: float = 1.0
+    max_offset: float = 0.05
+    max_rot_error: float = 0.5
+    force_limit: float | None = None
+    torque_limits: tuple[float, ...] = PANDA_TORQUE_LIMITS
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kp_rot", "max_offset", "max_rot_error"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"OSCConfig.{name} must be a finite number > 0, got {v!r}")
+        for name in ("damping_ratio", "damping_ratio_rot", "null_kp", "null_damping_ratio"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"OSCConfig.{name} must be a finite number >= 0, got {v!r}")
+        if self.force_limit is not None and not self.force_limit > 0:
+            raise ConfigError(f"OSCConfig.force_limit must be > 0 N or None, got {self.force_limit!r}")
+        if len(self.torque_limits) != 7 or not all(t > 0 for t in self.torque_limits):
+            raise ConfigError(f"OSCConfig.torque_limits must be 7 positive values [N m], got {self.torque_limits!r}")
+
+    @property
+    def kd(self) -> float:
+        """Translational damping gain 2 zeta sqrt(kp) [1/s]."""
+        return 2.0 * self.damping_ratio * math.sqrt(self.kp)
+
+    @property
+    def kd_rot(self) -> float:
+        return 2.0 * self.damping_ratio_rot * math.sqrt(self.kp_rot)
+
+    @property
+    def null_kd(self) -> float:
+        return 2.0 * self.null_damping_ratio * math.sqrt(self.null_kp)
+
+    @property
+    def nominal_force_budget(self) -> float:
+        """kp * max_offset [N] (7.5 with the paper's gains): the paper's per-axis figure."""
+        return self.kp * self.max_offset
+
+
+class OSCOutput(NamedTuple):
+    """Result of one OSC evaluation.
+
+    Attributes:
+        tau: (..., 7) joint torques to apply [N m] (bias included, limits applied).
+        task_force: (..., 6) commanded task wrench Lambda (Kp e - Kd xdot) [N ; N m]
+            (after ``force_limit``).
+        saturated: (...,) bool, True where any joint torque hit its limit.
+    """
+
+    tau: torch.Tensor
+    task_force: torch.Tensor
+    saturated: torch.Tensor
+
+
+def clip_action(u: torch.Tensor, max_offset: float) -> torch.Tensor:
+    """Clip an action (target offset, (..., 3) [m]) per axis to +/- ``max_offset``."""
+    check_trailing_shape(u, (3,), "action")
+    return u.clamp(-max_offset, max_offset)
+
+
+def orientation_error(rot: torch.Tensor, rot_des: torch.Tensor) -> torch.Tensor:
+    """Rotation-vector-like error (..., 3) [rad] taking ``rot`` towards ``rot_des`` (world).
+
+    e = 1/2 sum_i r_i x r*_i over the columns; equals the rotation vector for small errors
+    (|e| = sin(angle)).
+    """
+    check_trailing_shape(rot, (3, 3), "rot")
+    check_trailing_shape(rot_des, (3, 3), "rot_des")
+    return 0.5 * torch.linalg.cross(rot, rot_des, dim=-2).sum(dim=-1)
+
+
+def orientation_error_numpy(rot: np.ndarray, rot_des: np.ndarray) -> np.ndarray:
+    """NumPy twin of :func:`orientation_error` for one (3, 3) pair."""
+    a, b = rot, rot_des
+    # sum over columns i of a[:, i] x b[:, i], written out (np.cross is slow for one 3x3)
+    return 0.5 * np.array([
+        a[1] @ b[2] - a[2] @ b[1],
+        a[2] @ b[0] - a[0] @ b[2],
+        a[0] @ b[1] - a[1] @ b[0],
+    ])
+
+
+def _clip_norm(v: torch.Tensor, max_norm: float) -> torch.Tensor:
+    n = torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+    return v * torch.clamp(max_norm / n.clamp_min(1e-12), max=1.0)
+
+
+def osc_torque(
+    *,
+    jacobian: torch.Tensor,
+    mass_matrix: torch.Tensor,
+    bias: torch.Tensor,
+    pos: torch.Tensor,
+    rot: torch.Tensor,
+    target_pos: torch.Tensor,
+    target_rot: torch.Tensor,
+    q: torch.Tensor,
+    dq: torch.Tensor,
+    q_posture: torch.Tensor,
+    config: OSCConfig,
+) -> OSCOutput:
+    """OSC joint torques (pure; batched over leading dims; device/dtype from the inputs).
+
+    Args:
+        jacobian: (..., 6, 7) EE geometric Jacobian, world frame, [linear; angular].
+        mass_matrix: (..., 7, 7) joint-space inertia M(q) [kg m^2].
+        bias: (..., 7) gravity + Coriolis torques [N m].
+        pos, rot: (..., 3) [m] and (..., 3, 3): current EE pose (world).
+        target_pos, target_rot: (..., 3) [m] and (..., 3, 3): EE target pose (world).
+        q, dq: (..., 7) joint positions [rad] and velocities [rad/s].
+        q_posture: (..., 7) null-space posture target [rad] (the home pose).
+        config: gains and limits.
+    """
+    check_trailing_shape(jacobian, (6, 7), "jacobian")
+    check_trailing_shape(mass_matrix, (7, 7), "mass_matrix")
+    for name, t in (("bias", bias), ("q", q), ("dq", dq), ("q_posture", q_posture)):
+        check_trailing_shape(t, (7,), name)
+    J, M = jacobian, mass_matrix
+    e_pos = target_pos - pos  # (..., 3)
+    e_rot = _clip_norm(orientation_error(rot, target_rot), config.max_rot_error)  # (..., 3)
+    xdot = (J @ dq.unsqueeze(-1)).squeeze(-1)  # (..., 6)
+    Minv = torch.linalg.inv(M)  # (..., 7, 7)
+    MinvJt = Minv @ J.transpose(-1, -2)  # (..., 7, 6)
+    Lam = torch.linalg.inv(J @ MinvJt)  # (..., 6, 6)
+    acc = torch.cat([config.kp * e_pos - config.kd * xdot[..., :3],
+                     config.kp_rot * e_rot - config.kd_rot * xdot[..., 3:]], dim=-1)  # (..., 6)
+    F = (Lam @ acc.unsqueeze(-1)).squeeze(-1)  # (..., 6)
+    if config.force_limit is not None:
+        F = torch.cat([F[..., :3].clamp(-config.force_limit, config.force_limit), F[..., 3:]], dim=-1)
+    tau_task = (J.transpose(-1, -2) @ F.unsqueeze(-1)).squeeze(-1)  # (..., 7)
+    Jbar = MinvJt @ Lam  # (..., 7, 6)
+    eye = torch.eye(7, dtype=M.dtype, device=M.device)
+    NT = eye - J.transpose(-1, -2) @ Jbar.transpose(-1, -2)  # (..., 7, 7)
+    posture = config.null_kp * (q_posture - q) - config.null_kd * dq  # (..., 7)
+    tau_null = (NT @ (M @ posture.unsqueeze(-1))).squeeze(-1)
+    tau = tau_task + tau_null + bias
+    lim = torch.as_tensor(config.torque_limits, dtype=tau.dtype, device=tau.device)
+    saturated = (tau.abs() > lim).any(dim=-1)
+    return OSCOutput(tau=torch.maximum(torch.minimum(tau, lim), -lim), task_force=F,
+                     saturated=saturated)
+
+
+def osc_torque_numpy(
+    *,
+    jacobian: np.ndarray,
+    minv_jt: np.ndarray,
+    mass_posture: np.ndarray,
+    bias: np.ndarray,
+    pos: np.ndarray,
+    rot: np.ndarray,
+    target_pos: np.ndarray,
+    target_rot: np.ndarray,
+    dq: np.ndarray,
+    config: OSCConfig,
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """NumPy twin of :func:`osc_torque` for one state, taking M through its products.
+
+    The plant calls this at the physics rate; MuJoCo's sparse factorisation supplies the
+    products, so no dense inverse of M is formed.
+
+    Args:
+        jacobian: (6, 7) EE Jacobian.
+        minv_jt: (7, 6) M^-1 J^T.
+        mass_posture: (7,) M (kn (q0 - q) - dn dq), the posture torque before projection.
+        bias, dq: (7,). pos (3,), rot (3, 3), target_pos (3,), target_rot (3, 3).
+
+    Returns:
+        ``(tau (7,), task_force (6,), saturated)``.
+    """
+    e_rot = orientation_error_numpy(rot, target_rot)
+    n = float(np.sqrt(e_rot @ e_rot))
+    if n > config.max_rot_error:
+        e_rot = e_rot * (config.max_rot_error / n)
+    xdot = jacobian @ dq
+    acc = np.empty(6)
+    acc[:3] = config.kp * (target_pos - pos) - config.kd * xdot[:3]
+    acc[3:] = config.kp_rot * e_rot - config.kd_rot * xdot[3:]
+    lam = np.linalg.inv(jacobian @ minv_jt)
+    F = lam @ acc
+    if config.force_limit is not None:
+        np.clip(F[:3], -config.force_limit, config.force_limit, out=F[:3])
+    jbar = minv_jt @ lam  # (7, 6)
+    tau = jacobian.T @ F + mass_posture - jacobian.T @ (jbar.T @ mass_posture) + bias
+    lim = np.asarray(config.torque_limits)
+    saturated = bool((np.abs(tau) > lim).any())
+    return np.clip(tau, -lim, lim), F, saturated
+
+
+def task_stiffness(jacobian: torch.Tensor, mass_matrix: torch.Tensor, kp: float) -> torch.Tensor:
+    """Task-space translational stiffness of the OSC, ``kp (J_p M^-1 J_p^T)^-1`` (..., 3, 3) [N/m].
+
+    This is the static stiffness the environment feels at the EE (force per metre of
+    position error, moments free), the one an MPPI rollout model of the closed loop needs.
+    ``jacobian``: (..., 6, 7) or (..., 3, 7) (only the first three rows are used);
+    ``mass_matrix``: (..., 7, 7).
+    """
+    check_trailing_shape(mass_matrix, (7, 7), "mass_matrix")
+    if jacobian.shape[-1] != 7 or jacobian.shape[-2] not in (3, 6):
+        raise ConfigError(f"jacobian must have shape (..., 6, 7) or (..., 3, 7), got {tuple(jacobian.shape)}")
+    Jp = jacobian[..., :3, :]
+    lam_inv = Jp @ torch.linalg.solve(mass_matrix, Jp.transpose(-1, -2))  # (..., 3, 3)
+    K = kp * torch.linalg.inv(lam_inv)
+    return 0.5 * (K + K.transpose(-1, -2))

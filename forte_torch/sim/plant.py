@@ -1,0 +1,581 @@
+"""The MuJoCo plant: a Panda robot interface that tells the controller only what a real Franka would.
+
+What the controller side may read (:class:`Observation`, from :meth:`Plant.observe` or
+:meth:`Plant.control_step`): joint positions ``q``, velocities ``dq``, measured joint torques
+``tau_measured`` (the torques the motors applied), the end-effector pose computed from ``q``
+by forward kinematics, the external end-effector force estimated from joint torques, and the
+sensed object poses (simulator pose + optional noise and latency: the slot a pose tracker
+such as FoundationPose fills on a real robot). Model quantities ``M(q)``, gravity and bias
+torques are available through :meth:`Plant.mass_matrix`, :meth:`Plant.gravity` and
+:meth:`Plant.bias` (a real Franka's libfranka model gives them too).
+
+What it may not read: :meth:`Plant.ground_truth` (simulator EE pose, per-pair contact forces,
+object joint states). That is for validation and logs only.
+
+Rates: physics ``timestep`` = 0.002 s; one :meth:`Plant.control_step` at ``control_hz`` = 20
+Hz runs ``substeps`` = 25 physics steps, each with a fresh OSC torque (the inner loop).
+
+Force sensing: at each physics step the external joint torque is estimated from measurable
+signals, ``tau_ext = M(q) (dq+ - dq) / dt + bias(q, dq) - tau_measured``, and averaged over the
+control step (a low-pass like Franka's filtered estimate). Then
+``wrench_ext = pinv(J^T) tau_ext`` (6,) at the EE site.
+
+SIGN CONVENTION (project-wide):
+    * ``f_ext`` (3,) [N] is the force the environment exerts ON the end effector, world frame.
+      Pressing the button down gives ``f_ext_z > 0``.
+    * ``force`` (3,) [N] = ``-f_ext`` is the force the end effector exerts ON the environment:
+      what the stiffness estimator consumes. Pressing down gives ``force_z < 0``.
+    * ``delta = x_ee - x_contact`` (3,) [m] in the task frame (world-aligned by default): pressing
+      the button by d gives ``delta_z = -d``. Then ``force ~= K delta`` with K SPD
+      (for the upright button K = k e_z e_z^T). :func:`estimator_inputs` returns that pair.
+
+Actions (see :mod:`forte_torch.control.osc`): ``control_step(u)`` with ``u`` (3,) [m] the
+offset of the EE position target from the measured EE position, clipped per axis to
+``max_offset``; the orientation target is the home orientation.
+
+Failures: a NaN or huge ``qacc`` or any MuJoCo warning raises :class:`PlantError` with the
+physics step and a state dict; no silent NaNs, no silent MuJoCo auto-reset.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+
+from forte_torch.control.osc import OSCConfig, osc_torque, osc_torque_numpy
+from forte_torch.exceptions import ConfigError, PlantError, ShapeError
+from forte_torch.kinematics.mjcf_chain import build_serial_chain
+from forte_torch.kinematics.panda import PANDA_JOINTS
+from forte_torch.sim.scenes import Scene, make_scene
+
+__all__ = [
+    "GroundTruth",
+    "OSCBackend",
+    "Observation",
+    "Plant",
+    "PlantConfig",
+    "estimator_inputs",
+]
+
+
+class OSCBackend(str, Enum):
+    """Which implementation runs the 500 Hz OSC inner loop.
+
+    ``numpy``: MuJoCo's Jacobian and sparse M products with the NumPy twin of the law (fast).
+    ``torch``: the torch reference, J from our pytorch-kinematics chain, dense M (slow).
+    """
+
+    NUMPY = "numpy"
+    TORCH = "torch"
+
+    @classmethod
+    def parse(cls, value: OSCBackend | str) -> OSCBackend:
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            raise ConfigError(f"unknown OSC backend {value!r}; accepted: numpy, torch") from None
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantConfig:
+    """Plant settings.
+
+    Attributes:
+        timestep: physics step [s] (paper: 0.002).
+        control_hz: control rate [Hz] (paper: 20); ``1 / (control_hz * timestep)`` must be an
+            integer (the number of substeps).
+        osc: OSC gains and limits.
+        backend: ``"numpy"`` (default, fast) or ``"torch"`` (reference) inner loop.
+        force_noise_std: std of Gaussian noise on the sensed EE force [N]; 0 = off.
+        force_latency: control steps of latency of the sensed force (0 or more; 0 = off).
+        pose_noise_std: std of Gaussian noise on sensed object positions [m]; 0 = off.
+        pose_latency: control steps of latency of the sensed object poses.
+        seed: seed of the sensing-noise generator.
+        max_qacc: |qacc| above this [rad/s^2 or m/s^2] counts as a blow-up.
+    """
+
+    timestep: float = 0.002
+    control_hz: float = 20.0
+    osc: OSCConfig = field(default_factory=OSCConfig)
+    backend: OSCBackend | str = OSCBackend.NUMPY
+    force_noise_std: float = 0.0
+    force_latency: int = 0
+    pose_noise_std: float = 0.0
+    pose_latency: int = 0
+    seed: int = 0
+    max_qacc: float = 1e6
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "backend", OSCBackend.parse(self.backend))
+        if not (math.isfinite(self.timestep) and 0 < self.timestep <= 0.01):
+            raise ConfigError(f"PlantConfig.timestep must lie in (0, 0.01] s, got {self.timestep!r}")
+        if not (math.isfinite(self.control_hz) and self.control_hz > 0):
+            raise ConfigError(f"PlantConfig.control_hz must be > 0 Hz, got {self.control_hz!r}")
+        n = 1.0 / (self.control_hz * self.timestep)
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            raise ConfigError(
+                f"1 / (control_hz * timestep) must be a positive integer, got {n:.6g} "
+                f"(control_hz={self.control_hz}, timestep={self.timestep})"
+            )
+        for name in ("force_noise_std", "pose_noise_std"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"PlantConfig.{name} must be >= 0, got {v!r}")
+        for name in ("force_latency", "pose_latency"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 0):
+                raise ConfigError(f"PlantConfig.{name} must be an int >= 0 (control steps), got {v!r}")
+        if not self.max_qacc > 0:
+            raise ConfigError(f"PlantConfig.max_qacc must be > 0, got {self.max_qacc!r}")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step (25 with the defaults)."""
+        return round(1.0 / (self.control_hz * self.timestep))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Observation:
+    """What the controller side sees after a control step (all float64 CPU tensors).
+
+    Attributes:
+        time: simulated time [s]. step: control-step index since reset.
+        q, dq, tau_measured: (7,) [rad], [rad/s], [N m].
+        ee_pos: (3,) [m], ee_rot: (3, 3): EE site pose from FK of the measured q (world).
+        ee_vel: (6,) [m/s; rad/s] = J dq.
+        wrench_ext: (6,) external wrench ON the EE [N; N m] at the site, world frame,
+            from joint torques (noise and latency applied to all six).
+        f_ext: (3,) = wrench_ext[:3], force ON the EE [N].
+        force: (3,) = -f_ext, force the EE exerts ON the environment [N] (estimator input).
+        object_pos: label -> (3,) sensed position [m]; object_quat: label -> (4,) wxyz.
+        saturated: True if any joint torque hit its limit during the step.
+    """
+
+    time: float
+    step: int
+    q: torch.Tensor
+    dq: torch.Tensor
+    tau_measured: torch.Tensor
+    ee_pos: torch.Tensor
+    ee_rot: torch.Tensor
+    ee_vel: torch.Tensor
+    wrench_ext: torch.Tensor
+    f_ext: torch.Tensor
+    force: torch.Tensor
+    object_pos: dict[str, torch.Tensor]
+    object_quat: dict[str, torch.Tensor]
+    saturated: bool = False
+
+
+@dataclass(frozen=True, kw_only=True)
+class GroundTruth:
+    """Simulator truth, for validation and logs only (never fed to the controller).
+
+    Attributes:
+        ee_pos: (3,) [m]; ee_rot: (3, 3): MuJoCo's EE site pose.
+        contact_forces: ``"a->b"`` -> (3,) world force [N] that group a exerts on group b,
+            summed over their contacts (e.g. ``"hand->button"``).
+        object_pos / object_quat: true object poses.
+        joint_qpos: scene (non-arm) joint name -> position (e.g. ``button_slide`` [m]).
+    """
+
+    ee_pos: np.ndarray
+    ee_rot: np.ndarray
+    contact_forces: dict[str, np.ndarray]
+    object_pos: dict[str, np.ndarray]
+    object_quat: dict[str, np.ndarray]
+    joint_qpos: dict[str, float]
+
+
+def estimator_inputs(obs: Observation, contact_point: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(force, delta)`` for the stiffness estimator, both (3,) in the world-aligned task frame.
+
+    ``force`` [N] is what the EE exerts on the environment (``obs.force``);
+    ``delta = obs.ee_pos - contact_point`` [m]. With these, force ~= K delta, K SPD.
+    """
+    if contact_point.shape != (3,):
+        raise ShapeError(f"contact_point must have shape (3,), got {tuple(contact_point.shape)}")
+    return obs.force, obs.ee_pos - contact_point.to(obs.ee_pos)
+
+
+def _t(x: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.array(x, dtype=np.float64, copy=True))
+
+
+class Plant:
+    """The Panda in a scene, stepped by MuJoCo. See the module docstring for the contract.
+
+    Args:
+        scene: a :class:`Scene` or a registered scene name (default parameters).
+        config: plant settings.
+    """
+
+    def __init__(self, scene: Scene | str, config: PlantConfig | None = None) -> None:
+        self.scene = make_scene(scene) if isinstance(scene, str) else scene
+        self.config = config if config is not None else PlantConfig()
+        cfg = self.config
+        self.model = mujoco.MjModel.from_xml_string(self.scene.xml)
+        self.model.opt.timestep = cfg.timestep
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in PANDA_JOINTS]
+        if min(jids) < 0:
+            raise ConfigError(f"scene {self.scene.name!r} lacks the Panda joints {PANDA_JOINTS}")
+        self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        self._dadr = np.array([m.jnt_dofadr[j] for j in jids])
+        if not (np.array_equal(self._dadr, np.arange(7)) and np.array_equal(self._qadr, np.arange(7))):
+            raise ConfigError("the Panda joints must be the first 7 qpos/dof entries of the model")
+        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, self.scene.ee_site)
+        if self._site < 0:
+            raise ConfigError(f"no site {self.scene.ee_site!r} in scene {self.scene.name!r}")
+        acts = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"motor{i}") for i in range(1, 8)]
+        if min(acts) < 0 or m.nu != 7:
+            raise ConfigError("the model must have exactly the 7 Panda motors motor1..motor7")
+        self._home = np.asarray(self.scene.home_qpos, dtype=np.float64)
+        self._obj_ids = {
+            label: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+            for label, body in self.scene.object_bodies.items()
+        }
+        self._group_of_body: dict[int, list[str]] = collections.defaultdict(list)
+        for label, bodies in self.scene.contact_groups.items():
+            for b in bodies:
+                bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)
+                if bid < 0:
+                    raise ConfigError(f"contact group {label!r} names unknown body {b!r}")
+                self._group_of_body[bid].append(label)
+        self._scene_joints = [
+            (m.joint(j).name, int(m.jnt_qposadr[j])) for j in range(m.njnt)
+            if j not in jids and int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_SLIDE),
+                                                      int(mujoco.mjtJoint.mjJNT_HINGE))
+        ]
+        self._kin = None  # torch chain, built on first use by the torch backend
+        self._jac = np.zeros((6, m.nv))
+        self._buf7x6 = np.zeros((6, m.nv))
+        self._posture = np.zeros(m.nv)
+        self._mp = np.zeros(m.nv)
+        self.reset(seed=cfg.seed)
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Reset to the home pose at rest; reseed the sensing noise (``seed`` or config.seed)."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._qadr] = self._home
+        mujoco.mj_forward(m, d)
+        self._rng = np.random.default_rng(self.config.seed if seed is None else seed)
+        self._physics_step = 0
+        self._control_step = 0
+        self._warn_counts = d.warning.number.copy()
+        self._rot_target = d.site_xmat[self._site].reshape(3, 3).copy()
+        self._tau_ext = np.zeros(7)
+        self._tau_meas = np.zeros(7)
+        self._saturated = False
+        n_hist = max(self.config.force_latency, self.config.pose_latency) + 1
+        self._hist: collections.deque = collections.deque(maxlen=n_hist)
+        self._push_sensing()
+        return self.observe()
+
+    @property
+    def q(self) -> torch.Tensor:
+        """(7,) joint positions [rad]."""
+        return _t(self.data.qpos[self._qadr])
+
+    @property
+    def dq(self) -> torch.Tensor:
+        """(7,) joint velocities [rad/s]."""
+        return _t(self.data.qvel[self._dadr])
+
+    @property
+    def tau_measured(self) -> torch.Tensor:
+        """(7,) torques the motors applied in the last physics step [N m]."""
+        return _t(self._tau_meas)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def physics_steps(self) -> int:
+        """Physics steps since reset."""
+        return self._physics_step
+
+    @property
+    def rot_target(self) -> np.ndarray:
+        """(3, 3) fixed orientation target (the home EE orientation)."""
+        return self._rot_target.copy()
+
+    def _refresh(self) -> None:
+        # position- and velocity-dependent quantities at the current state
+        mujoco.mj_fwdPosition(self.model, self.data)
+        mujoco.mj_fwdVelocity(self.model, self.data)
+
+    def mass_matrix(self) -> torch.Tensor:
+        """(7, 7) arm joint-space inertia M(q) [kg m^2] (``mj_fullM``)."""
+        self._refresh()
+        full = np.zeros((self.model.nv, self.model.nv))
+        mujoco.mj_fullM(self.model, self.data, full)
+        return _t(full[:7, :7])
+
+    def bias(self) -> torch.Tensor:
+        """(7,) gravity + Coriolis/centrifugal torques [N m] at (q, dq)."""
+        self._refresh()
+        return _t(self.data.qfrc_bias[:7])
+
+    def gravity(self) -> torch.Tensor:
+        """(7,) gravity torques g(q) [N m] (bias at zero velocity)."""
+        m = self.model
+        d2 = mujoco.MjData(m)
+        d2.qpos[:] = self.data.qpos
+        mujoco.mj_fwdPosition(m, d2)
+        mujoco.mj_fwdVelocity(m, d2)
+        return _t(d2.qfrc_bias[:7])
+
+    # ------------------------------------------------------------------ stepping
+
+    def _check(self) -> None:
+        d = self.data
+        counts = d.warning.number.copy()
+        bad_warn = counts > self._warn_counts
+        qacc = d.qacc
+        finite = bool(np.isfinite(qacc).all() and np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        huge = finite and float(np.abs(qacc).max(initial=0.0)) > self.config.max_qacc
+        if bad_warn.any() or not finite or huge:
+            names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(bad_warn)]
+            why = ("MuJoCo warning(s) " + ", ".join(names)) if names else (
+                "non-finite state" if not finite else f"|qacc| > {self.config.max_qacc:g}")
+            raise PlantError(
+                f"physics blew up at physics step {self._physics_step} (t={d.time:.4f} s): {why}",
+                step=self._physics_step,
+                state={"q": d.qpos.copy(), "dq": d.qvel.copy(), "qacc": d.qacc.copy(),
+                       "warnings": names, "time": float(d.time)},
+            )
+
+    def _physics_step_with(self, tau: np.ndarray) -> None:
+        """mj_step2 with ``tau`` after a fresh mj_step1 (the caller did step1)."""
+        m, d = self.model, self.data
+        d.ctrl[:] = tau
+        dq0 = d.qvel[:7].copy()
+        bias = d.qfrc_bias[:7].copy()
+        mujoco.mj_step2(m, d)
+        self._physics_step += 1
+        self._check()
+        tau_meas = d.qfrc_actuator[:7].copy()
+        # tau_ext from measurable signals: M (dq+ - dq)/dt + bias - tau_measured, with M at
+        # the pre-step state (qM is still the factor of that state until the next step1)
+        qdd = np.zeros(m.nv)
+        qdd[:7] = (d.qvel[:7] - dq0) / m.opt.timestep
+        mq = np.zeros(m.nv)
+        mujoco.mj_mulM(m, d, mq, qdd)
+        self._tau_ext_acc += mq[:7] + bias - tau_meas
+        self._tau_meas = tau_meas
+
+    def step(self, tau: torch.Tensor | np.ndarray, n: int = 1) -> None:
+        """Apply joint torques ``tau`` (7,) [N m] (clipped to the motor limits) for ``n`` physics steps."""
+        tau = np.asarray(tau.detach().cpu() if isinstance(tau, torch.Tensor) else tau, dtype=np.float64)
+        if tau.shape != (7,):
+            raise ShapeError(f"tau must have shape (7,), got {tau.shape}")
+        if not np.isfinite(tau).all():
+            raise PlantError("non-finite joint torques commanded", step=self._physics_step,
+                             state={"tau": tau.copy()})
+        self._tau_ext_acc = np.zeros(7)
+        for _ in range(n):
+            mujoco.mj_step1(self.model, self.data)
+            self._physics_step_with(tau)
+        self._tau_ext = self._tau_ext_acc / n
+        self._push_sensing()
+
+    def _osc_numpy(self, target: np.ndarray) -> tuple[np.ndarray, bool]:
+        m, d, cfg = self.model, self.data, self.config.osc
+        J = self._jac
+        mujoco.mj_jacSite(m, d, J[:3], J[3:], self._site)
+        minv_jt = self._buf7x6
+        mujoco.mj_solveM(m, d, minv_jt, J)  # rows: M^-1 J^T columns
+        q, dq = d.qpos[:7], d.qvel[:7]
+        self._posture[:7] = cfg.null_kp * (self._home - q) - cfg.null_kd * dq
+        mujoco.mj_mulM(m, d, self._mp, self._posture)
+        tau, _, sat = osc_torque_numpy(
+            jacobian=J[:, :7], minv_jt=minv_jt[:, :7].T, mass_posture=self._mp[:7],
+            bias=d.qfrc_bias[:7], pos=d.site_xpos[self._site],
+            rot=d.site_xmat[self._site].reshape(3, 3), target_pos=target,
+            target_rot=self._rot_target, dq=dq, config=cfg,
+        )
+        return tau, sat
+
+    def osc_torque_torch(self, target: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """Reference OSC torques (7,) at the current state via the torch law and our chain."""
+        self._refresh()
+        return self._osc_torch(np.asarray(target, dtype=np.float64))[0]
+
+    def _osc_torch(self, target: np.ndarray) -> tuple[torch.Tensor, bool]:
+        if self._kin is None:
+            self._kin = build_serial_chain(self.model, root_body="link0", end_frame=self.scene.ee_site)
+        m, d = self.model, self.data
+        q = _t(d.qpos[:7])
+        J, T = self._kin.jacobian(q.unsqueeze(0), ret_eef_pose=True)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, full)
+        out = osc_torque(
+            jacobian=J[0], mass_matrix=_t(full[:7, :7]), bias=_t(d.qfrc_bias[:7]),
+            pos=T[0, :3, 3], rot=T[0, :3, :3], target_pos=_t(target),
+            target_rot=_t(self._rot_target), q=q, dq=_t(d.qvel[:7]), q_posture=_t(self._home),
+            config=self.config.osc,
+        )
+        return out.tau, bool(out.saturated)
+
+    def control_step(self, action: torch.Tensor | np.ndarray) -> Observation:
+        """One control step: target = measured EE position + clip(action); ``substeps`` OSC steps.
+
+        Args:
+            action: (3,) target offset [m], world frame; clipped per axis to
+                ``config.osc.max_offset``.
+        Returns:
+            the :class:`Observation` at the end of the step.
+        """
+        u = np.asarray(action.detach().cpu() if isinstance(action, torch.Tensor) else action,
+                       dtype=np.float64)
+        if u.shape != (3,):
+            raise ShapeError(f"action must have shape (3,) (EE target offset [m]), got {u.shape}")
+        if not np.isfinite(u).all():
+            raise PlantError("non-finite action", step=self._physics_step, state={"action": u})
+        lim = self.config.osc.max_offset
+        self._refresh()
+        target = self.data.site_xpos[self._site] + np.clip(u, -lim, lim)
+        return self.control_step_to(target, _refreshed=True)
+
+    def control_step_to(self, target_pos: torch.Tensor | np.ndarray, *, _refreshed: bool = False) -> Observation:
+        """One control step towards an absolute EE target (3,) [m], without the offset clip."""
+        target = np.asarray(target_pos.detach().cpu() if isinstance(target_pos, torch.Tensor)
+                            else target_pos, dtype=np.float64).copy()
+        if target.shape != (3,):
+            raise ShapeError(f"target_pos must have shape (3,), got {target.shape}")
+        m, d = self.model, self.data
+        use_torch = self.config.backend is OSCBackend.TORCH
+        self._tau_ext_acc = np.zeros(7)
+        sat_any = False
+        n = self.config.substeps
+        for _ in range(n):
+            mujoco.mj_step1(m, d)
+            if use_torch:
+                tau_t, sat = self._osc_torch(target)
+                tau = tau_t.numpy()
+            else:
+                tau, sat = self._osc_numpy(target)
+            sat_any |= sat
+            self._physics_step_with(tau)
+        self._tau_ext = self._tau_ext_acc / n
+        self._saturated = sat_any
+        self._control_step += 1
+        self._push_sensing()
+        return self.observe()
+
+    def target_to_action(self, target_pos: np.ndarray | torch.Tensor) -> np.ndarray:
+        """The action (3,) [m] that commands ``target_pos``, clipped to ``max_offset``."""
+        self._refresh()
+        t = np.asarray(target_pos, dtype=np.float64)
+        lim = self.config.osc.max_offset
+        return np.clip(t - self.data.site_xpos[self._site], -lim, lim)
+
+    # ------------------------------------------------------------------ sensing
+
+    def _push_sensing(self) -> None:
+        """Record this control step's sensor readings (noise drawn now) for latency."""
+        m, d, cfg = self.model, self.data, self.config
+        self._refresh()
+        J = np.zeros((6, m.nv))
+        mujoco.mj_jacSite(m, d, J[:3], J[3:], self._site)
+        wrench = np.linalg.pinv(J[:, :7].T) @ self._tau_ext
+        if cfg.force_noise_std > 0:
+            wrench = wrench + self._rng.normal(0.0, cfg.force_noise_std, size=6)
+        poses = {}
+        for label, bid in self._obj_ids.items():
+            pos = d.xpos[bid].copy()
+            if cfg.pose_noise_std > 0:
+                pos = pos + self._rng.normal(0.0, cfg.pose_noise_std, size=3)
+            poses[label] = (pos, d.xquat[bid].copy())
+        self._hist.append((wrench, poses))
+
+    def observe(self) -> Observation:
+        """The controller-side view of the current state (sensing latency applied)."""
+        m, d, cfg = self.model, self.data, self.config
+        self._refresh()
+        J = np.zeros((6, m.nv))
+        mujoco.mj_jacSite(m, d, J[:3], J[3:], self._site)
+        wrench = self._hist[max(0, len(self._hist) - 1 - cfg.force_latency)][0]
+        poses = self._hist[max(0, len(self._hist) - 1 - cfg.pose_latency)][1]
+        w = _t(wrench)
+        return Observation(
+            time=float(d.time), step=self._control_step,
+            q=_t(d.qpos[:7]), dq=_t(d.qvel[:7]), tau_measured=_t(self._tau_meas),
+            ee_pos=_t(d.site_xpos[self._site]), ee_rot=_t(d.site_xmat[self._site].reshape(3, 3)),
+            ee_vel=_t(J[:, :7] @ d.qvel[:7]), wrench_ext=w, f_ext=w[:3].clone(),
+            force=-w[:3], object_pos={k: _t(v[0]) for k, v in poses.items()},
+            object_quat={k: _t(v[1]) for k, v in poses.items()}, saturated=self._saturated,
+        )
+
+    def ee_jacobian(self) -> torch.Tensor:
+        """(6, 7) EE Jacobian at the current q (MuJoCo's; equals our torch chain's, tested)."""
+        self._refresh()
+        J = np.zeros((6, self.model.nv))
+        mujoco.mj_jacSite(self.model, self.data, J[:3], J[3:], self._site)
+        return _t(J[:, :7])
+
+    def controller_stiffness(self) -> torch.Tensor:
+        """(3, 3) task-space controller stiffness kp (J_p M^-1 J_p^T)^-1 [N/m] at the current q."""
+        from forte_torch.control.osc import task_stiffness
+
+        return task_stiffness(self.ee_jacobian(), self.mass_matrix(), self.config.osc.kp)
+
+    # ------------------------------------------------------------------ ground truth
+
+    def ground_truth(self) -> GroundTruth:
+        """Simulator truth for validation and logs. Never feed this to the controller."""
+        m, d = self.model, self.data
+        self._refresh()
+        mujoco.mj_collision(m, d)
+        # contact forces need the constraint solve of the current state
+        mujoco.mj_forward(m, d)
+        forces: dict[str, np.ndarray] = {f"{a}->{b}": np.zeros(3) for a, b in self.scene.contact_pairs}
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.efc_address < 0:
+                continue
+            b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+            g1, g2 = self._group_of_body.get(b1, []), self._group_of_body.get(b2, [])
+            if not g1 or not g2:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            # contact frame rows: normal (geom1 -> geom2) then tangents; f6 is the force
+            # geom1 exerts on geom2, in that frame
+            fw = c.frame.reshape(3, 3).T @ f6[:3]
+            for a in g1:
+                for b in g2:
+                    if f"{a}->{b}" in forces:
+                        forces[f"{a}->{b}"] += fw
+                    if f"{b}->{a}" in forces:
+                        forces[f"{b}->{a}"] -= fw
+        return GroundTruth(
+            ee_pos=d.site_xpos[self._site].copy(),
+            ee_rot=d.site_xmat[self._site].reshape(3, 3).copy(),
+            contact_forces=forces,
+            object_pos={k: d.xpos[b].copy() for k, b in self._obj_ids.items()},
+            object_quat={k: d.xquat[b].copy() for k, b in self._obj_ids.items()},
+            joint_qpos={name: float(d.qpos[adr]) for name, adr in self._scene_joints},
+        )
+
+    def snapshot(self) -> dict[str, Any]:
+        """Small dict of the state for logs (q, dq, time, steps)."""
+        d = self.data
+        return {"time": float(d.time), "physics_step": self._physics_step,
+                "control_step": self._control_step, "qpos": d.qpos.tolist(),
+                "qvel": d.qvel.tolist()}
