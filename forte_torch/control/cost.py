@@ -320,17 +320,27 @@ def horizon_cost_terms(
     nrm = params.normal.expand(b, 3)
     q = params.q.expand(b, 3)
     off = x_contact.reshape(-1, 3).expand(b, 3) - params.goal.expand(b, 3)   # x_c - x_goal
-    st = sigma.transpose(-1, -2)
-    w = torch.cat([st, torch.diag_embed(q), (st @ nrm.unsqueeze(-1)), nrm.unsqueeze(-1),
-                   (2 * q * off).unsqueeze(-1)], dim=-1)                      # (B, 3, 9)
+    zero = torch.zeros_like(q)
+    sym = 0.5 * (sigma + sigma.transpose(-1, -2))
+    diag = torch.diagonal(sym, dim1=-2, dim2=-1)                               # (B, 3)
+    cross = 2 * torch.stack([sym[:, 0, 1], sym[:, 1, 2], sym[:, 2, 0]], dim=-1)
+    sn = (sigma.transpose(-1, -2) @ nrm.unsqueeze(-1)).squeeze(-1)            # Sigma^T n
+    # features phi(e) = [e, e*e, (ex ey, ey ez, ez ex)] -> columns
+    # [e'Sigma e, e'Qe + 2 o'Qe, n'Sigma e, n'e]  (o = x_c - x_goal)
+    w = torch.stack([
+        torch.cat([zero, diag, cross], -1),
+        torch.cat([2 * q * off, q, zero], -1),
+        torch.cat([sn, zero, zero], -1),
+        torch.cat([nrm, zero, zero], -1),
+    ], dim=-1)                                                                # (B, 9, 4)
     e = rel.reshape(b, h * n, 3)
-    y = torch.bmm(e, w)                                                       # (B, HN, 9)
-    quad = (e.unsqueeze(-2) * y[..., :6].reshape(b, h * n, 2, 3)).sum(-1)     # e'Se, e'Qe
-    inside = y[..., 7] > 0
+    phi = torch.cat([e, e * e, e * e.roll(-1, dims=-1)], dim=-1)              # (B, HN, 9)
+    y = torch.bmm(phi, w)                                                     # (B, HN, 4)
+    inside = y[..., 3] > 0
     col = lambda t: t.expand(b).reshape(b, 1)  # noqa: E731
-    tracking = quad[..., 1] + y[..., 8] + (q * off * off).sum(-1, keepdim=True)
-    energy = col(params.lambda_e) * torch.where(inside, quad[..., 0], 0.0)
-    force = torch.where(inside, y[..., 6].abs(), 0.0)
+    tracking = y[..., 1] + (q * off * off).sum(-1, keepdim=True)
+    energy = col(params.lambda_e) * torch.where(inside, y[..., 0], 0.0)
+    force = torch.where(inside, y[..., 2].abs(), 0.0)
     upper = col(params.rho) * (force - col(params.f_max)).clamp_min(0.0).square()
     lower = col(params.gamma) * (col(params.f_min) - force).clamp_min(0.0).square()
     sums = torch.stack([tracking, energy, upper, lower]).reshape(4, b, h, n).sum(2)  # (4, B, N)

@@ -214,32 +214,28 @@ def mppi_step(
         raise ShapeError(f"noise must be ({b}, {num_samples}, {h}, 3), got {tuple(noise.shape)}")
     else:
         eps = noise.to(dtype=dt, device=dev)
-    eps = eps @ noise_l.to(dtype=dt, device=dev).T                             # (B, N, H, 3)
-    if include_nominal:
-        keep = torch.ones(num_samples, 1, 1, dtype=dt, device=dev)
-        keep[0] = 0
-        if num_warm < num_samples:
-            keep[num_warm] = 0
-        eps = eps * keep
+    # (B, N, H, 3), a fresh tensor; one flat mm (a broadcast matmul would batch 3x3 products)
+    eps = torch.mm(eps.reshape(-1, 3), noise_l.to(dtype=dt, device=dev).T).reshape(b, num_samples, h, 3)
     nw = num_warm
-    means = torch.cat([plan.unsqueeze(1).expand(b, nw, h, 3),
-                       action_prior.reshape(b, 1, 1, 3).expand(b, num_samples - nw, h, 3)], dim=1)
+    if include_nominal:
+        eps[:, 0] = 0.0
+        if nw < num_samples:
+            eps[:, nw] = 0.0
+    eps[:, :nw] += plan.unsqueeze(1)
+    eps[:, nw:] += action_prior.reshape(b, 1, 1, 3)
     bound = max_offset.to(dtype=dt, device=dev)
-    samples = torch.clamp(means + eps, -bound, bound)                          # (B, N, H, 3)
+    samples = torch.clamp(eps, -bound, bound)                                  # (B, N, H, 3)
     terms = cost_fn(state, params, samples)
-    raw = terms.total                                                          # (B, N)
-    costs = torch.where(torch.isnan(raw), torch.full_like(raw, float("inf")), raw)
-    finite = torch.isfinite(costs)
-    valid = finite.any(dim=-1)                                                 # (B,)
-    weights = torch.softmax(-costs / temperature, dim=-1)     # = exp(-(S - min S)/lambda) / sum
-    weights = torch.where(valid.unsqueeze(-1), weights, torch.zeros_like(weights))
-    weights = torch.where(finite, weights, torch.zeros_like(weights))
+    inf = float("inf")
+    costs = torch.nan_to_num(terms.total, nan=inf, posinf=inf, neginf=inf)     # (B, N)
+    # softmax(-S/lambda) == exp(-(S - min S)/lambda) / sum; an all-inf row gives NaN -> 0
+    weights = torch.nan_to_num(torch.softmax(costs / -temperature, dim=-1), nan=0.0)
+    valid = weights.sum(-1) > 0.5                                              # (B,)
     new_plan = torch.einsum("bn,bnhd->bhd", weights, samples)
-    fallback = torch.where(torch.isfinite(plan), plan, torch.zeros_like(plan))
-    ok = valid.reshape(b, 1, 1) & torch.isfinite(new_plan)
-    new_plan = torch.where(ok, new_plan, fallback)
-    expected = (weights * torch.where(finite, costs, torch.zeros_like(costs))).sum(-1)
-    ess = 1.0 / (weights.square().sum(-1)).clamp_min(torch.finfo(dt).tiny)
+    fallback = torch.nan_to_num(plan, nan=0.0, posinf=0.0, neginf=0.0)
+    new_plan = torch.where(valid.reshape(b, 1, 1) & torch.isfinite(new_plan), new_plan, fallback)
+    expected = (weights * torch.nan_to_num(costs, posinf=0.0)).sum(-1)
+    ess = torch.where(valid, weights.square().sum(-1).reciprocal(), 0.0)
     return MPPIResult(
         action=new_plan[:, 0],
         plan=new_plan,
@@ -249,7 +245,7 @@ def mppi_step(
         samples=samples,
         expected_cost=expected,
         valid=valid,
-        ess=torch.where(valid, ess, torch.zeros_like(ess)),
+        ess=ess,
     )
 
 

@@ -51,6 +51,7 @@ from forte_torch.exceptions import ConfigError, ShapeError
 __all__ = [
     "ContactState",
     "contact_step_matrices",
+    "inv3",
     "osc_settling_fraction",
     "predict_step",
     "rollout_positions",
@@ -144,6 +145,19 @@ class ContactState:
                             sigma_hat=self.sigma_hat[sl], k_c=self.k_c[sl], alpha=self.alpha[sl])
 
 
+def inv3(m: torch.Tensor) -> torch.Tensor:
+    """Inverse of ``(..., 3, 3)`` matrices by the adjugate (cheaper than LU at this size).
+
+    The rows of ``adj(m)^T`` are cross products of the rows of ``m``; no pivoting, so use
+    it for well-conditioned matrices such as ``K_c + Sigma_hat`` (SPD + SPD).
+    """
+    r0, r1, r2 = m[..., 0, :], m[..., 1, :], m[..., 2, :]
+    cof = torch.stack([torch.linalg.cross(r1, r2), torch.linalg.cross(r2, r0),
+                       torch.linalg.cross(r0, r1)], dim=-1)                 # adj(m), (..., 3, 3)
+    det = (r0 * cof[..., :, 0]).sum(-1)
+    return cof / det[..., None, None]
+
+
 def contact_step_matrices(sigma_hat: torch.Tensor, k_c: torch.Tensor, alpha: torch.Tensor):
     """The in-contact step ``e' = M e + G u``.
 
@@ -155,8 +169,7 @@ def contact_step_matrices(sigma_hat: torch.Tensor, k_c: torch.Tensor, alpha: tor
         with ``A = (K_c + Sigma)^{-1}``.
     """
     a = alpha.reshape(-1, 1, 1)
-    ksum = k_c + sigma_hat
-    ag = torch.linalg.solve(ksum, torch.cat([sigma_hat, k_c], dim=-1))  # (B, 3, 6) = A [S | K]
+    ag = inv3(k_c + sigma_hat) @ torch.cat([sigma_hat, k_c], dim=-1)  # (B, 3, 6) = A [S | K]
     eye = torch.eye(3, dtype=sigma_hat.dtype, device=sigma_hat.device)
     return eye - a * ag[..., :3], a * ag[..., 3:]
 

@@ -131,3 +131,12 @@ def test_bad_inputs():
         ContactState.create(x_ee=[0, 0, 0], x_contact=[0, 0, 0], sigma_hat=torch.eye(2), k_c=1.0, alpha=0.5)
     with pytest.raises(ShapeError, match="actions"):
         rollout_positions(_state(), DOWN, torch.zeros(1, 2, 3, dtype=F64))
+
+
+def test_inv3_matches_linalg_inv():
+    from forte_torch.control.rollout import inv3
+
+    g = torch.Generator().manual_seed(8)
+    a = torch.randn(4, 2, 3, 3, generator=g, dtype=F64)
+    m = a @ a.mT + 0.5 * torch.eye(3, dtype=F64)
+    assert_close(inv3(m), torch.linalg.inv(m))
