@@ -1,0 +1,276 @@
+"""Benchmark: one MPPI control step, ours against pytorch_mppi and the paper's scheme.
+
+Everyone plans the same problem: the task-space contact model of
+``forte_torch.control.rollout`` (Sigma_hat = 200 I N/m, K_c = 450 I N/m, alpha from the
+OSC gains, EE 5 mm above the button) scored by the same eq. (3) cost. For pytorch_mppi the
+model and the cost are written as the per-step torch functions its ``MPPI`` calls
+(``shared_dynamics`` / ``shared_running_cost``); the script checks that they give the same
+rollout costs as ours before timing anything.
+
+The paper's scheme (argmin random shooting, N=128, H=12, 3 iterations, each rollout through
+its own copy of a MuJoCo scene with ``mj_step`` per 2 ms physics substep, 25 substeps per
+control step) runs on a minimal self-contained MJCF defined below: a point-mass end effector
+on three slide joints, driven by position actuators of stiffness K_c, pressing a spring
+button (slide joint, k = 200 N/m, damping 5 N s/m). forte_torch.sim is not used for it.
+
+Run: ``python experiments/benchmarks/bench_mppi.py`` (``--quick`` for a smoke run).
+One thread; median of >= 50 timed calls after warm-up; ratios against the named anchors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from forte_torch.control import (
+    ContactState,
+    CostParams,
+    EnergyAwareMPPI,
+    MPPIConfig,
+    contact_step_matrices,
+    cost_terms,
+    osc_settling_fraction,
+    sample_cost,
+)
+
+K_ENV = 200.0
+K_C = 450.0
+DT = 0.05
+NOISE_STD = 0.01
+MAX_OFFSET = 0.05
+TEMPERATURE = 0.05
+
+
+def problem(dtype=torch.float32):
+    state = ContactState.create(
+        x_ee=torch.tensor([0.0, 0.0, 0.005], dtype=dtype), x_contact=torch.zeros(3, dtype=dtype),
+        sigma_hat=K_ENV * torch.eye(3, dtype=dtype), k_c=K_C, alpha=osc_settling_fraction(DT))
+    params = CostParams.create(q=[100.0, 100.0, 0.0], lambda_e=1.0, rho=10.0, gamma=10.0,
+                               f_min=2.8, f_max=5.2, normal=[0.0, 0.0, -1.0],
+                               goal=[0.0, 0.0, 0.0], dtype=dtype)
+    return state, params
+
+
+def make_shared(state: ContactState, params: CostParams):
+    """The same model and cost as per-step torch functions (pytorch_mppi's interface)."""
+    m, g = contact_step_matrices(state.sigma_hat, state.k_c, state.alpha)
+    mt, gt = m[0].T.contiguous(), g[0].T.contiguous()
+    alpha = state.alpha[0]
+    xc = state.x_contact[0]
+    n = params.normal[0]
+
+    def shared_dynamics(x: torch.Tensor, u: torch.Tensor, t=None) -> torch.Tensor:
+        e = x - xc                                                     # (K, 3)
+        contact = ((e + u) @ n > 0).unsqueeze(-1)
+        return xc + torch.where(contact, e @ mt + u @ gt, e + alpha * u)
+
+    def shared_running_cost(x: torch.Tensor, u: torch.Tensor, t=None) -> torch.Tensor:
+        return cost_terms(x.unsqueeze(0), params, state.x_contact, state.sigma_hat).total[0]
+
+    return shared_dynamics, shared_running_cost
+
+
+def check_shared(state, params, dyn, cost, n=64, h=24):
+    g = torch.Generator().manual_seed(0)
+    acts = (0.02 * torch.randn(1, n, h, 3, generator=g)).clamp(-MAX_OFFSET, MAX_OFFSET)
+    ours = sample_cost(state, params, acts).total[0]
+    x = state.x_ee.expand(n, 3)
+    tot = torch.zeros(n)
+    for t in range(h):
+        x = dyn(x, acts[0, :, t])
+        tot = tot + cost(x, acts[0, :, t])
+    return float((ours - tot).abs().max() / tot.abs().max())
+
+
+def timeit(fn, calls: int, warmup: int = 10) -> float:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts) * 1e3
+
+
+def ours_row(n, calls, **cfg):
+    state, params = problem()
+    mppi = EnergyAwareMPPI(MPPIConfig(num_samples=n, horizon=24, dt=DT, noise_std=NOISE_STD,
+                                      max_offset=MAX_OFFSET, temperature=TEMPERATURE, **cfg))
+    prior = torch.tensor([0.0, 0.0, -0.01])
+    return timeit(lambda: mppi.step(state, params, prior), calls)
+
+
+def pytorch_mppi_row(n, calls, compiled: bool):
+    from pytorch_mppi import MPPI
+
+    state, params = problem()
+    dyn, cost = make_shared(state, params)
+    ctrl = MPPI(dyn, cost, 3, noise_sigma=(NOISE_STD**2) * torch.eye(3), num_samples=n, horizon=24,
+                lambda_=TEMPERATURE, u_min=torch.full((3,), -MAX_OFFSET), u_max=torch.full((3,), MAX_OFFSET),
+                device="cpu")
+    if compiled:
+        ctrl.compile()
+    x0 = state.x_ee[0]
+    return timeit(lambda: ctrl.command(x0), calls, warmup=10 if not compiled else 15)
+
+
+MJCF = f"""
+<mujoco model="bench_point_mass_button">
+  <option timestep="0.002" gravity="0 0 0"/>
+  <worldbody>
+    <body name="button" pos="0 0 0">
+      <joint name="press" type="slide" axis="0 0 1" range="-0.06 0" limited="true"
+             stiffness="{K_ENV}" damping="5" springref="0"/>
+      <geom name="cap" type="cylinder" size="0.04 0.02" pos="0 0 -0.02" mass="0.04"/>
+    </body>
+    <body name="ee" pos="0 0 0">
+      <joint name="ex" type="slide" axis="1 0 0" damping="0"/>
+      <joint name="ey" type="slide" axis="0 1 0" damping="0"/>
+      <joint name="ez" type="slide" axis="0 0 1" damping="0"/>
+      <geom name="tip" type="sphere" size="0.01" pos="0 0 0.01" mass="3"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <position joint="ex" kp="{K_C}" kv="{2 * np.sqrt(K_C * 3):.3f}"/>
+    <position joint="ey" kp="{K_C}" kv="{2 * np.sqrt(K_C * 3):.3f}"/>
+    <position joint="ez" kp="{K_C}" kv="{2 * np.sqrt(K_C * 3):.3f}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def paper_scheme_row(control_steps: int, n=128, h=12, iterations=3, substeps=25):
+    """Argmin random shooting through per-sample MuJoCo copies (the authors' scheme)."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(MJCF)
+    main = mujoco.MjData(model)
+    main.qpos[3] = 0.005
+    mujoco.mj_forward(model, main)
+    copies = [mujoco.MjData(model) for _ in range(n)]
+    rng = np.random.default_rng(0)
+    best = np.zeros((h, 3))
+    q = np.array([100.0, 100.0, 0.0])
+
+    def cost_of(x, press):
+        # eq. (3) with the simulator's button deflection as delta (the authors' shortcut)
+        depth = max(-press, 0.0)
+        f = K_ENV * depth
+        return (float(q @ x**2) + 1.0 * K_ENV * depth**2
+                + 10.0 * max(f - 5.2, 0.0) ** 2 + 10.0 * max(2.8 - f, 0.0) ** 2)
+
+    def control_step():
+        nonlocal best
+        for _ in range(iterations):
+            cand = np.clip(best[None] + NOISE_STD * rng.standard_normal((n, h, 3)), -MAX_OFFSET, MAX_OFFSET)
+            costs = np.zeros(n)
+            for i, d in enumerate(copies):
+                mujoco.mj_copyData(d, model, main)
+                for t in range(h):
+                    d.ctrl[:] = d.qpos[1:4] + cand[i, t]
+                    for _ in range(substeps):
+                        mujoco.mj_step(model, d)
+                    costs[i] += cost_of(d.qpos[1:4], d.qpos[0])
+            best = cand[int(np.argmin(costs))]
+        return best[0]
+
+    control_step()  # warm-up
+    ts = []
+    for _ in range(control_steps):
+        t0 = time.perf_counter()
+        control_step()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts) * 1e3, model.nv
+
+
+def flop_floor(n, h):
+    """Arithmetic floor [ms]: counted flops of one step / measured single-thread flop rate."""
+    # per (sample, step): rollout baddbmm 3x7 (42) + u-products bmm 3x7 (42) + select (3);
+    # cost: delta (3 sub + 5 dot + 3 mask), tracking (3 sub + 6 mul + 2 add),
+    # Sigma delta (15), energy (6), force (6), two barriers (8); noise 3x3 (15) + clamp (6) + mean (3);
+    # weighted plan (6).
+    per = 42 + 42 + 3 + 11 + 11 + 15 + 6 + 6 + 8 + 15 + 6 + 3 + 6
+    flops = per * n * h
+    a = torch.randn(512, 512)
+    b = torch.randn(512, 512)
+    for _ in range(3):
+        a @ b
+    reps = 20
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        a @ b
+    rate = 2 * 512**3 * reps / (time.perf_counter() - t0)
+    return flops, rate, flops / rate * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="few calls, no compile rows (smoke test)")
+    ap.add_argument("--calls", type=int, default=60)
+    ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile rows")
+    ap.add_argument("--paper-steps", type=int, default=3, help="control steps timed for the paper's scheme")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    calls = 5 if args.quick else max(args.calls, 50)
+    do_compile = not (args.quick or args.no_compile)
+
+    state, params = problem()
+    dyn, cost = make_shared(state, params)
+    rel = check_shared(state, params, dyn, cost)
+    print(f"shared dynamics+cost vs ours: max relative cost difference {rel:.2e} over 64 random sequences")
+
+    rows: list[tuple[str, float | None, str]] = []
+    with torch.no_grad():
+        for n in (128, 1024):
+            rows.append((f"ours N={n} H=24 f32", ours_row(n, calls), ""))
+        for n in (128, 1024):
+            rows.append((f"pytorch_mppi N={n} H=24", pytorch_mppi_row(n, calls, False), ""))
+            if do_compile:
+                try:
+                    rows.append((f"pytorch_mppi+compile N={n} H=24", pytorch_mppi_row(n, calls, True), ""))
+                except Exception as exc:  # report why compile failed, keep benchmarking
+                    rows.append((f"pytorch_mppi+compile N={n} H=24", None,
+                                 f"compile failed: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}"))
+        if do_compile:
+            for n in (128, 1024):
+                try:
+                    rows.append((f"ours+compile N={n} H=24 f32 (opt-in)", ours_row(n, calls, compile=True), ""))
+                except Exception as exc:  # report why compile failed
+                    rows.append((f"ours+compile N={n} H=24", None,
+                                 f"compile failed: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}"))
+        rows.append(("ours N=128 H=24 + 3 refine steps", ours_row(128, calls, refine_steps=3), ""))
+    steps = 1 if args.quick else args.paper_steps
+    paper_ms, _ = paper_scheme_row(steps, n=16 if args.quick else 128)
+    label = "paper's scheme (MuJoCo copies, argmin, N=128 H=12 x3 it)"
+    if args.quick:
+        label = "paper's scheme, QUICK: N=16 only"
+    rows.append((label, paper_ms, f"median of {steps} control steps; minimal point-mass MJCF, not forte_torch.sim"))
+
+    table = {name: ms for name, ms, _ in rows}
+    a128 = table.get("pytorch_mppi N=128 H=24")
+    a1024 = table.get("pytorch_mppi N=1024 H=24")
+    o128 = table.get("ours N=128 H=24 f32")
+    print(f"\none control step, ms (median of {calls} calls after warm-up; 1 thread)")
+    print(f"{'row':<60} {'ms':>10} {'speed-up vs pytorch_mppi':>24} {'x ours N=128':>14}")
+    for name, ms, note in rows:
+        if ms is None:
+            print(f"{name:<60} {'-':>10}  {note}")
+            continue
+        anchor = a1024 if "1024" in name else a128
+        r_anchor = f"{anchor / ms:.2f}x (same N)" if anchor and "pytorch_mppi N" not in name else ""
+        r_ours = f"{ms / o128:.1f}x" if o128 else ""
+        print(f"{name:<60} {ms:>10.3f} {r_anchor:>24} {r_ours:>14}  {note}")
+    for n in (128, 1024):
+        flops, rate, floor = flop_floor(n, 24)
+        ours = table[f"ours N={n} H=24 f32"]
+        print(f"arithmetic floor N={n}: {flops / 1e6:.2f} Mflop / {rate / 1e9:.1f} Gflop/s (512^2 matmul) "
+              f"= {floor * 1e3:.1f} us; ours is {ours / floor:.0f}x the floor")
+
+
+if __name__ == "__main__":
+    main()
