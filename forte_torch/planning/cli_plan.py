@@ -38,7 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planner", default="smollm2",
                    help="scripted, smollm2, transformers or cached (default smollm2)")
     p.add_argument("--model", default=None, help="local model folder (planner transformers)")
-    p.add_argument("--seed", type=int, nargs="+", default=[0], help="sampling seed(s)")
+    p.add_argument("--seed", type=int, nargs="+", default=None,
+                   help="sampling seed(s) (default 0; for --planner cached: any stored one)")
     p.add_argument("--greedy", action="store_true", help="greedy decoding instead of sampling")
     p.add_argument("--temperature", type=float, default=0.7)
     p.add_argument("--n-phases", type=int, default=3)
@@ -88,8 +89,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     ctx = PlanContext(facts=facts, n_phases=args.n_phases)
     failures = 0
-    base = _planner(args, args.seed[0])
-    for seed in args.seed:
+    seeds = args.seed or ([None] if args.planner == "cached" else [0])
+    base = _planner(args, seeds[0])
+    for seed in seeds:
         # Transformers planners share one loaded model across seeds.
         planner = base.with_config(seed=seed) if hasattr(base, "with_config") else \
             _planner(args, seed)
@@ -123,4 +125,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"  validator repairs: {len(prop.repairs)}")
         for r in prop.repairs:
             print(f"    {r.field}: {json.dumps(r.old)} -> {json.dumps(r.new)}  ({r.reason})")
-    return 1 if failures == len(args.seed) else 0
+    return 1 if failures == len(seeds) else 0

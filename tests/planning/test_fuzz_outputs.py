@@ -10,13 +10,12 @@ import random
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from planning_helpers import scripted_plan_dict, spring_facts, wall_facts
 
 from forte_torch.exceptions import PlanError
 from forte_torch.planning.outcome import OutcomeStage, PlanOutcome, process_raw_text
 from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import validate_plan
-
-from conftest import scripted_plan_dict, spring_facts, wall_facts
 
 pytestmark = pytest.mark.slow
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from planning_helpers import scripted_plan_dict, spring_facts, wall_facts
 
 from forte_torch.exceptions import ConfigError
 from forte_torch.planning.monitor import (
@@ -16,8 +17,6 @@ from forte_torch.planning.monitor import (
 )
 from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import validate_plan
-
-from conftest import scripted_plan_dict, spring_facts, wall_facts
 
 
 def _spring_plan(k=200.0) -> PhasePlan:

@@ -5,13 +5,12 @@ from __future__ import annotations
 import json
 
 import pytest
+from planning_helpers import scripted_plan_dict, spring_facts, wall_facts
 
 from forte_torch.exceptions import ConfigError, PlanError, PlanParseError
 from forte_torch.planning.outcome import parse_plan_text
 from forte_torch.planning.schema import PhasePlan, plan_json_schema
 from forte_torch.types import StiffnessLevel
-
-from conftest import scripted_plan_dict, spring_facts, wall_facts
 
 
 @pytest.mark.parametrize("facts", [spring_facts(), wall_facts("force_hold"),

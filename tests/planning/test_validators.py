@@ -7,6 +7,7 @@ import json
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from planning_helpers import scripted_plan_dict, spring_facts, wall_facts
 
 from forte_torch.exceptions import ConfigError
 from forte_torch.planning.outcome import process_raw_text
@@ -18,8 +19,6 @@ from forte_torch.planning.validators import (
     spring_band,
     validate_plan,
 )
-
-from conftest import scripted_plan_dict, spring_facts, wall_facts
 
 
 def _repairs_by_field(result):
