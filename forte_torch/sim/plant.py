@@ -262,6 +262,8 @@ class Plant:
         self._buf7x6 = np.zeros((6, m.nv))
         self._posture = np.zeros(m.nv)
         self._mp = np.zeros(m.nv)
+        self._qdd = np.zeros(m.nv)
+        self._mq = np.zeros(m.nv)
         self.reset(seed=cfg.seed)
 
     # ------------------------------------------------------------------ state
@@ -344,21 +346,21 @@ class Plant:
 
     def _check(self) -> None:
         d = self.data
-        counts = d.warning.number.copy()
+        counts = d.warning.number
+        peak = float(np.abs(d.qacc).max(initial=0.0))  # NaN propagates: fails the test below
+        if peak <= self.config.max_qacc and not (counts > self._warn_counts).any():
+            return
         bad_warn = counts > self._warn_counts
-        qacc = d.qacc
-        finite = bool(np.isfinite(qacc).all() and np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
-        huge = finite and float(np.abs(qacc).max(initial=0.0)) > self.config.max_qacc
-        if bad_warn.any() or not finite or huge:
-            names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(bad_warn)]
-            why = ("MuJoCo warning(s) " + ", ".join(names)) if names else (
-                "non-finite state" if not finite else f"|qacc| > {self.config.max_qacc:g}")
-            raise PlantError(
-                f"physics blew up at physics step {self._physics_step} (t={d.time:.4f} s): {why}",
-                step=self._physics_step,
-                state={"q": d.qpos.copy(), "dq": d.qvel.copy(), "qacc": d.qacc.copy(),
-                       "warnings": names, "time": float(d.time)},
-            )
+        finite = bool(np.isfinite(d.qacc).all() and np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(bad_warn)]
+        why = ("MuJoCo warning(s) " + ", ".join(names)) if names else (
+            "non-finite state" if not finite else f"|qacc| = {peak:.3g} > {self.config.max_qacc:g}")
+        raise PlantError(
+            f"physics blew up at physics step {self._physics_step} (t={d.time:.4f} s): {why}",
+            step=self._physics_step,
+            state={"q": d.qpos.copy(), "dq": d.qvel.copy(), "qacc": d.qacc.copy(),
+                   "warnings": names, "time": float(d.time)},
+        )
 
     def _physics_step_with(self, tau: np.ndarray) -> None:
         """mj_step2 with ``tau`` after a fresh mj_step1 (the caller did step1)."""
@@ -371,12 +373,12 @@ class Plant:
         self._check()
         tau_meas = d.qfrc_actuator[:7].copy()
         # tau_ext from measurable signals: M (dq+ - dq)/dt + bias - tau_measured, with M at
-        # the pre-step state (qM is still the factor of that state until the next step1)
-        qdd = np.zeros(m.nv)
-        qdd[:7] = (d.qvel[:7] - dq0) / m.opt.timestep
-        mq = np.zeros(m.nv)
-        mujoco.mj_mulM(m, d, mq, qdd)
-        self._tau_ext_acc += mq[:7] + bias - tau_meas
+        # the pre-step state (qM still holds that state's inertia until the next step1)
+        qdd = self._qdd
+        np.subtract(d.qvel[:7], dq0, out=qdd[:7])
+        qdd[:7] *= 1.0 / m.opt.timestep
+        mujoco.mj_mulM(m, d, self._mq, qdd)
+        self._tau_ext_acc += self._mq[:7] + bias - tau_meas
         self._tau_meas = tau_meas
 
     def step(self, tau: torch.Tensor | np.ndarray, n: int = 1) -> None:
