@@ -6,7 +6,8 @@ Validators are pure and idempotent: validating a validated plan changes nothing.
 
 Rules (see ``REFERENCE.md``):
 
-- every family: the plan's ``task_family`` is the scene's; the first phase is ``initial``
+- every family: the plan's ``task_family`` is the scene's; phase names are unique (a
+  duplicate gets a ``_2`` suffix); the first phase is ``initial``
   and no later one is; an inverted force band is swapped; the contact face is the one whose
   outward normal opposes the press direction (for the button: ``z``, ``+``).
 - spring: press phases (every phase after the first) get a force-threshold trigger (any
@@ -224,7 +225,17 @@ def _common(ed: _Editor, facts: SceneFacts) -> None:
         ed.set("task_family", facts.task_family,
                f"scene {facts.scene!r} is of family {facts.task_family!r}")
     axis, sign = _face_for(facts.press_axis)
+    seen: set[str] = set()
     for i, ph in enumerate(ed.data["phases"]):
+        if ph["name"] in seen:
+            # Revisions resume at the phase of the same name, so names must be unique.
+            j = 2
+            while f"{ph['name'][:20]}_{j}" in seen or any(
+                    p["name"] == f"{ph['name'][:20]}_{j}" for p in ed.data["phases"]):
+                j += 1
+            ed.set(f"phases.{i}.name", f"{ph['name'][:20]}_{j}",
+                   f"duplicate phase name {ph['name']!r}")
+        seen.add(ph["name"])
         if i == 0 and ph["trigger"]["kind"] != "initial":
             ed.set(f"phases.{i}.trigger", {"kind": "initial"},
                    "the first phase starts at once (initial trigger)")

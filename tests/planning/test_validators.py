@@ -112,6 +112,14 @@ def test_wall_lift_feasible_band_floor():
     assert res.plan.phases[2].force_band[0] == pytest.approx(need)
 
 
+def test_duplicate_phase_names_are_made_unique():
+    data = scripted_plan_dict(spring_facts())
+    data["phases"][2]["name"] = data["phases"][1]["name"] = "press"
+    res = validate_plan(PhasePlan.model_validate(data), spring_facts())
+    assert [p.name for p in res.plan.phases] == ["approach", "press", "press_2"]
+    assert _repairs_by_field(res)["phases.2.name"].old == "press"
+
+
 def test_unknown_family_lists_valid_ones():
     with pytest.raises(ConfigError, match="spring, force_hold, wall_lift"):
         get_validator("juggling")
@@ -159,6 +167,8 @@ def test_validators_are_idempotent_and_output_valid(data, facts):
         assert (ph.trigger.kind == "initial") == (i == 0)
         if ph.trigger.kind == "proximity":
             assert ph.trigger.target in facts.objects
+    names = [p.name for p in first.plan.phases]
+    assert len(set(names)) == len(names)
     for r in first.repairs:
         assert r.old != r.new and r.reason
     json.dumps([r.to_dict() for r in first.repairs])
