@@ -47,6 +47,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+import pytorch_kinematics as pk
 import torch
 
 from forte_torch.control.osc import OSCConfig, osc_torque, osc_torque_numpy
@@ -257,7 +258,7 @@ class Plant:
             if j not in jids and int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_SLIDE),
                                                       int(mujoco.mjtJoint.mjJNT_HINGE))
         ]
-        self._kin = None  # torch chain, built on first use by the torch backend
+        self._kin: pk.SerialChain | None = None  # torch chain, built on first use (torch backend)
         self._jac = np.zeros((6, m.nv))
         self._buf7x6 = np.zeros((6, m.nv))
         self._posture = np.zeros(m.nv)
@@ -421,9 +422,10 @@ class Plant:
     def _osc_torch(self, target: np.ndarray) -> tuple[torch.Tensor, bool]:
         if self._kin is None:
             self._kin = build_serial_chain(self.model, root_body="link0", end_frame=self.scene.ee_site)
+        kin = self._kin
         m, d = self.model, self.data
         q = _t(d.qpos[:7])
-        J, T = self._kin.jacobian(q.unsqueeze(0), ret_eef_pose=True)
+        J, T = kin.jacobian(q.unsqueeze(0), ret_eef_pose=True)
         full = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, d, full)
         out = osc_torque(

@@ -169,3 +169,17 @@ def test_wall_lift_box_wall_contacts_use_the_pair_friction() -> None:
                  if {int(d.contact[i].geom1), int(d.contact[i].geom2)} == {wall_geom, box_geom}]
     assert frictions, "the box never touched the wall"
     np.testing.assert_allclose(np.array(frictions), 0.5)
+
+
+def test_reading_ground_truth_does_not_perturb_the_physics() -> None:
+    finals = []
+    for read in (False, True):
+        plant = Plant(make_scene("spring_button", k=800))
+        for _ in range(30):
+            obs = plant.control_step(np.array([0.01, 0.0, -0.03]))
+            if read:
+                plant.ground_truth()
+                plant.controller_stiffness()
+                plant.gravity()
+        finals.append(torch.cat([obs.q, obs.dq, obs.force]))
+    torch.testing.assert_close(finals[0], finals[1], atol=0, rtol=0)
