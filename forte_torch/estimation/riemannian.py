@@ -1,0 +1,48 @@
+"""The Riemannian stiffness estimator of the paper, eq. (2).
+
+    e = F - Σ δ,   G = sym(-e δᵀ),   Σ ← Σ^½ expm(-η Σ^½ G Σ^½) Σ^½.
+
+The result is SPD for every η > 0. It is evaluated in closed form (see
+:func:`forte_torch.spd.spd_exp_rank2`): because ``G`` has rank two, eq. (2) equals
+``Exp_Σ(η/2 · Σ(e δᵀ + δ eᵀ)Σ)`` and reduces to a few vector products, exactly.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from forte_torch.estimation.base import UpdateResult, finish, prepare
+from forte_torch.spd.rank2 import matvec, spd_exp_rank2
+
+__all__ = ["DEFAULT_ETA_RIEMANNIAN", "riemannian_update"]
+
+#: The paper's learning rate.
+DEFAULT_ETA_RIEMANNIAN = 5e-3
+
+
+def riemannian_update(
+    stiffness: torch.Tensor,
+    force: torch.Tensor,
+    delta: torch.Tensor,
+    *,
+    eta: torch.Tensor | float = DEFAULT_ETA_RIEMANNIAN,
+    mask: torch.Tensor | None = None,
+    floor: float = 0.1,
+    step_clip: float | None = None,
+) -> UpdateResult:
+    """One step of eq. (2) for a batch of estimators.
+
+    Args:
+        stiffness: (..., 3, 3) SPD Σ [N/m].
+        force: (..., 3) measured force on the environment [N].
+        delta: (..., 3) penetration [m].
+        eta: learning rate η > 0 (float or tensor broadcastable to (...,); differentiable).
+        mask: (...,) bool, which elements are in contact. Default: all.
+        floor: eigenvalue floor [N/m], for floating point only (the update is SPD anyway).
+        step_clip: optional ``c`` in (0, 1): limit each step to ``(1±c)Σ`` in the Loewner
+            order. The authors' code used 0.025; off by default.
+    """
+    force, delta, active, nonfinite = prepare(stiffness, force, delta, mask)
+    sd = matvec(stiffness, delta)  # (..., 3) Σδ
+    new = spd_exp_rank2(stiffness, force - sd, delta, 0.5 * eta, spectral_clip=step_clip, sy=sd)
+    return finish(stiffness, new, active, nonfinite, floor)
