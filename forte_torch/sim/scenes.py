@@ -124,7 +124,7 @@ def _num(name: str, value: Any, *, lo: float | None = None, hi: float | None = N
     hi_ok = hi is None or (v < hi if hi_open else v <= hi)
     if not (lo_ok and hi_ok):
         left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
+        right = ")" if hi_open or hi is None else "]"
         lo_s = "-inf" if lo is None else f"{lo:g}"
         hi_s = "inf" if hi is None else f"{hi:g}"
         rng = f"{left}{lo_s}, {hi_s}{right}"
