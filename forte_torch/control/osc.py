@@ -157,13 +157,10 @@ def orientation_error(rot: torch.Tensor, rot_des: torch.Tensor) -> torch.Tensor:
 
 def orientation_error_numpy(rot: np.ndarray, rot_des: np.ndarray) -> np.ndarray:
     """NumPy twin of :func:`orientation_error` for one (3, 3) pair."""
-    a, b = rot, rot_des
-    # sum over columns i of a[:, i] x b[:, i], written out (np.cross is slow for one 3x3)
-    return 0.5 * np.array([
-        a[1] @ b[2] - a[2] @ b[1],
-        a[2] @ b[0] - a[0] @ b[2],
-        a[0] @ b[1] - a[1] @ b[0],
-    ])
+    # sum_i a_i x b_i over the columns, read off the skew part of C = A B^T (one matmul;
+    # np.cross is slow for a single 3x3)
+    c = rot @ rot_des.T
+    return 0.5 * np.array([c[1, 2] - c[2, 1], c[2, 0] - c[0, 2], c[0, 1] - c[1, 0]])
 
 
 def _clip_norm(v: torch.Tensor, max_norm: float) -> torch.Tensor:
@@ -267,9 +264,20 @@ def osc_torque_numpy(
         np.clip(F[:3], -config.force_limit, config.force_limit, out=F[:3])
     jbar = minv_jt @ lam  # (7, 6)
     tau = jacobian.T @ F + mass_posture - jacobian.T @ (jbar.T @ mass_posture) + bias
-    lim = np.asarray(config.torque_limits)
+    lim = _limits_array(config.torque_limits)
     saturated = bool((np.abs(tau) > lim).any())
-    return np.clip(tau, -lim, lim), F, saturated
+    return np.minimum(np.maximum(tau, -lim), lim), F, saturated
+
+
+_LIMIT_ARRAYS: dict[tuple[float, ...], np.ndarray] = {}
+
+
+def _limits_array(limits: tuple[float, ...]) -> np.ndarray:
+    arr = _LIMIT_ARRAYS.get(limits)
+    if arr is None:
+        arr = _LIMIT_ARRAYS[limits] = np.asarray(limits, dtype=np.float64)
+        arr.setflags(write=False)
+    return arr
 
 
 def task_stiffness(jacobian: torch.Tensor, mass_matrix: torch.Tensor, kp: float) -> torch.Tensor:
