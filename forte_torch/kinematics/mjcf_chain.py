@@ -3,8 +3,8 @@
 Why this module exists (pytorch_kinematics 0.10 with MuJoCo >= 3.12, e.g. 4.0):
 
 1. ``pytorch_kinematics.mjcf.JOINT_TYPE_MAP`` is keyed by ``mujoco.mjtJoint`` enum members,
-   and looks them up with the ``int`` that ``MjModel.joint(i).type[0]`` returns. Since MuJoCo
-   3.12 those enums no longer compare (or hash) equal to ints, so
+   and looks them up with the numpy int that ``MjModel.joint(i).type[0]`` returns. Since
+   MuJoCo 3.12 a numpy int no longer matches those enum keys in a dict lookup, so
    ``pytorch_kinematics.build_chain_from_mjcf`` raises ``KeyError: np.int32(3)`` on every
    hinge. We do not patch the library; :func:`build_serial_chain` walks the compiled
    ``MjModel`` itself and maps joint types by their integer value (:func:`pk_joint_type`).

@@ -360,6 +360,7 @@ class Plant:
             f"physics blew up at physics step {self._physics_step} (t={d.time:.4f} s): {why}",
             step=self._physics_step,
             state={"q": d.qpos.copy(), "dq": d.qvel.copy(), "qacc": d.qacc.copy(),
+                   "q_before": self._pre_state[0], "dq_before": self._pre_state[1],
                    "warnings": names, "time": float(d.time)},
         )
 
@@ -367,6 +368,8 @@ class Plant:
         """mj_step2 with ``tau`` after a fresh mj_step1 (the caller did step1)."""
         m, d = self.model, self.data
         d.ctrl[:] = tau
+        self._pre_state = (d.qpos.copy(), d.qvel.copy())  # for the error report: MuJoCo
+        # resets the data itself after a bad-qacc warning
         dq0 = d.qvel[:7].copy()
         bias = d.qfrc_bias[:7].copy()
         mujoco.mj_step2(m, d)

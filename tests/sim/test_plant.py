@@ -103,7 +103,8 @@ def test_model_quantities() -> None:
     torch.testing.assert_close(obs.ee_pos, torch.from_numpy(gt.ee_pos))
 
 
-def test_blow_up_raises_plant_error_with_step_and_state() -> None:
+def test_blow_up_raises_plant_error_with_step_and_state(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working directory
     plant = Plant(make_scene("spring_button"))
     plant.control_step(np.zeros(3))
     plant.data.qvel[0] = 1e9
@@ -112,6 +113,7 @@ def test_blow_up_raises_plant_error_with_step_and_state() -> None:
     err = info.value
     assert err.step is not None and err.step >= 25
     assert "q" in err.state and "dq" in err.state
+    assert float(np.abs(err.state["dq_before"]).max()) > 1e6  # the state that blew up
 
 
 def test_nan_torque_is_refused() -> None:
