@@ -25,7 +25,11 @@ from forte_torch.estimation.estimator import (
 from forte_torch.estimation.euclidean import DEFAULT_ETA_EUCLIDEAN, euclidean_clipped_update
 from forte_torch.estimation.fit import FitResult, fit_learning_rate, prequential_loss, unroll
 from forte_torch.estimation.priors import PriorLevels, parse_topology, prior_matrix
-from forte_torch.estimation.riemannian import DEFAULT_ETA_RIEMANNIAN, riemannian_update
+from forte_torch.estimation.riemannian import (
+    DEFAULT_ETA_RIEMANNIAN,
+    normalized_eta,
+    riemannian_update,
+)
 
 __all__ = [
     "DEFAULT_ETA_DIAGONAL",
@@ -44,6 +48,7 @@ __all__ = [
     "euclidean_clipped_update",
     "fit_learning_rate",
     "loss_gradient",
+    "normalized_eta",
     "parse_topology",
     "prediction_loss",
     "prequential_loss",

@@ -30,9 +30,9 @@ __all__ = [
     "StiffnessUpdate",
     "UpdateResult",
     "apply_floor",
+    "loss_gradient",
     "max_condition",
     "min_eigenvalue_3x3",
-    "loss_gradient",
     "prediction_loss",
 ]
 
@@ -203,7 +203,7 @@ def apply_floor(stiffness: torch.Tensor, floor: float) -> tuple[torch.Tensor, to
         sub_safe = torch.where(finite[..., None, None], sub, torch.eye(3, dtype=sub.dtype, device=sub.device))
         w = torch.linalg.eigvalsh(sub_safe.to(torch.float64))
         sub_floored = w[..., 0] < floor
-        sub_sound = finite & (w[..., -1] < max_cond * floor) & torch.isfinite(w).all(-1)
+        sub_sound = finite & torch.isfinite(w).all(-1) & (w[..., -1] < max_cond * w[..., 0].clamp_min(floor))
     clipped = sym_funcm(sub_safe, lambda v: v.clamp_min(floor), lambda v: (v > floor).to(v.dtype))
     out = flat.index_copy(0, idx, torch.where(sub_floored[..., None, None], clipped, sub_safe)).reshape(stiffness.shape)
     floored = floored.reshape(-1).index_copy(0, idx, sub_floored).reshape(batch)

@@ -21,12 +21,19 @@ from forte_torch.estimation.base import EstimatorKind, UpdateResult
 from forte_torch.estimation.diagonal import DEFAULT_ETA_DIAGONAL, diagonal_update
 from forte_torch.estimation.euclidean import DEFAULT_ETA_EUCLIDEAN, euclidean_clipped_update
 from forte_torch.estimation.priors import PriorLevels, PriorTopology, parse_topology, prior_matrix
-from forte_torch.estimation.riemannian import DEFAULT_ETA_RIEMANNIAN, riemannian_update
+from forte_torch.estimation.riemannian import (
+    DEFAULT_ETA_RIEMANNIAN,
+    normalized_eta,
+    riemannian_update,
+)
 from forte_torch.exceptions import ConfigError, ShapeError
 from forte_torch.spd.functional import check_spd
 from forte_torch.types import StiffnessLevel
 
-__all__ = ["EstimatorConfig", "EstimatorStep", "StiffnessEstimator", "update_function"]
+__all__ = ["DEFAULT_ETA0_NORMALIZED", "EstimatorConfig", "EstimatorStep", "StiffnessEstimator", "update_function"]
+
+#: Default η₀ of the normalised (scale-invariant) riemannian step.
+DEFAULT_ETA0_NORMALIZED = 0.5
 
 _DEFAULT_ETA = {
     EstimatorKind.RIEMANNIAN: DEFAULT_ETA_RIEMANNIAN,
@@ -44,6 +51,9 @@ class EstimatorConfig:
         eta: learning rate; ``None`` picks the kind's default (5e-3, 250, 5e-3).
         floor: eigenvalue floor [N/m] (floating-point safety only for eq. 2).
         step_clip: riemannian only: optional per-step relative clip (authors': 0.025).
+        normalized: riemannian only: use the scale-invariant step ``η = eta / ‖Σ̂δ‖²``
+            (see :func:`forte_torch.estimation.normalized_eta`); ``eta`` is then η₀
+            (default 0.5). Off by default: the paper's eq. (2) uses a fixed η.
         eig_max: euclidean_clipped only: upper eigenvalue clip [N/m].
         prior: per-axis prior topology (the paper starts at MEDIUM on every axis).
         levels: stiffness of each prior level.
@@ -53,6 +63,7 @@ class EstimatorConfig:
     eta: float | None = None
     floor: float = 0.1
     step_clip: float | None = None
+    normalized: bool = False
     eig_max: float = 1e5
     prior: tuple[StiffnessLevel | str, ...] | StiffnessLevel | str = StiffnessLevel.MEDIUM
     levels: PriorLevels = field(default_factory=PriorLevels)
@@ -60,7 +71,10 @@ class EstimatorConfig:
     def __post_init__(self) -> None:
         kind = EstimatorKind.parse(self.kind)
         object.__setattr__(self, "kind", kind)
-        eta = _DEFAULT_ETA[kind] if self.eta is None else float(self.eta)
+        if self.normalized and kind is not EstimatorKind.RIEMANNIAN:
+            raise ConfigError("normalized applies to the riemannian estimator only")
+        default = DEFAULT_ETA0_NORMALIZED if self.normalized else _DEFAULT_ETA[kind]
+        eta = default if self.eta is None else float(self.eta)
         if not (math.isfinite(eta) and eta > 0):
             raise ConfigError(f"eta must be a finite number > 0, got {self.eta}")
         object.__setattr__(self, "eta", eta)
@@ -88,7 +102,12 @@ class EstimatorStep(NamedTuple):
 def update_function(config: EstimatorConfig) -> Callable[..., UpdateResult]:
     """The pure update of ``config.kind`` with its options bound (resolved once)."""
     kind = EstimatorKind.parse(config.kind)
-    if kind is EstimatorKind.RIEMANNIAN:
+    if kind is EstimatorKind.RIEMANNIAN and config.normalized:
+        def fn(s, f, d, *, eta, mask=None):
+            return riemannian_update(
+                s, f, d, eta=normalized_eta(s, d, eta), mask=mask, floor=config.floor, step_clip=config.step_clip
+            )
+    elif kind is EstimatorKind.RIEMANNIAN:
         def fn(s, f, d, *, eta, mask=None):
             return riemannian_update(s, f, d, eta=eta, mask=mask, floor=config.floor, step_clip=config.step_clip)
     elif kind is EstimatorKind.EUCLIDEAN_CLIPPED:

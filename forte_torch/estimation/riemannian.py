@@ -14,7 +14,7 @@ import torch
 from forte_torch.estimation.base import UpdateResult, finish, prepare
 from forte_torch.spd.rank2 import matvec, spd_exp_rank2
 
-__all__ = ["DEFAULT_ETA_RIEMANNIAN", "riemannian_update"]
+__all__ = ["DEFAULT_ETA_RIEMANNIAN", "normalized_eta", "riemannian_update"]
 
 #: The paper's learning rate.
 DEFAULT_ETA_RIEMANNIAN = 5e-3
@@ -46,3 +46,19 @@ def riemannian_update(
     sd = matvec(stiffness, delta)  # (..., 3) Σδ
     new = spd_exp_rank2(stiffness, force - sd, delta, 0.5 * eta, spectral_clip=step_clip, sy=sd)
     return finish(stiffness, new, active, nonfinite, floor)
+
+
+def normalized_eta(stiffness: torch.Tensor, delta: torch.Tensor, eta0: float = 0.5) -> torch.Tensor:
+    """A per-element learning rate that makes eq. (2) scale-invariant: (...,).
+
+    For one axis, eq. (2) moves ``log Σ`` by ``η Σ² δ² (k/Σ - 1)``: the step depends on
+    the current stiffness and the penetration, not only on the ratio ``k/Σ``. With
+    ``η = η₀ / ‖Σ δ‖²`` the log-step becomes ``η₀ (k/Σ - 1)`` whatever ``k``, ``Σ`` and
+    ``δ`` are, which is the scale invariance the paper attributes to eq. (2). ``‖Σδ‖`` is
+    the predicted force, so this is a normalised (NLMS-style) step. Zero penetration gives
+    ``η = 0`` (no update), never a division by zero.
+    """
+    sd = (stiffness @ delta.unsqueeze(-1)).squeeze(-1)
+    n2 = (sd * sd).sum(-1)
+    pos = n2 > 0
+    return torch.where(pos, eta0 / torch.where(pos, n2, 1.0), 0.0)

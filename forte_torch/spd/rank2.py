@@ -61,14 +61,6 @@ def matvec(m: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _dot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    # A reduction over a size-n last dim is slow on CPU; n explicit products are not.
-    out = x[..., 0] * y[..., 0]
-    for i in range(1, x.shape[-1]):
-        out = out + x[..., i] * y[..., i]
-    return out
-
-
 def spd_exp_rank2(
     stiffness: torch.Tensor,
     x: torch.Tensor,
@@ -91,12 +83,14 @@ def spd_exp_rank2(
     Returns:
         (..., n, n) SPD, exact up to floating point.
     """
-    n = stiffness.shape[-1]
-    u = matvec(stiffness, x)  # (..., n) Σx
-    v = matvec(stiffness, y) if sy is None else sy  # (..., n) Σy
-    aa = _dot(x, u)  # xᵀΣx
-    bb = _dot(y, v)  # yᵀΣy
-    ab = _dot(x, v)  # xᵀΣy
+    xy = torch.stack((x, y), dim=-1)  # (..., n, 2)
+    if sy is None:
+        uv = stiffness @ xy  # (..., n, 2): Σx, Σy
+    else:
+        uv = torch.stack((matvec(stiffness, x), sy), dim=-1)
+    gram = xy.transpose(-1, -2) @ uv  # (..., 2, 2): [[xᵀΣx, xᵀΣy], [yᵀΣx, yᵀΣy]]
+    u, v = uv[..., 0], uv[..., 1]
+    aa, ab, bb = gram[..., 0, 0], gram[..., 0, 1], gram[..., 1, 1]
     m = t * ab
     # s² = t² aa bb ≥ m² in exact arithmetic; keep it so under rounding.
     s2 = torch.maximum((t * t) * aa * bb, m * m)
@@ -129,8 +123,7 @@ def spd_exp_rank2(
     alpha = (c1 * t + c2t2 * ab).unsqueeze(-1)
     w1 = (c2t2 * bb).unsqueeze(-1) * u + alpha * v
     w2 = alpha * u + (c2t2 * aa).unsqueeze(-1) * v
-    left = torch.stack((u, v), dim=-1)  # (..., n, 2)
     right = torch.stack((w1, w2), dim=-2)  # (..., 2, n)
     # u w₁ᵀ + v w₂ᵀ is symmetric in exact arithmetic only: symmetrise the increment.
-    inc = (left.reshape(-1, n, 2) @ right.reshape(-1, 2, n)).reshape(stiffness.shape)
+    inc = uv @ right
     return stiffness + 0.5 * (inc + inc.transpose(-1, -2))

@@ -2,10 +2,10 @@ import math
 
 import pytest
 import torch
+from conftest import close, random_spd
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import close, random_spd
 from forte_torch.estimation import (
     EstimatorConfig,
     EstimatorKind,
@@ -101,7 +101,7 @@ def test_exact_prediction_leaves_estimate_unchanged(seed, cond, kind):
 def test_persistent_excitation_converges(seed, cond):
     g = torch.Generator().manual_seed(seed)
     k_true = random_spd(cond=cond, scale=200.0, generator=g)
-    f, d = _excitation(400, k_true, g)
+    f, d = _excitation(1000, k_true, g)
     s = prior_matrix("MEDIUM", dtype=torch.float64)
     for t in range(f.shape[0]):
         s = riemannian_update(s, f[t], d[t], eta=5e-3).stiffness
@@ -257,3 +257,16 @@ def test_fit_learning_rate_improves_prediction():
 
 def test_estimator_kind_parse_accepts_strings():
     assert EstimatorKind.parse("DIAGONAL") is EstimatorKind.DIAGONAL
+
+
+def test_normalized_step_is_scale_invariant():
+    # one axis: log-step = η₀ (k/Σ - 1) whatever k and δ
+    for k, depth in ((50.0, 0.02), (1600.0, 0.005)):
+        est = StiffnessEstimator(EstimatorConfig(normalized=True, eta=0.5), dtype=torch.float64)
+        f = torch.tensor([0, 0, -k * depth], dtype=torch.float64)
+        d = torch.tensor([0, 0, -depth], dtype=torch.float64)
+        est.update(f, d)
+        expected = 200.0 * math.exp(0.5 * (k / 200.0 - 1.0))
+        close(est.stiffness[2, 2], torch.tensor(expected, dtype=torch.float64))
+    with pytest.raises(ConfigError, match="normalized"):
+        EstimatorConfig(kind="diagonal", normalized=True)

@@ -1,8 +1,8 @@
 import geoopt
 import pytest
 import torch
-
 from conftest import close, random_spd
+
 from forte_torch.exceptions import NotSPDError, ShapeError
 from forte_torch.spd import (
     check_spd,
