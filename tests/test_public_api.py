@@ -13,7 +13,14 @@ def test_every_name_in_all_imports():
 
 
 def test_subpackage_all_names_import():
-    for mod in ("forte_torch.spd", "forte_torch.estimation"):
+    for mod in (
+        "forte_torch.spd",
+        "forte_torch.estimation",
+        "forte_torch.control",
+        "forte_torch.kinematics",
+        "forte_torch.sim",
+        "forte_torch.planning",
+    ):
         m = importlib.import_module(mod)
         for name in m.__all__:
             assert hasattr(m, name), f"{mod}.{name}"
