@@ -193,12 +193,12 @@ def _level_from_eigs(eigs: tuple[float, ...] | None) -> StiffnessLevel:
 
 def _phase(name: str, q: list[float], lam: float, rho: float, gamma: float,
            band: list[float], axis: str, sign: str, standoff: float, prior: list[float],
-           trigger: dict[str, Any]) -> dict[str, Any]:
+           trigger: dict[str, Any], offset: float = 0.0) -> dict[str, Any]:
     return {
         "name": name, "Q": q, "lambda_E": lam, "rho": rho, "gamma": gamma,
         "force_band": band,
         "contact": {"face_axis": axis, "sign": sign, "standoff_m": standoff,
-                    "vertical_offset_m": 0.0, "gripper": "open"},
+                    "vertical_offset_m": offset, "gripper": "open"},
         "action_prior": prior, "trigger": trigger,
     }
 
@@ -209,13 +209,18 @@ def _template(facts: SceneFacts, level: StiffnessLevel) -> dict[str, Any]:
     axis, sign = "xyz"[i], ("-" if facts.press_axis[i] > 0 else "+")
     push = [round(0.005 * c, 6) for c in facts.press_axis]
     if fam == "spring":
+        # The press phases start on a force threshold, so the approach must reach contact:
+        # it aims at the target depth below the cap (the prompt states d*), not at a standoff.
+        depth = -round(float(facts.target_depth or 0.02), 6)
         phases = [
             _phase("approach", [400.0, 400.0, 200.0], 0.0, 0.0, 0.0, [0.0, 1.0], axis, sign,
-                   0.03, [round(0.01 * c, 6) for c in facts.press_axis], {"kind": "initial"}),
+                   0.0, [round(0.01 * c, 6) for c in facts.press_axis], {"kind": "initial"},
+                   offset=depth),
             _phase("press", [400.0, 400.0, 50.0], 1.0, 20.0, 20.0, [2.0, 6.0], axis, sign,
-                   0.0, push, {"kind": "force_threshold", "target_N": 0.5}),
+                   0.0, push, {"kind": "force_threshold", "target_N": 0.5}, offset=depth),
             _phase("hold", [400.0, 400.0, 50.0], 1.0, 50.0, 50.0, [2.0, 6.0], axis, sign,
-                   0.0, [0.0, 0.0, 0.0], {"kind": "force_threshold", "target_N": 1.0}),
+                   0.0, [0.0, 0.0, 0.0], {"kind": "force_threshold", "target_N": 1.0},
+                   offset=depth),
         ]
         hints = ["if contact is lost, descend slowly", "if force is too high, back off"]
         prior = [StiffnessLevel.HIGH, StiffnessLevel.HIGH, level]
