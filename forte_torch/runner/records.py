@@ -1,0 +1,148 @@
+"""Run-folder I/O: the JSONL step log written as it goes, summary files and plots.
+
+A run folder holds::
+
+    config.json     the resolved EpisodeConfig (every default filled in)
+    steps.jsonl     one JSON object per control step, flushed after each line
+    summary.json    the EpisodeSummary (written last: its presence marks a finished run)
+    sigma_force.png Sigma_hat along the press axis and F_n with the band (needs matplotlib)
+    episode.mp4     optional video
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = [
+    "CONFIG_FILE",
+    "PLOT_FILE",
+    "STEPS_FILE",
+    "SUMMARY_FILE",
+    "VIDEO_FILE",
+    "StepLog",
+    "jsonable",
+    "plot_episode",
+    "read_steps",
+    "write_json",
+]
+
+CONFIG_FILE = "config.json"
+STEPS_FILE = "steps.jsonl"
+SUMMARY_FILE = "summary.json"
+PLOT_FILE = "sigma_force.png"
+VIDEO_FILE = "episode.mp4"
+
+
+def jsonable(value: Any) -> Any:
+    """Plain JSON data from nested tensors, arrays, tuples, enums and floats (NaN -> None)."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return jsonable(value.tolist())
+    if hasattr(value, "value") and not isinstance(value, (int, float, bool, str)):
+        return jsonable(value.value)
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    return value
+
+
+def write_json(path: Path, data: Any) -> Path:
+    """Write ``data`` as indented JSON atomically (temp file + rename)."""
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(jsonable(data), indent=1, sort_keys=False) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+class StepLog:
+    """Append-only JSONL log; each record is flushed as soon as it is written.
+
+    ``path=None`` keeps nothing on disk (records are still returned by :attr:`records`
+    only if ``keep=True``).
+    """
+
+    def __init__(self, path: Path | None, *, keep: bool = True) -> None:
+        self.path = path
+        self._fh: IO[str] | None = None
+        self.keep = keep
+        self.records: list[dict[str, Any]] = []
+        if path is not None:
+            self._fh = path.open("w", encoding="utf-8")
+
+    def write(self, record: Mapping[str, Any]) -> None:
+        rec = jsonable(record)
+        if self.keep:
+            self.records.append(rec)
+        if self._fh is not None:
+            self._fh.write(json.dumps(rec, separators=(",", ":")) + "\n")
+            self._fh.flush()
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self) -> StepLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_steps(run_dir: str | Path) -> list[dict[str, Any]]:
+    """The step records of a run folder (a truncated last line is ignored)."""
+    out = []
+    path = Path(run_dir) / STEPS_FILE
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            break
+    return out
+
+
+def plot_episode(path: Path, records: Sequence[Mapping[str, Any]], *, k_true: float | None,
+                 band: Sequence[float] | None, title: str) -> Path | None:
+    """Two panels: Sigma_hat along the press axis (log y, k dashed) and F_n with the band.
+
+    Returns the PNG path, or None when matplotlib is not installed.
+    """
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    steps = [r["step"] for r in records]
+    sig = [r["sigma_press"] for r in records]
+    sig_max = [r["sigma_eig"][-1] for r in records]
+    fn = [r["f_n"] for r in records]
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    ax1.plot(steps, sig, label=r"$n^T\hat\Sigma n$ (press axis)")
+    ax1.plot(steps, sig_max, ":", label=r"$\hat\Sigma_{max}$")
+    if k_true is not None:
+        ax1.axhline(k_true, color="k", ls="--", lw=1, label=f"k = {k_true:g} N/m")
+    ax1.set_yscale("log")
+    ax1.set_ylabel("stiffness [N/m]")
+    ax1.legend(fontsize=8)
+    ax1.set_title(title, fontsize=9)
+    if band is not None:
+        ax2.axhspan(band[0], band[1], color="tab:green", alpha=0.2, label="band")
+    ax2.plot(steps, fn, color="tab:red", label=r"$F_n$ (sensed)")
+    ax2.set_xlabel("control step")
+    ax2.set_ylabel("force [N]")
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
