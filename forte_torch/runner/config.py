@@ -77,11 +77,13 @@ class EstimatorOptions(BaseModel):
 
     Attributes:
         kind: ``riemannian`` (eq. 2), ``euclidean_clipped`` or ``diagonal``.
-        eta: learning rate; None: the kind's default (riemannian 5e-3, the paper's).
+        eta: learning rate; None: the kind's default (riemannian 5e-3, the paper's; with
+            ``normalized`` the gain eta0 of the normalised step).
         normalized: riemannian only: use the normalised step ``eta0 / |Sigma delta|^2``
-            (:func:`forte_torch.estimation.riemannian.normalized_eta`), which makes eq. (2)
-            scale-invariant; ``eta0`` is then its gain.
-        eta0: gain of the normalised step, in (0, 1].
+            (:func:`forte_torch.estimation.normalized_eta`), which makes eq. (2)
+            scale-invariant. None (default): on for riemannian. In this loop the paper's
+            fixed eta = 5e-3 diverges at k = 800 (its log-step is eta Sigma^2 delta^2, above
+            2 at 2.5 cm) and needs hundreds of contact steps at k = 50.
         floor: eigenvalue floor [N/m] (floating-point safety only).
         step_clip: riemannian only: the authors' per-step relative clip (e.g. 0.025).
         prior: initial per-axis prior levels; None: the first plan's ``stiffness_prior``.
@@ -92,8 +94,7 @@ class EstimatorOptions(BaseModel):
     model_config = _STRICT
     kind: Literal["riemannian", "euclidean_clipped", "diagonal"] = "riemannian"
     eta: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
-    normalized: bool = False
-    eta0: Annotated[float, Field(gt=0.0, le=1.0)] = 0.5
+    normalized: bool | None = None
     floor: Annotated[float, Field(gt=0.0, le=1e3)] = 0.1
     step_clip: Annotated[float, Field(gt=0.0, lt=1.0)] | None = None
     prior: tuple[Level, Level, Level] | None = None
@@ -102,6 +103,8 @@ class EstimatorOptions(BaseModel):
 
     @model_validator(mode="after")
     def _kind_options(self) -> EstimatorOptions:
+        if self.normalized is None:
+            object.__setattr__(self, "normalized", self.kind == "riemannian")
         if self.normalized and self.kind != "riemannian":
             raise ValueError("estimator.normalized applies to kind 'riemannian' only")
         if self.step_clip is not None and self.kind != "riemannian":
@@ -110,12 +113,26 @@ class EstimatorOptions(BaseModel):
 
 
 class MPPIOptions(BaseModel):
-    """Energy-Aware MPPI settings (see :class:`forte_torch.control.MPPIConfig`)."""
+    """Energy-Aware MPPI settings (see :class:`forte_torch.control.MPPIConfig`).
+
+    Attributes:
+        temperature: lambda of the weights exp(-S/lambda); with ``temperature_mode``
+            ``adaptive`` it is the floor of the adaptive value.
+        temperature_mode: ``fixed`` or ``adaptive``: lambda_t is the value at which the
+            previous step's sample costs would have had an effective sample size of
+            ``target_ess`` * N (found by bisection on log lambda; floored at ``temperature``).
+            eq. (3) costs range from ~0.1 (free-space tracking) to ~1e3 (a force
+            error of a few N under rho = gamma = 50); a fixed lambda collapses the weights to
+            one sample there (ESS = 1), and the warm-started plan then random-walks by the
+            sampling noise (about 1 cm per step at H = 24).
+    """
 
     model_config = _STRICT
     num_samples: Annotated[int, Field(ge=2, le=65536)] = 128
     horizon: Annotated[int, Field(ge=1, le=200)] = 24
     temperature: Annotated[float, Field(gt=0.0, le=1e4)] = 0.05
+    temperature_mode: Literal["fixed", "adaptive"] = "adaptive"
+    target_ess: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.1
     noise_std: Annotated[float, Field(gt=0.0, le=0.05)] = 0.01
     warm_start_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
     iterations: Annotated[int, Field(ge=1, le=20)] = 1

@@ -27,6 +27,7 @@ Success is ``success_consecutive`` such steps in a row.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import Counter, deque
@@ -48,7 +49,6 @@ from forte_torch.control import (
     task_stiffness,
 )
 from forte_torch.estimation import EstimatorConfig, prior_matrix, update_function
-from forte_torch.estimation.riemannian import normalized_eta
 from forte_torch.exceptions import PlantError
 from forte_torch.planning.monitor import Metrics, MonitorConfig, RevisionMode, SemanticMonitor
 from forte_torch.planning.planners import Planner
@@ -335,7 +335,8 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
     timing: Counter[str] = Counter()
 
     est_cfg = EstimatorConfig(kind=cfg.estimator.kind, eta=cfg.estimator.eta,
-                              floor=cfg.estimator.floor, step_clip=cfg.estimator.step_clip)
+                              floor=cfg.estimator.floor, step_clip=cfg.estimator.step_clip,
+                              normalized=bool(cfg.estimator.normalized))
     update = update_function(est_cfg)
     mppi = EnergyAwareMPPI(MPPIConfig(
         num_samples=cfg.mppi.num_samples, horizon=cfg.mppi.horizon, dt=dt,
@@ -385,6 +386,7 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
     stats = _Stats()
     recent: deque[dict[str, Any]] = deque(maxlen=5)
     kc: torch.Tensor | None = None
+    lam_next: float | None = None
     status, error = "budget", None
     last_step = 0
     plan_repairs = [r.to_dict() for r in first.repairs]
@@ -406,9 +408,7 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
         est_updated = False
         if in_contact:
             te = time.perf_counter()
-            eta = (normalized_eta(sigma, delta, cfg.estimator.eta0) if cfg.estimator.normalized
-                   else est_cfg.eta)
-            res = update(sigma, force, delta, eta=eta)
+            res = update(sigma, force, delta, eta=est_cfg.eta)
             est_updated = bool(res.updated)
             sigma = res.stiffness
             timing["estimator_s"] += time.perf_counter() - te
@@ -490,7 +490,12 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
                                         k_c=kc, alpha=alpha, dtype=dtype)
             params = _cost_params(phase, geo, cfg.control.band_margin, dtype)
             prior = torch.tensor([float(v) for v in phase.action_prior], dtype=dtype)
+            if cfg.mppi.temperature_mode == "adaptive" and lam_next is not None:
+                mppi.config = dataclasses.replace(mppi.config, temperature=lam_next)
             result = mppi.step(state, params, prior)
+            lam_used = mppi.config.temperature
+            if cfg.mppi.temperature_mode == "adaptive":
+                lam_next = _adaptive_temperature(result.costs[0], cfg)
             action = result.action[0].to(torch.float64)
             w = result.weights[0]
             mppi_log = {
@@ -498,6 +503,7 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
                                for name, term in result.cost_terms._asdict().items()},
                 "expected_cost": _scalar(result.expected_cost[0]),
                 "ess": _scalar(result.ess[0]), "valid": bool(result.valid[0]),
+                "temperature": lam_used,
             }
             timing["mppi_s"] += time.perf_counter() - tm
         eig = torch.linalg.eigvalsh(sigma)
@@ -549,6 +555,32 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
                    counts=counts, planner_calls=planner_calls,
                    revisions=(revisions_model, revisions_rule), records=log.records,
                    timing=timing, t_start=t_start)
+
+
+def _adaptive_temperature(costs: torch.Tensor, cfg: EpisodeConfig) -> float:
+    """lambda at which ``costs`` (N,) give an effective sample size of target_ess * N.
+
+    ESS(lambda) = 1 / sum softmax(-S/lambda)^2 rises monotonically from 1 (lambda -> 0) to
+    the number of finite costs (lambda -> inf); bisection on log lambda over [1e-6, 1e6]
+    times the cost spread. Floored at ``cfg.mppi.temperature``.
+    """
+    finite = costs[torch.isfinite(costs)].double()
+    target = cfg.mppi.target_ess * costs.numel()
+    if finite.numel() < 2 or target <= 1.0:
+        return cfg.mppi.temperature
+    s = finite - finite.min()
+    spread = float(s.max())
+    if spread <= 0:
+        return cfg.mppi.temperature
+    lo, hi = math.log(spread * 1e-6), math.log(spread * 1e6)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        w = torch.softmax(-s / math.exp(mid), dim=0)
+        if float(1.0 / (w * w).sum()) < target:
+            lo = mid
+        else:
+            hi = mid
+    return max(cfg.mppi.temperature, math.exp(0.5 * (lo + hi)))
 
 
 def _round_record(rec: dict[str, Any]) -> dict[str, Any]:
