@@ -20,6 +20,9 @@ __all__ = ["SUBCOMMANDS", "build_parser", "main"]
 #: subcommand -> module path.
 SUBCOMMANDS: dict[str, str] = {
     "plan": "forte_torch.planning.cli_plan",
+    "run": "forte_torch.cli_run",
+    "sweep": "forte_torch.runner.cli_sweep",
+    "report": "forte_torch.runner.cli_report",
 }
 
 
