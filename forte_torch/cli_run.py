@@ -1,0 +1,115 @@
+"""``forte run``: one closed-loop episode from the command line.
+
+Example: ``forte run spring_button --k 200 --planner scripted --estimator riemannian --out runs/k200``.
+``--config FILE`` loads an EpisodeConfig JSON (a run folder's ``config.json`` replays a run);
+``--set path=value`` overrides any field (e.g. ``--set mppi.num_samples=256``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from forte_torch.exceptions import ConfigError
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "run one closed-loop episode (writes a run folder with --out)"
+
+
+def _kv(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set wants path=value, got {text!r}")
+    key, raw = text.split("=", 1)
+    try:
+        value = json.loads(raw)
+    except ValueError:
+        value = raw
+    return key, value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", nargs="?", default=None, help="scene name (default spring_button)")
+    p.add_argument("--k", type=float, default=None, help="scene stiffness k [N/m]")
+    p.add_argument("--planner", choices=("scripted", "smollm2", "cache", "file"), default=None)
+    p.add_argument("--plans", default=None, help="plan cache folder (planner cache/smollm2)")
+    p.add_argument("--plan-file", default=None, help="plan or cache-entry JSON (planner file)")
+    p.add_argument("--estimator", choices=("riemannian", "euclidean_clipped", "diagonal"),
+                   default=None)
+    p.add_argument("--no-validator", action="store_true", help="skip the typed validator")
+    p.add_argument("--reset-on-revision", action="store_true",
+                   help="re-initialise Sigma_hat to the prior on each revision (paper's code)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--steps", type=int, default=None, help="step budget (default 200)")
+    p.add_argument("--video", action="store_true", help="write episode.mp4 (needs --out)")
+    p.add_argument("--out", default=None, help="run folder")
+    p.add_argument("--config", default=None, help="EpisodeConfig JSON to start from")
+    p.add_argument("--set", type=_kv, action="append", default=[], metavar="PATH=VALUE",
+                   help="override a config field by dotted path (repeatable)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def build_config(args: argparse.Namespace) -> Any:
+    from forte_torch.runner.config import EpisodeConfig
+    from forte_torch.runner.sweep import _set
+
+    data: dict[str, Any] = {}
+    if args.config:
+        path = Path(args.config)
+        if not path.is_file():
+            raise ConfigError(f"config file {args.config!r} does not exist")
+        data = json.loads(path.read_text(encoding="utf-8"))
+        data.pop("out_dir", None)
+    if args.scene:
+        data["scene"] = args.scene
+    if args.k is not None:
+        data.setdefault("scene_params", {})["k"] = args.k
+    if args.planner:
+        data.setdefault("planner", {})["name"] = args.planner
+    if args.plans:
+        data.setdefault("planner", {})["cache_dir"] = args.plans
+    if args.plan_file:
+        data.setdefault("planner", {})["plan_file"] = args.plan_file
+    if args.estimator:
+        data.setdefault("estimator", {})["kind"] = args.estimator
+    if args.no_validator:
+        data["use_validator"] = False
+    if args.reset_on_revision:
+        data["keep_matrix"] = False
+    if args.seed is not None:
+        data["seed"] = args.seed
+    if args.steps is not None:
+        data["steps"] = args.steps
+    if args.video:
+        data["video"] = True
+    if args.out:
+        data["out_dir"] = args.out
+    for key, value in args.set:
+        _set(data, key, value)
+    return EpisodeConfig.model_validate(data)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from forte_torch.runner.loop import run_episode
+    from forte_torch.runner.report import run_table
+
+    try:
+        cfg = build_config(args)
+    except ValidationError as exc:
+        raise ConfigError(f"invalid episode config: {exc}") from exc
+    if cfg.video and cfg.out_dir is None:
+        raise ConfigError("--video needs --out (the MP4 goes into the run folder)")
+    summary = run_episode(cfg)
+    if args.json:
+        print(json.dumps(summary.to_dict(), indent=1))
+    else:
+        print(run_table([summary]))
+        print(f"wall {summary.timing.get('wall_s', 0):.2f} s"
+              + (f"; run folder {summary.run_dir}" if summary.run_dir else ""))
+        if summary.error:
+            print(f"error: {summary.error}")
+    return 0 if summary.status in ("success", "budget") else 1

@@ -1,0 +1,29 @@
+"""``forte report RUNS...``: tables of finished runs (run folders or sweep folders)."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "print tables of finished runs (run or sweep folders)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("runs", nargs="+", help="run folders, sweep folders or summary.json files")
+    p.add_argument("--groups-only", action="store_true", help="only the aggregated table")
+
+
+def run(args: argparse.Namespace) -> int:
+    from forte_torch.exceptions import ConfigError
+    from forte_torch.runner.report import group_table, run_table
+    from forte_torch.runner.sweep import summaries_in
+
+    summaries = summaries_in(args.runs)
+    if not summaries:
+        raise ConfigError(f"no summary.json under {', '.join(args.runs)}")
+    if not args.groups_only:
+        print(run_table(summaries))
+        print()
+    print(group_table(summaries))
+    return 0

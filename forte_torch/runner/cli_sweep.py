@@ -1,0 +1,44 @@
+"""``forte sweep CONFIG``: run a grid of episodes (resumable; see :mod:`forte_torch.runner.sweep`)."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+HELP = "run a grid of episodes from a sweep config (skips finished runs)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", help="sweep config (.json or .toml)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--out", default=None, help="override the sweep's out_dir")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--dry-run", action="store_true", help="list the runs, run nothing")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from forte_torch.exceptions import ConfigError
+    from forte_torch.runner.report import group_table, run_table
+    from forte_torch.runner.sweep import expand_sweep, load_sweep_config, run_sweep
+
+    try:
+        sweep = load_sweep_config(args.config)
+        if args.out:
+            sweep = sweep.model_copy(update={"out_dir": args.out})
+        configs = expand_sweep(sweep)
+    except ValidationError as exc:
+        raise ConfigError(f"invalid sweep config {args.config}: {exc}") from exc
+    if args.dry_run:
+        for c in configs:
+            print(c.out_dir)
+        return 0
+    result = run_sweep(configs, workers=args.workers, progress=not args.no_progress)
+    print(f"{len(result.ran)} run, {len(result.skipped)} skipped (already finished) "
+          f"in {sweep.out_dir}")
+    print(run_table(result.summaries))
+    print()
+    print(group_table(result.summaries))
+    return 0

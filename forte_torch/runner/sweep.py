@@ -1,0 +1,237 @@
+"""Sweeps: a grid of episodes from one config file, run by local worker processes, resumable.
+
+A sweep config (JSON, or TOML on Python >= 3.11) holds::
+
+    {
+      "out_dir": "runs/table1",                 # one sub-folder per run
+      "base": {"scene": "spring_button", "steps": 200},   # EpisodeConfig fields
+      "grid": {                                 # dotted EpisodeConfig paths -> values
+        "scene_params.k": [50, 200, 800],
+        "seed": [0, 1, 2],
+        "estimator.kind": ["riemannian", "diagonal"]
+      },
+      "runs": [ {...}, ... ]                    # optional extra runs (overrides of base)
+    }
+
+Every grid point is validated as an :class:`EpisodeConfig` before any run starts. A run
+whose folder already holds ``summary.json`` is skipped, so Ctrl-C and the same command
+again resumes. Each worker gets its whole config and nothing else (no global state).
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import json
+import multiprocessing as mp
+import sys
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from forte_torch.exceptions import ConfigError
+from forte_torch.runner.config import EpisodeConfig
+from forte_torch.runner.loop import EpisodeSummary, run_episode
+from forte_torch.runner.records import SUMMARY_FILE
+
+__all__ = [
+    "SweepConfig",
+    "SweepResult",
+    "expand_sweep",
+    "load_sweep_config",
+    "run_sweep",
+    "summaries_in",
+]
+
+
+class SweepConfig(BaseModel):
+    """A grid of episodes (see the module docstring)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    out_dir: str
+    base: dict[str, Any] = Field(default_factory=dict)
+    grid: dict[str, Annotated[list[Any], Field(min_length=1)]] = Field(default_factory=dict)
+    runs: list[dict[str, Any]] = Field(default_factory=list)
+
+
+def load_sweep_config(path: str | Path) -> SweepConfig:
+    """Read a sweep config from ``.json`` or ``.toml``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"sweep config {str(path)!r} does not exist")
+    text = path.read_text(encoding="utf-8")
+    if path.suffix == ".toml":
+        if sys.version_info < (3, 11):
+            raise ConfigError("TOML sweep configs need Python >= 3.11; use JSON")
+        import tomllib
+
+        data = tomllib.loads(text)
+    else:
+        try:
+            data = json.loads(text)
+        except ValueError as exc:
+            raise ConfigError(f"sweep config {path.name} is not valid JSON: {exc}") from exc
+    return SweepConfig.model_validate(data)
+
+
+def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = d
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"grid key {dotted!r}: {k!r} is not a section")
+    node[keys[-1]] = value
+
+
+def _label(key: str, value: Any) -> str:
+    short = key.split(".")[-1]
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    text = json.dumps(value) if not isinstance(value, str) else value
+    return f"{short}={text}".replace(" ", "").replace('"', "").replace("[", "").replace(
+        "]", "").replace(",", "-").replace("{", "").replace("}", "").replace(":", "-")
+
+
+def expand_sweep(sweep: SweepConfig) -> list[EpisodeConfig]:
+    """Every run of the sweep as a validated :class:`EpisodeConfig` with its ``out_dir``."""
+    out: list[EpisodeConfig] = []
+    keys = list(sweep.grid)
+    combos = list(itertools.product(*(sweep.grid[k] for k in keys))) if keys else [()]
+    specs: list[tuple[dict[str, Any], str]] = []
+    for combo in combos:
+        d = copy.deepcopy(sweep.base)
+        for k, v in zip(keys, combo, strict=True):
+            _set(d, k, v)
+        name = d.get("name") or "_".join(_label(k, v) for k, v in zip(keys, combo, strict=True))
+        specs.append((d, name or "run"))
+    for i, extra in enumerate(sweep.runs):
+        d = copy.deepcopy(sweep.base)
+        for k, v in extra.items():
+            _set(d, k, v)
+        specs.append((d, str(d.get("name") or f"run{i}")))
+    seen: set[str] = set()
+    for d, name in specs:
+        if name in seen:
+            raise ConfigError(f"two sweep runs share the name {name!r}; give them distinct names")
+        seen.add(name)
+        d["name"] = name
+        d["out_dir"] = str(Path(sweep.out_dir) / name)
+        out.append(EpisodeConfig.model_validate(d))
+    return out
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep did: every run's summary, and which were run now or skipped."""
+
+    summaries: list[EpisodeSummary]
+    ran: list[str]
+    skipped: list[str]
+
+
+def _worker(config_json: dict[str, Any]) -> dict[str, Any]:
+    return run_episode(EpisodeConfig.model_validate(config_json)).to_dict()
+
+
+def _done(cfg: EpisodeConfig) -> EpisodeSummary | None:
+    assert cfg.out_dir is not None
+    path = Path(cfg.out_dir) / SUMMARY_FILE
+    if not path.is_file():
+        return None
+    try:
+        return EpisodeSummary.from_dict(json.loads(path.read_text(encoding="utf-8")))
+    except (ValueError, TypeError):
+        return None  # a corrupt or outdated summary: run again
+
+
+def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: bool = True,
+              on_result: Callable[[EpisodeSummary], None] | None = None) -> SweepResult:
+    """Run the episodes not yet finished; ``workers`` > 1 uses local processes (spawn).
+
+    Each worker process runs with one torch thread. Ctrl-C cancels the pending runs; the
+    finished ones keep their ``summary.json``, so calling again resumes.
+    """
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    summaries: dict[str, EpisodeSummary] = {}
+    todo: list[EpisodeConfig] = []
+    skipped: list[str] = []
+    for cfg in configs:
+        s = _done(cfg)
+        if s is not None:
+            summaries[cfg.run_name] = s
+            skipped.append(cfg.run_name)
+        else:
+            todo.append(cfg)
+    bar = _progress(len(configs), len(skipped), progress)
+    ran: list[str] = []
+
+    def record(name: str, s: EpisodeSummary) -> None:
+        summaries[name] = s
+        ran.append(name)
+        if bar is not None:
+            bar.set_postfix_str(f"{name}: {s.status}", refresh=False)
+            bar.update(1)
+        if on_result is not None:
+            on_result(s)
+
+    try:
+        if workers == 1 or len(todo) <= 1:
+            for cfg in todo:
+                record(cfg.run_name, run_episode(cfg))
+        else:
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                pending: dict[Future, str] = {}
+                try:
+                    for cfg in todo:
+                        job = cfg.model_copy(update={"threads": cfg.threads or 1})
+                        pending[pool.submit(_worker, job.resolved())] = cfg.run_name
+                    while pending:
+                        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                        for fut in finished:
+                            name = pending.pop(fut)
+                            record(name, EpisodeSummary.from_dict(fut.result()))
+                except BaseException:
+                    for fut in pending:
+                        fut.cancel()
+                    raise
+    finally:
+        if bar is not None:
+            bar.close()
+    order = [c.run_name for c in configs]
+    return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped)
+
+
+def _progress(total: int, done: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, initial=done, desc="sweep", unit="run", dynamic_ncols=True)
+
+
+def summaries_in(paths: Sequence[str | Path]) -> list[EpisodeSummary]:
+    """Every ``summary.json`` under the given run or sweep folders (sorted by path)."""
+    found: list[Path] = []
+    for p in paths:
+        p = Path(p)
+        if p.is_file() and p.name == SUMMARY_FILE:
+            found.append(p)
+        elif (p / SUMMARY_FILE).is_file():
+            found.append(p / SUMMARY_FILE)
+        elif p.is_dir():
+            found.extend(sorted(p.rglob(SUMMARY_FILE)))
+        else:
+            raise ConfigError(f"{str(p)!r} is neither a run folder nor a sweep folder")
+    out = []
+    for f in found:
+        out.append(EpisodeSummary.from_dict(json.loads(f.read_text(encoding="utf-8"))))
+    return out
