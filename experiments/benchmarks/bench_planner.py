@@ -107,6 +107,7 @@ def cold_report() -> dict:
         warm = load_model(cfg)
         reload_s = time.perf_counter() - t1
     return {"cold_plan_s": cold, "gguf_load_and_convert_s": planner.loaded.load_s,
+            "note": "cold_plan_s = GGUF load + conversion + generation, one call",
             "generate_s": prop.output.elapsed_s, "new_tokens": prop.output.meta.get("new_tokens"),
             "safetensors_reload_s": reload_s, "reload_source": warm.source,
             "schema_valid": prop.outcome is not None and prop.outcome.schema_plan is not None,

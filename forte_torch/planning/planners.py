@@ -77,7 +77,8 @@ class PlannerOutput:
         model_id: the model that wrote the text (``scripted`` for templates).
         raw_text: the model's text; None when the call failed before producing any.
         prompt_text: the canonical prompt text; prompt_hash its sha256.
-        elapsed_s: wall time of the call [s].
+        elapsed_s: wall time of the call [s] (for a model: generation only; the load time of
+            a first call is ``meta["load_s"]``).
         error: a :class:`PlannerError` (or :class:`PlannerTimeoutError`) when the call failed.
         meta: seed, sampling settings, token counts, load time.
     """
@@ -586,6 +587,9 @@ class TransformersPlanner(_TextPlanner):
             err = exc if isinstance(exc, PlannerError) else PlannerError(str(exc))
             return PlannerOutput(self.name, self.model_id, None, ptext, phash,
                                  time.perf_counter() - t0, err, meta)
+        # elapsed_s and the timeout cover generation only; a first call's load time is
+        # meta["load_s"].
+        t0 = time.perf_counter()
         threads = torch.get_num_threads()
         try:
             if cfg.num_threads is not None:
