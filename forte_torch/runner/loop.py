@@ -541,10 +541,9 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
         timing["plant_s"] += time.perf_counter() - tp
         if video is not None:
             video.grab(t)
-    if status == "budget":
-        last_step = cfg.steps
-    elif status == "success":
-        last_step = stats.success_step if stats.success_step is not None else last_step
+    if status in ("budget", "success"):
+        last_step = last_step if status == "budget" or not cfg.stop_on_success else (
+            stats.success_step if stats.success_step is not None else last_step)
     log.close()
     if video is not None and run_dir is not None and video.frames:
         from forte_torch.sim.render import write_mp4

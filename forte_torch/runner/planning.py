@@ -32,7 +32,8 @@ __all__ = ["FilePlanner", "PlanCall", "build_planner", "call_planner"]
 
 
 class FilePlanner:
-    """Replays one stored plan at every call: a cache entry (its ``raw_text``) or plan JSON.
+    """Replays one stored plan at every call: a cache entry (its ``raw_text``), a plan JSON
+    or a raw model-output text file.
 
     The raw text goes through the same parse -> schema -> (validator) path as a live model's,
     so ``use_validator=False`` replays the unrepaired plan.
@@ -47,8 +48,8 @@ class FilePlanner:
         text = self.path.read_text(encoding="utf-8")
         try:
             data = json.loads(text)
-        except ValueError as exc:
-            raise ConfigError(f"plan file {self.path.name} is not valid JSON: {exc}") from exc
+        except ValueError:
+            data = None  # raw model text: replayed as is (and fails to parse if it is not a plan)
         if isinstance(data, dict) and "raw_text" in data and "format" in data:
             if data["raw_text"] is None:
                 raise ConfigError(f"cache entry {self.path.name} holds no raw text (its call failed)")
