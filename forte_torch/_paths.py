@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from importlib import resources
+import importlib.util
 from pathlib import Path
 
 from forte_torch.exceptions import ForteError
@@ -13,12 +13,16 @@ __all__ = ["models_path"]
 def _models_root() -> Path:
     # Installed wheel (or editable install): the top-level models/ folder is the
     # package forte_torch.models (see [tool.setuptools.package-dir] in pyproject.toml).
+    # models/ has no __init__.py: it is a namespace package, found through its spec.
     try:
-        root = Path(str(resources.files("forte_torch.models")))
-        if root.is_dir():
-            return root
+        spec = importlib.util.find_spec("forte_torch.models")
     except ModuleNotFoundError:
-        pass
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        for location in spec.submodule_search_locations:
+            root = Path(location)
+            if root.is_dir():
+                return root
     # A plain source checkout on sys.path, never installed.
     root = Path(__file__).resolve().parent.parent / "models"
     if root.is_dir():
