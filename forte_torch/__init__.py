@@ -63,6 +63,7 @@ from forte_torch.planning import (
     process_raw_text,
     validate_plan,
 )
+from forte_torch.runner import EpisodeConfig, EpisodeSummary, run_episode
 from forte_torch.sim import (
     GroundTruth,
     Observation,
@@ -97,6 +98,8 @@ __all__ = [
     "CostParams",
     "CostTerms",
     "EnergyAwareMPPI",
+    "EpisodeConfig",
+    "EpisodeSummary",
     "EstimatorConfig",
     "EstimatorError",
     "EstimatorKind",
@@ -151,6 +154,7 @@ __all__ = [
     "process_raw_text",
     "riemannian_update",
     "rollout_positions",
+    "run_episode",
     "scene_facts",
     "spd_dist",
     "spd_exp",

@@ -20,6 +20,7 @@ def test_subpackage_all_names_import():
         "forte_torch.kinematics",
         "forte_torch.sim",
         "forte_torch.planning",
+        "forte_torch.runner",
     ):
         m = importlib.import_module(mod)
         for name in m.__all__:

@@ -164,6 +164,26 @@ def min_eigenvalue_3x3(x: torch.Tensor) -> torch.Tensor:
     return torch.where(iso, q, lam_min)
 
 
+def _screen(x: torch.Tensor, floor: float, cond_limit: float) -> torch.Tensor:
+    """True where ``x`` (..., 3, 3) is certainly SPD with ``λ_min > 10·floor`` and a
+    condition number below ``cond_limit``: (...,) bool.
+
+    Tests ``x - c I ≻ 0`` for ``c = max(10·floor, tr(x)/cond_limit)`` with an unrolled
+    LDLᵀ factorisation (backward stable, a few elementwise ops, no decomposition):
+    it then holds that ``λ_min > c``, hence ``λ_max/λ_min < tr(x)/c ≤ cond_limit``.
+    NaN or inf entries fail every comparison, so they are never cleared.
+    """
+    a00, a11, a22 = x[..., 0, 0], x[..., 1, 1], x[..., 2, 2]
+    a01, a02, a12 = x[..., 0, 1], x[..., 0, 2], x[..., 1, 2]
+    c = torch.clamp_min((a00 + a11 + a22) / cond_limit, 10.0 * floor)
+    d1 = a00 - c
+    l10, l20 = a01 / d1, a02 / d1
+    d2 = a11 - c - l10 * a01
+    t = a12 - l20 * a01
+    d3 = a22 - c - l20 * a02 - t * t / d2
+    return (d1 > 0) & (d2 > 0) & (d3 > 0)
+
+
 def max_condition(dtype: torch.dtype) -> float:
     """Largest condition number an estimate may reach in ``dtype``: min(1e12, 0.1/eps)."""
     return min(1e12, 0.1 / torch.finfo(dtype).eps)
@@ -184,12 +204,7 @@ def apply_floor(stiffness: torch.Tensor, floor: float) -> tuple[torch.Tensor, to
     """
     max_cond = max_condition(stiffness.dtype)
     with torch.no_grad():
-        # The screen runs in float64: in float32 the closed form's determinant cancels
-        # badly for ill-conditioned matrices and could clear an indefinite one.
-        wide = stiffness.detach().to(torch.float64)
-        lam = min_eigenvalue_3x3(wide)
-        trace = torch.diagonal(wide, dim1=-2, dim2=-1).sum(-1)
-        cleared = torch.isfinite(lam) & (lam > 10.0 * floor) & (trace < 1e-3 * max_cond * lam)
+        cleared = _screen(stiffness.detach(), floor, 1e-3 * max_cond)
     floored = torch.zeros_like(cleared)
     sound = cleared.clone()
     if bool(cleared.all()):

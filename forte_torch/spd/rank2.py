@@ -39,7 +39,7 @@ __all__ = ["matvec", "spd_exp_rank2"]
 # Below this |x|, φ(x) = (eˣ - 1)/x is evaluated by its Taylor series.
 _PHI_SERIES = {torch.float64: 1e-3, torch.float32: 1e-2}
 # Below this s, c₁ and c₂ come from their Taylor series (the "small" branch).
-_S_SERIES = {torch.float64: 1e-3, torch.float32: 3e-2}
+_S_SERIES = {torch.float64: 1e-4, torch.float32: 3e-2}
 
 
 def _phi(x: torch.Tensor, lo: float | None, hi: float | None) -> torch.Tensor:
@@ -68,7 +68,6 @@ def spd_exp_rank2(
     t: torch.Tensor | float,
     *,
     spectral_clip: float | None = None,
-    sy: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """``Exp_Σ(t Σ (x yᵀ + y xᵀ) Σ)`` for SPD ``Σ`` in closed form.
 
@@ -78,16 +77,12 @@ def spd_exp_rank2(
         t: scalar step (float, or tensor broadcastable to (...,)).
         spectral_clip: if set, ``c`` in (0, 1): clip the eigenvalues of the congruence
             factor to ``[1 - c, 1 + c]`` (a per-step relative change of at most ``c``).
-        sy: optional precomputed ``Σ y`` (..., n), when the caller already has it.
 
     Returns:
         (..., n, n) SPD, exact up to floating point.
     """
     xy = torch.stack((x, y), dim=-1)  # (..., n, 2)
-    if sy is None:
-        uv = stiffness @ xy  # (..., n, 2): Σx, Σy
-    else:
-        uv = torch.stack((matvec(stiffness, x), sy), dim=-1)
+    uv = stiffness @ xy  # (..., n, 2): Σx, Σy
     gram = xy.transpose(-1, -2) @ uv  # (..., 2, 2): [[xᵀΣx, xᵀΣy], [yᵀΣx, yᵀΣy]]
     u, v = uv[..., 0], uv[..., 1]
     aa, ab, bb = gram[..., 0, 0], gram[..., 0, 1], gram[..., 1, 1]
@@ -112,10 +107,10 @@ def spd_exp_rank2(
     phi_p = phi[..., 0]
     c2_big = (phi_p - phi[..., 1]) / (2.0 * s)
     c1_big = phi_p - lam[..., 0] * c2_big
-    # Small branch: Taylor series through M⁵ (truncation < 1e-19 for s < s0 in f64).
-    pq = p * q
-    c2_small = 0.5 + p * (1.0 / 6.0 + p * (1.0 / 24.0 + p * (1.0 / 120.0))) - q * (1.0 / 24.0) - pq * (2.0 / 120.0)
-    c1_small = 1.0 - q * (1.0 / 6.0 + p * (1.0 / 24.0) + (p * p - q) * (1.0 / 120.0))
+    # Small branch: Taylor series through M⁴; |λ| < 2 s0 bounds the truncation by
+    # (2 s0)⁵ / 120: 3e-21 in float64, 7e-9 in float32.
+    c2_small = 0.5 + p * (1.0 / 6.0 + p * (1.0 / 24.0)) - q * (1.0 / 24.0)
+    c1_small = 1.0 - q * (1.0 / 6.0 + p * (1.0 / 24.0))
     c1 = torch.where(small, c1_small, c1_big)
     c2t2 = torch.where(small, c2_small, c2_big) * (t * t)
 
