@@ -168,6 +168,9 @@ def summarise(cases: list[Case], results: dict) -> list[dict]:
                 "steps_settled_within_10pct": settled,
                 "final_press_entry": round(float(press[-1]), 3),
                 "final_press_rel_err": round(float((press[-1] - c.k_press).abs() / c.k_press), 4),
+                # the press-axis column Σ̂ e_z is what a press identifies (the cross-coupling
+                # force of a tilted K lives there); lateral entries see only the jitter
+                "press_column_rel_err": round(float((traj[-1, j, :, 2] - c.stiffness[:, 2]).norm() / c.stiffness[:, 2].norm()), 4),
                 "d_ai_final": round(float(r["distance"][-1, j]), 4),
                 "d_ai_at_20": round(float(r["distance"][min(20, traj.shape[0] - 1), j]), 4),
                 "spd_violations": int(r["spd_violations"][j]),
@@ -255,12 +258,13 @@ def main(argv: list[str] | None = None) -> int:
 
     def show(group: str, estimators=tuple(ESTIMATORS)) -> None:
         sel = [r for r in rows if r["group"] == group and r["estimator"] in estimators]
-        print(f"\n{'case':<28} {'estimator':<22} {'first':>6} {'settled':>8} {'final Σzz':>10} {'d_AI@20':>8} {'d_AI end':>9} {'SPD viol':>8} {'NaN':>4}")
+        print(f"\n{'case':<28} {'estimator':<22} {'first':>6} {'settled':>8} {'final Σzz':>10} {'col err':>8} {'d_AI@20':>8} {'d_AI end':>9} {'SPD viol':>8} {'NaN':>4}")
         for r in sel:
             print(f"{r['case']:<28} {r['estimator']:<22} {r['steps_first_within_10pct']!s:>6} {r['steps_settled_within_10pct']!s:>8} "
-                  f"{r['final_press_entry']:>10.1f} {r['d_ai_at_20']:>8.3f} {r['d_ai_final']:>9.3f} {r['spd_violations']:>8} {r['nan_steps']:>4}")
+                  f"{r['final_press_entry']:>10.1f} {r['press_column_rel_err']:>8.3f} {r['d_ai_at_20']:>8.3f} {r['d_ai_final']:>9.3f} {r['spd_violations']:>8} {r['nan_steps']:>4}")
 
     print("steps = contact steps until the press-axis entry is within ±10 % of k (first entry / stays inside)")
+    print("col err = ‖Σ̂e_z - Ke_z‖/‖Ke_z‖ at the end (the press column, which a press identifies)")
     for g in ("a", "b", "c"):
         show(g)
     print("\ncase (d): force noise; median over seeds of settled steps and final relative press-axis error")
