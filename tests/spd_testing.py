@@ -1,4 +1,4 @@
-"""Shared fixtures and helpers for the forte_torch tests."""
+"""Helpers for the SPD and estimator tests: random SPD matrices and dtype-aware closeness."""
 
 from __future__ import annotations
 

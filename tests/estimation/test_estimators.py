@@ -2,7 +2,7 @@ import math
 
 import pytest
 import torch
-from conftest import close, random_spd
+from spd_testing import close, random_spd
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -1,7 +1,7 @@
 import geoopt
 import pytest
 import torch
-from conftest import close, random_spd
+from spd_testing import close, random_spd
 
 from forte_torch.exceptions import NotSPDError, ShapeError
 from forte_torch.spd import (
