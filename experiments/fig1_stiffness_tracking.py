@@ -32,9 +32,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _common as C  # noqa: E402
+import _common as C
 
-from forte_torch.runner import EpisodeSummary  # noqa: E402
+from forte_torch.runner import EpisodeSummary
 
 POLICIES = {"reset": False, "kept": True}
 POLICY_TITLES = {"reset": "reset to prior on revision (paper's code)",

@@ -22,9 +22,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import _common as C  # noqa: E402
+import _common as C
 
-from forte_torch.runner import EpisodeSummary  # noqa: E402
+from forte_torch.runner import EpisodeSummary
 
 Run = tuple[EpisodeSummary, list[dict[str, Any]]]
 
