@@ -7,10 +7,34 @@ from enum import Enum
 
 from forte_torch.exceptions import ConfigError
 
-__all__ = ["DEFAULT_PRIOR_LEVELS", "SceneFacts", "StiffnessLevel"]
+__all__ = ["DEFAULT_PRIOR_LEVELS", "OptionEnum", "SceneFacts", "StiffnessLevel"]
 
 
-class StiffnessLevel(str, Enum):
+class OptionEnum(str, Enum):
+    """A string Enum for configuration modes that also accepts its values as strings.
+
+    ``Kind.parse("Numpy")`` returns the member whose value matches case-insensitively, or
+    raises :class:`ConfigError` listing the accepted values. Subclasses override
+    :meth:`option_name` to name the option in that message.
+    """
+
+    @classmethod
+    def option_name(cls) -> str:
+        return cls.__name__
+
+    @classmethod
+    def parse(cls, value):  # type: ignore[no-untyped-def]
+        if isinstance(value, cls):
+            return value
+        wanted = str(value).lower()
+        for member in cls:
+            if member.value.lower() == wanted:
+                return member
+        accepted = ", ".join(m.value for m in cls)
+        raise ConfigError(f"unknown {cls.option_name()} {value!r}; accepted: {accepted}")
+
+
+class StiffnessLevel(OptionEnum):
     """Discrete per-axis stiffness prior emitted by the phase plan (paper §II-C)."""
 
     LOW = "LOW"
@@ -18,15 +42,8 @@ class StiffnessLevel(str, Enum):
     HIGH = "HIGH"
 
     @classmethod
-    def parse(cls, value: StiffnessLevel | str) -> StiffnessLevel:
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(str(value).upper())
-        except ValueError:
-            raise ConfigError(
-                f"unknown stiffness level {value!r}; accepted: LOW, MEDIUM, HIGH"
-            ) from None
+    def option_name(cls) -> str:
+        return "stiffness level"
 
 
 #: Default stiffness [N/m] of each prior level. The paper starts every run at MEDIUM.

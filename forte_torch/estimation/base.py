@@ -16,14 +16,14 @@ finite (an overflow for absurd step sizes) is rejected the same way and counted.
 from __future__ import annotations
 
 import math
-from enum import Enum
 from typing import NamedTuple, Protocol
 
 import torch
 
 from forte_torch._tensor import check_trailing_shape
-from forte_torch.exceptions import ConfigError, ShapeError
+from forte_torch.exceptions import ShapeError
 from forte_torch.spd.functional import sym_funcm
+from forte_torch.types import OptionEnum
 
 __all__ = [
     "EstimatorKind",
@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 
-class EstimatorKind(str, Enum):
+class EstimatorKind(OptionEnum):
     """The three estimators of the ablation."""
 
     RIEMANNIAN = "riemannian"
@@ -45,14 +45,8 @@ class EstimatorKind(str, Enum):
     DIAGONAL = "diagonal"
 
     @classmethod
-    def parse(cls, value: EstimatorKind | str) -> EstimatorKind:
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(str(value).lower())
-        except ValueError:
-            names = ", ".join(k.value for k in cls)
-            raise ConfigError(f"unknown estimator {value!r}; available: {names}") from None
+    def option_name(cls) -> str:
+        return "estimator"
 
 
 class UpdateResult(NamedTuple):

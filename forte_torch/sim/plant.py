@@ -42,7 +42,6 @@ from __future__ import annotations
 import collections
 import math
 from dataclasses import dataclass, field
-from enum import Enum
 from typing import Any
 
 import mujoco
@@ -55,6 +54,7 @@ from forte_torch.exceptions import ConfigError, PlantError, ShapeError
 from forte_torch.kinematics.mjcf_chain import build_serial_chain
 from forte_torch.kinematics.panda import PANDA_JOINTS
 from forte_torch.sim.scenes import Scene, make_scene
+from forte_torch.types import OptionEnum
 
 __all__ = [
     "GroundTruth",
@@ -66,7 +66,7 @@ __all__ = [
 ]
 
 
-class OSCBackend(str, Enum):
+class OSCBackend(OptionEnum):
     """Which implementation runs the 500 Hz OSC inner loop.
 
     ``numpy``: MuJoCo's Jacobian and sparse M products with the NumPy twin of the law (fast).
@@ -77,13 +77,8 @@ class OSCBackend(str, Enum):
     TORCH = "torch"
 
     @classmethod
-    def parse(cls, value: OSCBackend | str) -> OSCBackend:
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(str(value).lower())
-        except ValueError:
-            raise ConfigError(f"unknown OSC backend {value!r}; accepted: numpy, torch") from None
+    def option_name(cls) -> str:
+        return "OSC backend"
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -199,7 +199,7 @@ def test_bad_construction_raises():
         EstimatorConfig(eta=0.0)
     with pytest.raises(ConfigError, match="eta must be"):
         EstimatorConfig(eta=-1e-3)
-    with pytest.raises(ConfigError, match="unknown estimator 'riemanian'; available: riemannian, euclidean_clipped, diagonal"):
+    with pytest.raises(ConfigError, match="unknown estimator 'riemanian'; accepted: riemannian, euclidean_clipped, diagonal"):
         EstimatorConfig(kind="riemanian")
     with pytest.raises(NotSPDError, match="eigenvalue"):
         StiffnessEstimator(initial=-torch.eye(3))
