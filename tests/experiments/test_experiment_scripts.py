@@ -1,0 +1,97 @@
+"""Smoke tests: every experiment script runs on its tiny config and writes its outputs.
+
+Each script runs in a subprocess (as a user would run it) with its output folder in a
+temporary directory; the test checks the exit status and that the files it promises exist
+and are non-empty.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+EXPERIMENTS = REPO / "experiments"
+
+
+def run_script(name: str, *args: str, cwd: Path, timeout: float = 240.0) -> str:
+    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, str(EXPERIMENTS / name), *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout, check=False)
+    assert proc.returncode == 0, f"{name} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return proc.stdout
+
+
+def assert_files(folder: Path, *names: str) -> None:
+    for n in names:
+        p = folder / n
+        assert p.is_file(), f"missing {p}"
+        assert p.stat().st_size > 0, f"empty {p}"
+
+
+def test_table1_spring_sweep_tiny(tmp_path):
+    out = tmp_path / "t1"
+    text = run_script("table1_spring_sweep.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert "k [N/m]" in text, "the table is printed"
+    assert_files(out, "table1.csv", "table1.md", "table1_seeds.csv", "table1.json",
+                 "fig1_stiffness_tracking.png", "fig2_force_band.png")
+    md = (out / "table1.md").read_text(encoding="utf-8")
+    assert "paper / ours" in md and "43 / " in md, "the paper's k=200 row sits beside ours"
+    data = json.loads((out / "table1.json").read_text(encoding="utf-8"))
+    assert set(data["runs"]) == {"k=200_kept_seed=0", "k=200_reset_seed=0"}
+    assert all(r["steps"] <= 30 for r in data["runs"].values()), "tiny budget"
+    # a second call reuses the finished runs
+    again = run_script("table1_spring_sweep.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert "0 run, 2 reused" in again
+
+
+@pytest.mark.slow
+def test_fig1_and_fig2_tiny(tmp_path):
+    run_script("fig1_stiffness_tracking.py", "--tiny", "--out", str(tmp_path / "f1"), cwd=tmp_path)
+    assert_files(tmp_path / "f1", "fig1_stiffness_tracking.png", "fig1.csv", "fig1.json")
+    run_script("fig2_force_band.py", "--tiny", "--out", str(tmp_path / "f2"), cwd=tmp_path)
+    assert_files(tmp_path / "f2", "fig2_force_band.png", "fig2.csv")
+
+
+def test_table2_validator_ablation_tiny(tmp_path):
+    out = tmp_path / "t2"
+    run_script("table2_validator_ablation.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert_files(out, "table2.csv", "table2.md", "runs.csv", "repairs.csv", "table2.json",
+                 "table2.png")
+    data = json.loads((out / "table2.json").read_text(encoding="utf-8"))
+    runs = data["runs"]
+    assert len(runs) == 2
+    with_v = [r for r in runs.values() if r["summary"]["use_validator"]]
+    without = [r for r in runs.values() if not r["summary"]["use_validator"]]
+    assert len(with_v) == len(without) == 1
+    assert with_v[0]["repairs"], "the validator repaired the real model's plan"
+    assert not without[0]["repairs"]
+    assert "3/3" in (out / "table2.md").read_text(encoding="utf-8"), "paper's Table II beside ours"
+
+
+@pytest.mark.slow
+def test_loop_estimator_ablation_tiny(tmp_path):
+    out = tmp_path / "le"
+    run_script("loop_estimator_ablation.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert_files(out, "table.csv", "table.md", "runs.csv", "table.json", "sigma_press.png")
+
+
+@pytest.mark.slow
+def test_estimator_ablation_small(tmp_path):
+    out = tmp_path / "ea"
+    run_script("estimator_ablation.py", "--steps", "20", "--seeds", "1", "--out", str(out),
+               cwd=tmp_path)
+    assert_files(out, "table.csv", "table.json")
+    assert list(out.glob("*.png")), "the estimator ablation writes its figures"
+
+
+def test_cost_ablation_quick(tmp_path):
+    out = tmp_path / "cost.json"
+    run_script("cost_ablation.py", "--quick", "--out", str(out), cwd=tmp_path)
+    assert out.is_file() and out.stat().st_size > 0
+    json.loads(out.read_text(encoding="utf-8"))
