@@ -195,11 +195,11 @@ def plot(cases: list[Case], results: dict, out: Path) -> list[Path]:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
     colors = {"k=50": "tab:blue", "k=200": "tab:green", "k=800": "tab:red"}
     for ax, what in zip(axes, ("press-axis entry Σ̂_zz", "Σ̂_max (largest eigenvalue)"), strict=True):
-        for name, style in (("riemannian", "-"), ("riemannian_clip2.5%", ":"), ("euclidean_clipped", "--"), ("diagonal", "-.")):
+        for name, style in (("riemannian", "-"), ("riemannian_clip2.5%", ":"), ("riemannian_normalized", (0, (1, 1))), ("euclidean_clipped", "--"), ("diagonal", "-.")):
             traj = results[name]["trajectory"]
             for cname, j in idx.items():
                 y = traj[:, j, 2, 2] if what.startswith("press") else torch.linalg.eigvalsh(traj[:, j])[:, -1]
-                ax.plot(y.numpy(), style, color=colors[cname], lw=1.4, label=f"{name} {cname}" if ax is axes[0] else None)
+                ax.plot(y.numpy(), ls=style, color=colors[cname], lw=1.4, label=f"{name} {cname}" if ax is axes[0] else None)
         for cname, j in idx.items():
             ax.axhline(cases[j].k_press, color=colors[cname], ls=(0, (4, 4)), lw=0.8)
         ax.set_yscale("log")
