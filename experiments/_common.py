@@ -67,7 +67,8 @@ def planner_options(name: str, *, seed: int | None = None,
     if name == "smollm2":
         return {"name": "smollm2", "seed": seed or 0}
     if name == "cache":
-        return {"name": "cache", "cache_dir": str(PLANS_DIR), "seed": seed}
+        # the first cached sample for the scene (cache seeds differ per k: 0-3, 10-13, 20-23)
+        return {"name": "cache", "cache_dir": str(PLANS_DIR), "seed": None}
     if name == "file":
         if plan_file is None:
             raise ValueError("planner 'file' needs plan_file")
