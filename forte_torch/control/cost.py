@@ -304,7 +304,7 @@ def horizon_cost_terms(
 
     Same numbers as ``cost_terms(x_c + rel, ...).sum_horizon()`` but from positions
     relative to the contact point in the rollout's horizon-major layout, with one batched
-    matmul for every linear form (Sigma e, Q e, n^T Sigma e, n^T e, o^T Q e).
+    matmul (component-major, rows contiguous over H x N) for every linear form (Sigma e, Q e, n^T Sigma e, n^T e, o^T Q e).
 
     Args:
         rel: ``(B, H, N, 3)`` ``e = x - x_c`` [m] (from ``rollout_relative``).
@@ -333,14 +333,15 @@ def horizon_cost_terms(
         torch.cat([sn, zero, zero], -1),
         torch.cat([nrm, zero, zero], -1),
     ], dim=-1)                                                                # (B, 9, 4)
-    e = rel.reshape(b, h * n, 3)
-    phi = torch.cat([e, e * e, e * e.roll(-1, dims=-1)], dim=-1)              # (B, HN, 9)
-    y = torch.bmm(phi, w)                                                     # (B, HN, 4)
-    inside = y[..., 3] > 0
+    # component-major (B, 3, HN): a view when rel comes from rollout_relative, else one copy
+    e = rel.permute(0, 3, 1, 2).reshape(b, 3, h * n)
+    phi = torch.cat([e, e * e, e * e.roll(-1, dims=1)], dim=1)                # (B, 9, HN)
+    y = torch.bmm(w.transpose(-1, -2), phi)                                   # (B, 4, HN)
+    inside = y[:, 3] > 0
     col = lambda t: t.expand(b).reshape(b, 1)  # noqa: E731
-    tracking = y[..., 1] + (q * off * off).sum(-1, keepdim=True)
-    energy = col(params.lambda_e) * torch.where(inside, y[..., 0], 0.0)
-    force = torch.where(inside, y[..., 2].abs(), 0.0)
+    tracking = y[:, 1] + (q * off * off).sum(-1, keepdim=True)
+    energy = col(params.lambda_e) * torch.where(inside, y[:, 0], 0.0)
+    force = torch.where(inside, y[:, 2].abs(), 0.0)
     upper = col(params.rho) * (force - col(params.f_max)).clamp_min(0.0).square()
     lower = col(params.gamma) * (col(params.f_min) - force).clamp_min(0.0).square()
     sums = torch.stack([tracking, energy, upper, lower]).reshape(4, b, h, n).sum(2)  # (4, B, N)

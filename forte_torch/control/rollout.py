@@ -33,7 +33,8 @@ not carried from step to step (the critically damped OSC is summarised by ``alph
 :func:`osc_settling_fraction`); the contact branch is chosen per step from the sign of
 ``n^T (e_k + u_k)``. Both branches are affine in ``(e_k, u_k)``; the switch between them is
 the only reason for a loop over H. The loop is one fused ``baddbmm`` plus one ``where`` per
-step, vectorised over B x N; all products with ``u`` are precomputed for the whole horizon.
+step, vectorised over B x N in a component-major ``(B, 3, N)`` layout (the select then runs
+on contiguous rows); all products with ``u`` are precomputed for the whole horizon.
 
 Shapes: B problems, N samples, H horizon; positions and actions ``(B, N, H, 3)`` [m].
 """
@@ -183,29 +184,31 @@ def rollout_relative(state: ContactState, normal: torch.Tensor, actions: torch.T
         actions: ``(B, N, H, 3)`` target offsets [m].
 
     Returns:
-        ``(B, H, N, 3)`` ``e = x - x_c`` [m] after each action (note the H-before-N layout).
+        ``(B, H, N, 3)`` ``e = x - x_c`` [m] after each action (note the H-before-N layout;
+        a permuted view of a contiguous ``(B, 3, H, N)`` component-major tensor).
     """
     check_trailing_shape(actions, (3,), "actions")
     if actions.ndim != 4:
         raise ShapeError(f"actions must be (B, N, H, 3), got {tuple(actions.shape)}")
     b, n, h, _ = actions.shape
     m, g = contact_step_matrices(state.sigma_hat, state.k_c, state.alpha)
-    nrm = normal.expand(b, 3).unsqueeze(-1)                                   # (B, 3, 1)
+    nrm = normal.expand(b, 3).unsqueeze(-2)                                   # (B, 1, 3)
     eye = torch.eye(3, dtype=actions.dtype, device=actions.device).expand(b, 3, 3)
     a = state.alpha.reshape(b, 1, 1)
-    # e_k @ W gives [contact part | free part | n.e]; u_k @ U gives the u-dependent parts.
-    w = torch.cat([m.transpose(-1, -2), eye, nrm], dim=-1)                   # (B, 3, 7)
-    wu = torch.cat([g.transpose(-1, -2), a * eye, nrm], dim=-1)              # (B, 3, 7)
-    # (B, H, N, 7): all u-products for the horizon, time-major so each step is contiguous.
-    add = torch.bmm(actions.transpose(1, 2).reshape(b, h * n, 3), wu).reshape(b, h, n, 7)
-    e = (state.x_ee - state.x_contact).unsqueeze(1).expand(b, n, 3)
+    # Component-major: W @ e_k (e_k as (B, 3, N)) gives the rows [contact part | free part |
+    # n.e], each row contiguous over the N samples, so the per-step select runs on
+    # contiguous rows; U @ u_k gives the u-dependent parts.
+    w = torch.cat([m, eye, nrm], dim=-2)                                      # (B, 7, 3)
+    wu = torch.cat([g, a * eye, nrm], dim=-2)                                 # (B, 7, 3)
+    # (B, 7, H, N): all u-products for the horizon, one bmm.
+    add = torch.bmm(wu, actions.permute(0, 3, 2, 1).reshape(b, 3, h * n)).reshape(b, 7, h, n)
+    e = (state.x_ee - state.x_contact).unsqueeze(-1).expand(b, 3, n)
     out = []
     for k in range(h):
-        z = torch.baddbmm(add[:, k], e, w)                                    # (B, N, 7)
-        zc, zf, depth = torch.split(z, (3, 3, 1), dim=-1)
-        e = torch.where(depth > 0, zc, zf)
+        z = torch.baddbmm(add[:, :, k], w, e)                                 # (B, 7, N)
+        e = torch.where(z[:, 6:] > 0, z[:, :3], z[:, 3:6])                    # (B, 3, N)
         out.append(e)
-    return torch.stack(out, dim=1)                                            # (B, H, N, 3)
+    return torch.stack(out, dim=2).permute(0, 2, 3, 1)                        # (B, H, N, 3)
 
 
 def rollout_positions(state: ContactState, normal: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
