@@ -51,8 +51,9 @@ class EstimatorConfig:
         eta: learning rate; ``None`` picks the kind's default (5e-3, 250, 5e-3).
         floor: eigenvalue floor [N/m] (floating-point safety only for eq. 2).
         step_clip: riemannian only: optional per-step relative clip (authors': 0.025).
-        normalized: riemannian only: use the scale-invariant step ``η = eta / ‖Σ̂δ‖²``
-            (see :func:`forte_torch.estimation.normalized_eta`); ``eta`` is then η₀
+        normalized: riemannian only: use the scale-invariant, bounded step
+            ``η = eta / max(‖Σ̂δ‖², ‖Σ̂^½e‖‖Σ̂^½δ‖)`` (see
+            :func:`forte_torch.estimation.normalized_eta`); ``eta`` is then η₀
             (default 0.5). Off by default: the paper's eq. (2) uses a fixed η.
         eig_max: euclidean_clipped only: upper eigenvalue clip [N/m].
         prior: per-axis prior topology (the paper starts at MEDIUM on every axis).
@@ -105,7 +106,7 @@ def update_function(config: EstimatorConfig) -> Callable[..., UpdateResult]:
     if kind is EstimatorKind.RIEMANNIAN and config.normalized:
         def fn(s, f, d, *, eta, mask=None):
             return riemannian_update(
-                s, f, d, eta=normalized_eta(s, d, eta), mask=mask, floor=config.floor, step_clip=config.step_clip
+                s, f, d, eta=normalized_eta(s, f, d, eta), mask=mask, floor=config.floor, step_clip=config.step_clip
             )
     elif kind is EstimatorKind.RIEMANNIAN:
         def fn(s, f, d, *, eta, mask=None):

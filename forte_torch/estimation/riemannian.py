@@ -48,17 +48,30 @@ def riemannian_update(
     return finish(stiffness, new, active, nonfinite, floor)
 
 
-def normalized_eta(stiffness: torch.Tensor, delta: torch.Tensor, eta0: float = 0.5) -> torch.Tensor:
-    """A per-element learning rate that makes eq. (2) scale-invariant: (...,).
+def normalized_eta(
+    stiffness: torch.Tensor, force: torch.Tensor, delta: torch.Tensor, eta0: float = 0.5
+) -> torch.Tensor:
+    """A per-element learning rate that makes eq. (2) scale-invariant and bounded: (...,).
 
     For one axis, eq. (2) moves ``log Σ`` by ``η Σ² δ² (k/Σ - 1)``: the step depends on
-    the current stiffness and the penetration, not only on the ratio ``k/Σ``. With
-    ``η = η₀ / ‖Σ δ‖²`` the log-step becomes ``η₀ (k/Σ - 1)`` whatever ``k``, ``Σ`` and
-    ``δ`` are, which is the scale invariance the paper attributes to eq. (2). ``‖Σδ‖`` is
-    the predicted force, so this is a normalised (NLMS-style) step. Zero penetration gives
-    ``η = 0`` (no update), never a division by zero.
+    the current stiffness and the penetration, not only on the ratio ``k/Σ``. This returns
+
+        η = η₀ / max(‖Σδ‖², ‖Σ^½ e‖ ‖Σ^½ δ‖),   e = F - Σδ,
+
+    so that for one axis the log-step is ``η₀ r / max(1, |r|)`` with ``r = k/Σ - 1``:
+    proportional to the relative error near the solution, whatever ``k``, ``Σ`` and
+    ``δ`` are (the scale invariance the paper attributes to eq. (2)), and never larger than
+    ``η₀``. In three dimensions the second term bounds every eigenvalue of the congruence
+    exponent by ``η₀``, so a reading that the linear model cannot explain (friction, a
+    slipping contact) moves the estimate by at most a factor ``e^η₀`` per step instead of
+    feeding back through the condition number. ``‖Σδ‖`` is the predicted force: this is a
+    normalised (NLMS-style) step with a trust region. Zero penetration gives ``η = 0``.
     """
-    sd = (stiffness @ delta.unsqueeze(-1)).squeeze(-1)
-    n2 = (sd * sd).sum(-1)
-    pos = n2 > 0
-    return torch.where(pos, eta0 / torch.where(pos, n2, 1.0), 0.0)
+    sd = (stiffness @ delta.unsqueeze(-1)).squeeze(-1)  # Σδ
+    e = force - sd
+    se = (stiffness @ e.unsqueeze(-1)).squeeze(-1)  # Σe
+    pred2 = (sd * sd).sum(-1)  # ‖Σδ‖²
+    cross = ((e * se).sum(-1).clamp_min(0.0) * (delta * sd).sum(-1).clamp_min(0.0)).sqrt()
+    denom = torch.maximum(pred2, cross)
+    pos = denom > 0
+    return torch.where(pos, eta0 / torch.where(pos, denom, 1.0), 0.0)

@@ -2,9 +2,9 @@ import math
 
 import pytest
 import torch
-from spd_testing import close, random_spd
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from spd_testing import close, random_spd
 
 from forte_torch.estimation import (
     EstimatorConfig,
@@ -14,6 +14,7 @@ from forte_torch.estimation import (
     euclidean_clipped_update,
     fit_learning_rate,
     loss_gradient,
+    normalized_eta,
     prequential_loss,
     prior_matrix,
     riemannian_update,
@@ -259,14 +260,26 @@ def test_estimator_kind_parse_accepts_strings():
     assert EstimatorKind.parse("DIAGONAL") is EstimatorKind.DIAGONAL
 
 
-def test_normalized_step_is_scale_invariant():
-    # one axis: log-step = η₀ (k/Σ - 1) whatever k and δ
-    for k, depth in ((50.0, 0.02), (1600.0, 0.005)):
+def test_normalized_step_is_scale_invariant_and_bounded():
+    # one axis: log-step = η₀ r / max(1, |r|), r = k/Σ - 1, whatever k and δ
+    for k, depth in ((50.0, 0.02), (150.0, 0.001), (1600.0, 0.005)):
         est = StiffnessEstimator(EstimatorConfig(normalized=True, eta=0.5), dtype=torch.float64)
         f = torch.tensor([0, 0, -k * depth], dtype=torch.float64)
         d = torch.tensor([0, 0, -depth], dtype=torch.float64)
         est.update(f, d)
-        expected = 200.0 * math.exp(0.5 * (k / 200.0 - 1.0))
+        r = k / 200.0 - 1.0
+        expected = 200.0 * math.exp(0.5 * r / max(1.0, abs(r)))
         close(est.stiffness[2, 2], torch.tensor(expected, dtype=torch.float64))
+    # a reading the linear model cannot explain (force across the penetration) moves
+    # every eigenvalue by at most a factor e^η₀
+    g = torch.Generator().manual_seed(4)
+    s0 = random_spd(64, cond=100.0, generator=g)
+    d = 0.02 * torch.randn(64, 3, dtype=torch.float64, generator=g)
+    f = 50.0 * torch.randn(64, 3, dtype=torch.float64, generator=g)
+    s1 = riemannian_update(s0, f, d, eta=normalized_eta(s0, f, d, 0.5)).stiffness
+    chol = torch.linalg.cholesky(s0)
+    whitened = torch.linalg.solve_triangular(chol, torch.linalg.solve_triangular(chol, s1, upper=False).mT, upper=False)
+    w = torch.linalg.eigvalsh(whitened)  # generalised eigenvalues of (Σ₁, Σ₀)
+    assert (w.log().abs() <= 0.5 + 1e-9).all()
     with pytest.raises(ConfigError, match="normalized"):
         EstimatorConfig(kind="diagonal", normalized=True)
