@@ -1,8 +1,8 @@
 """The wheel ships every subpackage and the models/ folder."""
 
-import tomllib
 from pathlib import Path
 
+import tomllib
 from setuptools import find_packages
 
 ROOT = Path(__file__).resolve().parent.parent
