@@ -39,9 +39,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _common as C
 
+from forte_torch.planning import process_raw_text
 from forte_torch.runner import EpisodeSummary
+from forte_torch.sim import scene_facts
 
-CONFIGS = {"validator": True, "no validator": False}
+#: config -> validator rule set (None: no validator). "validator" is ours: the paper's
+#: rules plus the contact-target contract; "paper rules" is the paper's rule set alone.
+CONFIGS: dict[str, str | None] = {"validator": "full", "paper rules": "paper", "no validator": None}
 
 
 def cache_entries(plans_dir: Path) -> dict[float, list[dict[str, Any]]]:
@@ -56,11 +60,15 @@ def cache_entries(plans_dir: Path) -> dict[float, list[dict[str, Any]]]:
         k = d["facts"].get("declared_stiffness")
         if k is None or d.get("scene") != "spring_button":
             continue
+        facts = scene_facts("spring_button", k=float(k))
+        approach = {}
+        for cfg, rules in CONFIGS.items():
+            outcome = process_raw_text(d["raw_text"], facts, validate=rules or False)
+            approach[cfg] = approach_of(None if outcome.plan is None else outcome.plan.model_dump(mode="json"))
         out[float(k)].append({"path": path, "k": float(k), "seed": int(d["meta"]["seed"]),
                               "model_id": d["model_id"],
                               "recorded_repairs": (d.get("validation") or {}).get("repairs", []),
-                              "approach": {"validator": approach_of(d.get("validated_plan")),
-                                           "no validator": approach_of(d.get("parsed_plan"))}})
+                              "approach": approach})
     return {k: sorted(v, key=lambda e: e["seed"]) for k, v in sorted(out.items())}
 
 
@@ -120,11 +128,11 @@ def plot(path: Path, groups: dict[tuple[str, str], list[EpisodeSummary]], ks: li
     plt = C.pyplot()
     labels = [*ks, "all"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.3))
-    width = 0.38
+    width = 0.8 / len(CONFIGS)
     for i, cfg in enumerate(CONFIGS):
         succ = [sum(s.success for s in groups[(lab, cfg)]) / len(groups[(lab, cfg)]) for lab in labels]
         ratio = [statistics.mean(s.in_band_ratio for s in groups[(lab, cfg)]) for lab in labels]
-        x = [j + (i - 0.5) * width for j in range(len(labels))]
+        x = [j + (i - (len(CONFIGS) - 1) / 2) * width for j in range(len(labels))]
         axes[0].bar(x, succ, width, label=cfg)
         axes[1].bar(x, ratio, width, label=cfg)
     for ax, title in zip(axes, ("success rate", "in-band ratio (steps in band / steps)"), strict=True):
@@ -161,13 +169,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     runs, meta = [], {}
     for k, es in entries.items():
         for e in es:
-            for cfg, use in CONFIGS.items():
+            for cfg, rules in CONFIGS.items():
                 name = run_name(k, e["seed"], cfg)
                 planner = (C.planner_options("file", plan_file=e["path"]) if args.planner == "file"
                            else C.planner_options(args.planner, seed=e["seed"]))
                 runs.append(C.episode(name, tiny=args.tiny, scene="spring_button",
                                       scene_params={"k": k}, planner=planner,
-                                      use_validator=use, seed=args.seed))
+                                      use_validator=rules is not None,
+                                      validator_rules=rules or "full", seed=args.seed))
                 meta[name] = (k, e, cfg)
     summaries = C.run_episodes(runs, args.out / "runs", workers=args.workers, fresh=args.fresh)
 
@@ -200,7 +209,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = []
     for lab in [*ks, "all"]:
         for cfg in CONFIGS:
-            paper = C.PAPER_TABLE2[cfg] if lab == "all" else None
+            paper = C.PAPER_TABLE2.get(cfg) if lab == "all" else None
             rows.append(group_row(lab, cfg, groups[(lab, cfg)], paper))
     kinds = sorted({kind for c in repair_counts.values() for kind in c})
     rep_header = ["repair (field)", *[f"k={k}" for k in ks], "all"]

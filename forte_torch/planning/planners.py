@@ -169,8 +169,9 @@ class _TextPlanner:
         return self._checked(context)
 
 
-def propose(planner: Planner, context: PlanContext, *, validate: bool = True) -> Proposal:
-    """One planner call, parsed, schema-checked and (unless ``validate=False``) validated."""
+def propose(planner: Planner, context: PlanContext, *, validate: bool | str = True) -> Proposal:
+    """One planner call, parsed, schema-checked and (unless ``validate=False``) validated;
+    ``validate="paper"`` applies the paper's rule set only."""
     out = planner.generate(context)
     if out.error is not None or out.raw_text is None:
         return Proposal(output=out, outcome=None)

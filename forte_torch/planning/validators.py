@@ -13,7 +13,9 @@ Rules (see ``REFERENCE.md``):
 - spring: press phases (every phase after the first) get a force-threshold trigger (any
   other is replaced by 0.5 N); the band is clipped to ``[max(0.5, 0.7F*),
   max(lo + 0.5, 1.3F*)]``; the action prior pushes along the press axis; rho, gamma and
-  lambda_E get floors.
+  lambda_E get floors. Beyond the paper (``rules="full"``, the default), the
+  contact-target contract: goals past the surface, tracking-weight floors, and an action
+  prior along the press axis (see :class:`ValidatorConfig`); ``rules="paper"`` leaves it out.
 - force_hold and wall_lift: proximity triggers naming an object absent from the scene are
   replaced by a proximity to the manipulated object; bands are capped by the force budget
   (and the declared band where there is one). wall_lift checks N >= m g / mu against the
@@ -33,6 +35,7 @@ from forte_torch.types import SceneFacts
 __all__ = [
     "GRAVITY",
     "VALIDATORS",
+    "VALIDATOR_RULES",
     "BoxWallValidator",
     "Feasibility",
     "InfeasibleTaskError",
@@ -109,6 +112,15 @@ class ValidatorConfig:
         rho_floor, gamma_floor, lambda_E_floor: floors on the force and energy weights in
             press phases.
         proximity_distance_m: distance for a proximity trigger the validator writes [m].
+        contact_target: spring family: also enforce the contact-target contract, which
+            the paper's rules lack (its RQ3): every phase's goal must lie at least half the
+            target depth past the contact surface (else it is set to d*, or 1 cm with no
+            declared d*), since the press phases start on a force threshold that a hovering
+            goal never trips; the approach (phase 0) must allow the next phase's trigger
+            force (F_max) and carries no energy or force-upper weight; each tracking weight is at least ``q_floor``; the action prior
+            has no component across the press axis and none pulling away from it.
+            ``False`` gives the paper's rule set.
+        q_floor: least tracking weight per axis under ``contact_target``.
     """
 
     press_trigger_N: float = 0.5
@@ -121,6 +133,8 @@ class ValidatorConfig:
     gamma_floor: float = 10.0
     lambda_E_floor: float = 1.0
     proximity_distance_m: float = 0.02
+    contact_target: bool = True
+    q_floor: float = 50.0
 
     def __post_init__(self) -> None:
         if not 0 < self.band_lo_frac < self.band_hi_frac:
@@ -129,7 +143,7 @@ class ValidatorConfig:
                 f"{self.band_hi_frac}"
             )
         for name in ("press_trigger_N", "band_floor_N", "min_band_width_N", "rho_floor",
-                     "gamma_floor", "lambda_E_floor", "proximity_distance_m"):
+                     "gamma_floor", "lambda_E_floor", "proximity_distance_m", "q_floor"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.press_prior_m <= 0.05:
@@ -297,6 +311,9 @@ class SpringValidator:
             if band is not None:
                 _clip_band(ed, i, band[0], band[1], why)
             _press_numbers(ed, i, facts, cfg)
+        if cfg.contact_target:
+            for i in range(len(ed.data["phases"])):
+                _contact_target(ed, i, facts, cfg, band)
         return ed.result()
 
 
@@ -314,6 +331,49 @@ def _press_numbers(ed: _Editor, i: int, facts: SceneFacts, cfg: ValidatorConfig)
                         ("lambda_E", cfg.lambda_E_floor)):
         if ph[name] < floor:
             ed.set(f"phases.{i}.{name}", floor, f"press phases need {name} >= {floor:g}")
+
+
+def _contact_target(ed: _Editor, i: int, facts: SceneFacts, cfg: ValidatorConfig,
+                    band: tuple[float, float] | None) -> None:
+    """The contact-target contract of the spring family (see ``ValidatorConfig``)."""
+    phases = ed.data["phases"]
+    ph = phases[i]
+    nxt = phases[i + 1]["trigger"] if i + 1 < len(phases) else None
+    if i == 0 and nxt is not None and nxt["kind"] == "force_threshold":
+        # The approach (the one phase without the task band in this family) is followed by
+        # a press phase that starts at F >= T: its force bound must let F reach T.
+        lo, hi = ph["force_band"]
+        need_hi = max(2.0 * nxt["target_N"], band[1] if band is not None else 0.0)
+        if hi < 1.5 * nxt["target_N"]:
+            ed.set(f"phases.{i}.force_band", [_r(min(lo, need_hi)), _r(need_hi)],
+                   f"the next phase starts at F >= {nxt['target_N']:g} N, which F_max = {hi:g} N "
+                   "forbids")
+        for name in ("lambda_E", "rho"):
+            if ph[name] > 0:
+                ed.set(f"phases.{i}.{name}", 0.0,
+                       f"the approach ends at the first contact force: {name} there only stops "
+                       "it short of the trigger (the press phases regulate the force)")
+    n = facts.press_axis
+    c = ph["contact"]
+    # goal = contact point - standoff n + vertical_offset e_z: its depth past the surface
+    depth = -c["standoff_m"] + c["vertical_offset_m"] * n[2]
+    need = facts.target_depth if facts.target_depth is not None else 0.01
+    if depth < 0.5 * need - 1e-9 and abs(n[2]) > 0.2:
+        # The schema keeps standoff >= 0, so the depth is set by the vertical offset.
+        why = (f"goal {depth * 100:.1f} cm past the surface never trips a force-threshold "
+               f"trigger; aim at the target depth {need * 100:g} cm")
+        ed.set(f"phases.{i}.contact.standoff_m", 0.0, why)
+        ed.set(f"phases.{i}.contact.vertical_offset_m", _r(max(-0.2, min(0.2, need / n[2]))), why)
+    q = list(ph["Q"])
+    if any(v < cfg.q_floor for v in q):
+        ed.set(f"phases.{i}.Q", [_r(max(v, cfg.q_floor)) for v in q],
+               f"tracking weights >= {cfg.q_floor:g} keep the end effector on the contact target")
+    prior = list(ph["action_prior"])
+    along = sum(p * a for p, a in zip(prior, n, strict=True))
+    new = [_r(max(along, 0.0) * a) for a in n]
+    if any(abs(p - q_) > 1e-6 for p, q_ in zip(prior, new, strict=True)):
+        ed.set(f"phases.{i}.action_prior", new,
+               "the action prior moves along the press axis only, towards the surface")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -378,16 +438,31 @@ VALIDATORS: Mapping[str, Callable[[PhasePlan, SceneFacts], ValidationResult]] = 
 }
 
 
-def get_validator(family: str) -> Callable[[PhasePlan, SceneFacts], ValidationResult]:
-    try:
-        return VALIDATORS[family]
-    except KeyError:
+#: Rule sets: ``full`` (ours, with the contact-target contract) and ``paper`` (the paper's
+#: rules only, for ablations).
+VALIDATOR_RULES: Mapping[str, ValidatorConfig] = {
+    "full": ValidatorConfig(),
+    "paper": ValidatorConfig(contact_target=False),
+}
+
+
+def get_validator(family: str, rules: str = "full") -> Callable[[PhasePlan, SceneFacts], ValidationResult]:
+    """The validator of a task family, with the rule set ``full`` or ``paper``."""
+    if rules not in VALIDATOR_RULES:
+        raise ConfigError(f"unknown validator rules {rules!r}; available: {', '.join(VALIDATOR_RULES)}")
+    if family not in VALIDATORS:
         raise ConfigError(
             f"no validator for task family {family!r}; available: {', '.join(VALIDATORS)}"
-        ) from None
+        )
+    if rules == "full":
+        return VALIDATORS[family]
+    cfg = VALIDATOR_RULES[rules]
+    if family == "spring":
+        return SpringValidator(config=cfg)
+    return BoxWallValidator(family=family, config=cfg)
 
 
-def validate_plan(plan: PhasePlan, facts: SceneFacts) -> ValidationResult:
+def validate_plan(plan: PhasePlan, facts: SceneFacts, rules: str = "full") -> ValidationResult:
     """Run the scene family's validator (the scene decides, not the plan)."""
-    return get_validator(facts.task_family)(plan, facts)
+    return get_validator(facts.task_family, rules)(plan, facts)
 

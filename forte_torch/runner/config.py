@@ -87,6 +87,11 @@ class EstimatorOptions(BaseModel):
         floor: eigenvalue floor [N/m] (floating-point safety only).
         step_clip: riemannian only: the authors' per-step relative clip (e.g. 0.025).
         prior: initial per-axis prior levels; None: the first plan's ``stiffness_prior``.
+        update_on_prediction: also update while the penetration is past ``contact_depth_m``
+            and the *predicted* normal force ``n^T Sigma_hat delta`` exceeds
+            ``contact_force_N`` even though the measured one does not: an over-estimated
+            Sigma_hat otherwise holds the end effector where the measured force stays under
+            the gate and never learns (seen with a HIGH prior at k = 50).
         contact_depth_m, contact_force_N: update only while depth > contact_depth_m and
             F_n > contact_force_N (REFERENCE: 1 mm, 0.5 N).
     """
@@ -100,6 +105,7 @@ class EstimatorOptions(BaseModel):
     prior: tuple[Level, Level, Level] | None = None
     contact_depth_m: Annotated[float, Field(ge=0.0, le=0.05)] = 1e-3
     contact_force_N: Annotated[float, Field(ge=0.0, le=50.0)] = 0.5
+    update_on_prediction: bool = True
 
     @model_validator(mode="after")
     def _kind_options(self) -> EstimatorOptions:
@@ -199,6 +205,9 @@ class EpisodeConfig(BaseModel):
         keep_matrix: on a plan revision keep Sigma_hat and change only the prior topology
             (True, ours); False re-initialises it to the new prior (the paper's code).
         use_validator: run the typed validator on every plan (False: Table II ablation).
+        validator_rules: ``full`` (ours: the paper's rules plus the contact-target contract)
+            or ``paper`` (the paper's rules only); see
+            :class:`forte_torch.planning.ValidatorConfig`.
         seed: seeds the MPPI noise and the sensing noise.
         steps: control-step budget (paper: 200).
         success_consecutive: consecutive in-band steps for success (paper: 20).
@@ -223,6 +232,7 @@ class EpisodeConfig(BaseModel):
     monitor: MonitorOptions = Field(default_factory=MonitorOptions)
     keep_matrix: bool = True
     use_validator: bool = True
+    validator_rules: Literal["full", "paper"] = "full"
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     steps: Annotated[int, Field(ge=1, le=5000)] = 200
     success_consecutive: Annotated[int, Field(ge=1, le=1000)] = 20

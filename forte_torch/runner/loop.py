@@ -348,7 +348,7 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
                             revision_period=cfg.monitor.revision_period,
                             max_model_revisions=cfg.monitor.max_model_revisions,
                             max_failures=cfg.monitor.max_failures)
-    validate = cfg.use_validator
+    validate: bool | str = cfg.validator_rules if cfg.use_validator else False
     log = StepLog(run_dir / STEPS_FILE if run_dir is not None else None)
     video = _Video(plant, cfg.video_camera, cfg.video_every) if cfg.video else None
 
@@ -404,9 +404,12 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
         depth = float(geo.normal @ delta)
         f_n = float(geo.normal @ force)
         in_contact = depth > cfg.estimator.contact_depth_m and f_n > cfg.estimator.contact_force_N
-        # ---- estimate (only in contact)
+        gate = in_contact
+        if not gate and cfg.estimator.update_on_prediction and depth > cfg.estimator.contact_depth_m:
+            gate = float(geo.normal @ (sigma @ delta)) > cfg.estimator.contact_force_N
+        # ---- estimate (only in contact: measured, or predicted past the surface)
         est_updated = False
-        if in_contact:
+        if gate:
             te = time.perf_counter()
             res = update(sigma, force, delta, eta=est_cfg.eta)
             est_updated = bool(res.updated)
@@ -457,7 +460,7 @@ def _run(cfg: EpisodeConfig, planner_override: Planner | None) -> EpisodeSummary
                 if repairs:
                     revisions_rule += 1
                     if validate:
-                        monitor.plan = validate_plan(monitor.plan, facts).plan
+                        monitor.plan = validate_plan(monitor.plan, facts, cfg.validator_rules).plan
                 revision.update(outcome="rule_edit" if repairs else "no_change",
                                 repairs=[r.to_dict() for r in repairs])
         phase_idx = monitor.state.phase_index

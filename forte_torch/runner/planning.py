@@ -108,7 +108,7 @@ class PlanCall:
     model_id: str
 
 
-def call_planner(planner: Planner, context: PlanContext, *, validate: bool,
+def call_planner(planner: Planner, context: PlanContext, *, validate: bool | str,
                  timeout_s: float) -> PlanCall:
     """Call ``planner`` once through parse -> schema -> validator; never raises for a
     failed call (see the module docstring)."""

@@ -172,3 +172,37 @@ def test_validators_are_idempotent_and_output_valid(data, facts):
     for r in first.repairs:
         assert r.old != r.new and r.reason
     json.dumps([r.to_dict() for r in first.repairs])
+
+
+def test_contact_target_contract_repairs_a_hovering_approach():
+    """A SmolLM2-style approach (tiny Q, goal 30 cm above the cap, a 0 N force cap, an
+    energy weight and a sideways prior) never trips the press phase's force threshold;
+    the full rules repair it, the paper's rules leave it."""
+    from planning_helpers import scripted_plan_dict, spring_facts
+
+    from forte_torch.planning.schema import PhasePlan
+    from forte_torch.planning.validators import validate_plan
+
+    facts = spring_facts(50.0)
+    data = scripted_plan_dict(facts)
+    a = data["phases"][0]
+    a.update({"Q": [1.0, 2.0, 3.0], "lambda_E": 1.0, "rho": 5.0, "force_band": [0.0, 0.0],
+              "action_prior": [0.05, 0.0, 0.0]})
+    a["contact"].update({"standoff_m": 0.1, "vertical_offset_m": 0.2})
+    plan = PhasePlan.model_validate(data)
+    assert plan.phases[1].trigger.kind == "force_threshold"
+
+    paper = validate_plan(plan, facts, "paper")
+    full = validate_plan(plan, facts, "full")
+    assert paper.plan.phases[0].contact.vertical_offset_m == 0.2  # still hovering
+    f = full.plan.phases[0]
+    depth = -f.contact.standoff_m - f.contact.vertical_offset_m  # past the surface along -z
+    assert depth == pytest.approx(facts.target_depth)
+    assert min(f.Q) >= 50.0
+    assert list(f.action_prior) == [0.0, 0.0, 0.0]  # sideways push removed, none upward
+    assert f.force_band[1] >= 2 * plan.phases[1].trigger.target_N
+    assert f.lambda_E == 0.0 and f.rho == 0.0
+    added = {r.field for r in full.repairs} - {r.field for r in paper.repairs}
+    assert {"phases.0.contact.vertical_offset_m", "phases.0.Q", "phases.0.lambda_E",
+            "phases.0.rho", "phases.0.force_band", "phases.0.action_prior"} <= added
+    assert validate_plan(full.plan, facts, "full").repairs == ()  # idempotent
