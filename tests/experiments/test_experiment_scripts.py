@@ -65,11 +65,13 @@ def test_table2_validator_ablation_tiny(tmp_path):
                  "table2.png")
     data = json.loads((out / "table2.json").read_text(encoding="utf-8"))
     runs = data["runs"]
-    assert len(runs) == 2
-    with_v = [r for r in runs.values() if r["summary"]["use_validator"]]
+    assert len(runs) == 3  # full validator, the paper's rules, none
+    full = [r for n, r in runs.items() if n.endswith("_validator")]
+    paper = [r for n, r in runs.items() if n.endswith("_paper-rules")]
     without = [r for r in runs.values() if not r["summary"]["use_validator"]]
-    assert len(with_v) == len(without) == 1
-    assert with_v[0]["repairs"], "the validator repaired the real model's plan"
+    assert len(full) == len(paper) == len(without) == 1
+    assert full[0]["repairs"], "the validator repaired the real model's plan"
+    assert len(full[0]["repairs"]) > len(paper[0]["repairs"]) > 0  # the contract adds repairs
     assert not without[0]["repairs"]
     assert "3/3" in (out / "table2.md").read_text(encoding="utf-8"), "paper's Table II beside ours"
 
