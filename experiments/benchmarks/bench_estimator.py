@@ -92,7 +92,10 @@ def main(argv: list[str] | None = None) -> int:
                     compiled = torch.compile(riemannian_update, dynamic=False)
                     try:
                         compiled(s, f, d, eta=ETA)
-                        torch.testing.assert_close(compiled(s, f, d, eta=ETA).stiffness, ours)
+                        # fused kernels round differently: compare at the dtype's scale
+                        tol = 1e-9 if dtype == torch.float64 else 1e-5
+                        torch.testing.assert_close(compiled(s, f, d, eta=ETA).stiffness, ours,
+                                                   rtol=tol, atol=tol * float(ours.abs().max()))
                         t_cmp = median_us(lambda: compiled(s, f, d, eta=ETA), args.runs)
                     except Exception as exc:  # report, don't hide: the row says why
                         print(f"  torch.compile failed at B={batch} {dtype}: {type(exc).__name__}: {exc}")
