@@ -15,7 +15,6 @@ finite (an overflow for absurd step sizes) is rejected the same way and counted.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple, Protocol
 
 import torch
@@ -32,7 +31,6 @@ __all__ = [
     "apply_floor",
     "loss_gradient",
     "max_condition",
-    "min_eigenvalue_3x3",
     "prediction_loss",
 ]
 
@@ -118,44 +116,22 @@ def prepare(
             f"force and delta must have shape {(*batch, 3)} to match stiffness {tuple(stiffness.shape)}; "
             f"got force {tuple(force.shape)} and delta {tuple(delta.shape)}"
         )
+    finite = torch.isfinite(force + delta).all(-1)  # inf - inf and NaN both show up
     if mask is None:
-        mask = torch.ones(batch, dtype=torch.bool, device=stiffness.device)
+        active, nonfinite = finite, ~finite
     else:
         if not isinstance(mask, torch.Tensor):
             mask = torch.as_tensor(mask, device=stiffness.device)
         if mask.shape != batch:
             raise ShapeError(f"mask must have shape {tuple(batch)}, got {tuple(mask.shape)}")
         mask = mask.to(torch.bool)
-    finite = torch.isfinite(force + delta).all(-1)  # inf - inf and NaN both show up
-    active = mask & finite
-    nonfinite = mask & ~finite
+        active, nonfinite = mask & finite, mask & ~finite
+    if not torch.compiler.is_compiling() and bool(active.all()):  # common: nothing to zero
+        return force, delta, active, nonfinite
     keep = active.unsqueeze(-1)
     force = torch.where(keep, force, 0.0)
     delta = torch.where(keep, delta, 0.0)
     return force, delta, active, nonfinite
-
-
-def min_eigenvalue_3x3(x: torch.Tensor) -> torch.Tensor:
-    """Smallest eigenvalue of symmetric 3x3 matrices in closed form (Smith 1961): (...,).
-
-    Elementwise and branch-free (fast for large batches, compile-friendly). Accurate to a
-    few ulps of the matrix scale away from repeated eigenvalues, and to about
-    ``sqrt(eps)`` relative next to them: good enough for a floor test. Not differentiable
-    through repeated eigenvalues; callers use it without gradient.
-    """
-    a00, a11, a22 = x[..., 0, 0], x[..., 1, 1], x[..., 2, 2]
-    a01, a02, a12 = x[..., 0, 1], x[..., 0, 2], x[..., 1, 2]
-    q = (a00 + a11 + a22) / 3.0
-    b00, b11, b22 = a00 - q, a11 - q, a22 - q
-    p1 = a01 * a01 + a02 * a02 + a12 * a12
-    p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1
-    iso = p2 <= torch.finfo(x.dtype).tiny
-    p = torch.where(iso, 1.0, p2 / 6.0).sqrt()
-    det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
-    r = (det / (2.0 * p * p * p)).clamp(-1.0, 1.0)
-    phi = torch.acos(r) / 3.0
-    lam_min = q + 2.0 * p * torch.cos(phi + 2.0 * math.pi / 3.0)
-    return torch.where(iso, q, lam_min)
 
 
 def _screen(x: torch.Tensor, floor: float, cond_limit: float) -> torch.Tensor:
@@ -186,7 +162,7 @@ def max_condition(dtype: torch.dtype) -> float:
 def apply_floor(stiffness: torch.Tensor, floor: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Keep every eigenvalue at or above ``floor`` [N/m].
 
-    A closed-form screen (:func:`min_eigenvalue_3x3`) clears the normal case, where the
+    A closed-form screen (an unrolled LDLᵀ test) clears the normal case, where the
     smallest eigenvalue is far above the floor and the matrix is well conditioned, with
     no decomposition. Only elements the screen cannot clear get an eigendecomposition,
     whose eigenvalues are clipped at the floor (with the gap-safe backward of
@@ -228,7 +204,10 @@ def finish(
     floored_new, floored, sound = apply_floor(new, floor)
     bad_result = active & ~sound
     keep = active & sound
-    out = torch.where(keep[..., None, None], floored_new, old)
+    if not torch.compiler.is_compiling() and bool(keep.all()):
+        out = floored_new
+    else:
+        out = torch.where(keep[..., None, None], floored_new, old)
     return UpdateResult(
         stiffness=out, updated=keep, nonfinite=nonfinite | bad_result, floored=floored & keep
     )

@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 
 from forte_torch.estimation.base import UpdateResult, finish, prepare
-from forte_torch.spd.rank2 import spd_exp_rank2
+from forte_torch.spd.rank2 import bmm, spd_exp_rank2
 
 __all__ = ["DEFAULT_ETA_RIEMANNIAN", "normalized_eta", "riemannian_update"]
 
@@ -43,7 +43,7 @@ def riemannian_update(
             order. The authors' code used 0.025; off by default.
     """
     force, delta, active, nonfinite = prepare(stiffness, force, delta, mask)
-    e = force - (stiffness @ delta.unsqueeze(-1)).squeeze(-1)  # (..., 3) prediction error
+    e = force - bmm(stiffness, delta.unsqueeze(-1)).squeeze(-1)  # (..., 3) prediction error
     new = spd_exp_rank2(stiffness, e, delta, 0.5 * eta, spectral_clip=step_clip)
     return finish(stiffness, new, active, nonfinite, floor)
 

@@ -34,7 +34,7 @@ import math
 
 import torch
 
-__all__ = ["matvec", "spd_exp_rank2"]
+__all__ = ["bmm", "matvec", "spd_exp_rank2"]
 
 # Below this |x|, φ(x) = (eˣ - 1)/x is evaluated by its Taylor series.
 _PHI_SERIES = {torch.float64: 1e-3, torch.float32: 1e-2}
@@ -50,6 +50,19 @@ def _phi(x: torch.Tensor, lo: float | None, hi: float | None) -> torch.Tensor:
     fx = torch.expm1(xs if lo is None else xs.clamp(lo, hi))
     series = 1.0 + x * (0.5 + x * (1.0 / 6.0 + x * (1.0 / 24.0)))
     return torch.where(small, series, fx / xs)
+
+
+def bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a @ b`` for (..., i, j) and (..., j, k) with equal batch dims.
+
+    Goes straight to ``torch.bmm`` (batch flattened): for tiny matrices ``torch.matmul``'s
+    broadcasting bookkeeping costs several times the product itself.
+    """
+    batch = a.shape[:-2]
+    if b.shape[:-2] != batch:
+        return a @ b
+    out = torch.bmm(a.reshape(-1, *a.shape[-2:]), b.reshape(-1, *b.shape[-2:]))
+    return out.reshape(*batch, a.shape[-2], b.shape[-1])
 
 
 def matvec(m: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -82,8 +95,8 @@ def spd_exp_rank2(
         (..., n, n) SPD, exact up to floating point.
     """
     xy = torch.stack((x, y), dim=-1)  # (..., n, 2)
-    uv = stiffness @ xy  # (..., n, 2): Σx, Σy
-    gram = xy.transpose(-1, -2) @ uv  # (..., 2, 2): [[xᵀΣx, xᵀΣy], [yᵀΣx, yᵀΣy]]
+    uv = bmm(stiffness, xy)  # (..., n, 2): Σx, Σy
+    gram = bmm(xy.transpose(-1, -2), uv)  # (..., 2, 2): [[xᵀΣx, xᵀΣy], [yᵀΣx, yᵀΣy]]
     u, v = uv[..., 0], uv[..., 1]
     aa, ab, bb = gram[..., 0, 0], gram[..., 0, 1], gram[..., 1, 1]
     m = t * ab
@@ -100,19 +113,32 @@ def spd_exp_rank2(
         s0 = min(_S_SERIES.get(stiffness.dtype, 3e-2), 0.25 * hi)
 
     small = s2 < s0 * s0
-    # Large branch: divided differences at λ± = m ± s (s clamped so √ stays smooth).
-    s = torch.where(small, s0 * s0, s2).sqrt()
-    lam = torch.stack((m + s, m - s), dim=-1)  # (..., 2)
-    phi = _phi(lam, lo, hi)
-    phi_p = phi[..., 0]
-    c2_big = (phi_p - phi[..., 1]) / (2.0 * s)
-    c1_big = phi_p - lam[..., 0] * c2_big
-    # Small branch: Taylor series through M⁴; |λ| < 2 s0 bounds the truncation by
-    # (2 s0)⁵ / 120: 3e-21 in float64, 7e-9 in float32.
-    c2_small = 0.5 + p * (1.0 / 6.0 + p * (1.0 / 24.0)) - q * (1.0 / 24.0)
-    c1_small = 1.0 - q * (1.0 / 6.0 + p * (1.0 / 24.0))
-    c1 = torch.where(small, c1_small, c1_big)
-    c2t2 = torch.where(small, c2_small, c2_big) * (t * t)
+    # Each branch is evaluated only where some element needs it (one check each): a
+    # batch usually lies entirely in one of them.
+    if torch.compiler.is_compiling():  # branch-free graph: evaluate both
+        any_small, all_small = True, False
+    else:
+        any_small = bool(small.any())
+        all_small = any_small and bool(small.all())
+    if not all_small:
+        # Large branch: divided differences at λ± = m ± s (s clamped so √ stays smooth).
+        s = (torch.where(small, s0 * s0, s2) if any_small else s2).sqrt()
+        lam = torch.stack((m + s, m - s), dim=-1)  # (..., 2)
+        phi = _phi(lam, lo, hi)
+        phi_p = phi[..., 0]
+        c2 = (phi_p - phi[..., 1]) / (2.0 * s)
+        c1 = phi_p - lam[..., 0] * c2
+    if any_small:
+        # Small branch: Taylor series through M⁴; |λ| < 2 s0 bounds the truncation by
+        # (2 s0)⁵ / 120: 3e-21 in float64, 7e-9 in float32.
+        c2_small = 0.5 + p * (1.0 / 6.0 + p * (1.0 / 24.0)) - q * (1.0 / 24.0)
+        c1_small = 1.0 - q * (1.0 / 6.0 + p * (1.0 / 24.0))
+        if all_small:
+            c1, c2 = c1_small, c2_small
+        else:
+            c1 = torch.where(small, c1_small, c1)
+            c2 = torch.where(small, c2_small, c2)
+    c2t2 = c2 * (t * t)
 
     # Σ⁺ = Σ + u (β u + α v)ᵀ + v (α u + γ v)ᵀ
     alpha = (c1 * t + c2t2 * ab).unsqueeze(-1)
@@ -120,5 +146,5 @@ def spd_exp_rank2(
     w2 = alpha * u + (c2t2 * aa).unsqueeze(-1) * v
     right = torch.stack((w1, w2), dim=-2)  # (..., 2, n)
     # u w₁ᵀ + v w₂ᵀ is symmetric in exact arithmetic only: symmetrise the increment.
-    inc = uv @ right
+    inc = bmm(uv, right)
     return stiffness + 0.5 * (inc + inc.transpose(-1, -2))
