@@ -17,28 +17,19 @@ Rows (median of --runs calls after warm-up, one thread):
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 import warnings
+from pathlib import Path
 
 import torch
 
 from forte_torch.estimation import riemannian_update
 from forte_torch.spd import spd_exp_rank2
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_seconds
+
 ETA = 5e-3
-
-
-def median_us(fn, runs: int, warmup: int = 10) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e6
 
 
 def problem(batch: int, dtype: torch.dtype, seed: int = 0):
@@ -82,9 +73,9 @@ def main(argv: list[str] | None = None) -> int:
             err = float(((ours.double() - ref).abs().amax(dim=(-1, -2)) / ref.abs().amax(dim=(-1, -2))).max())
             if dtype == torch.float64 and not err <= 1e-9:
                 ok = False
-            t_geo = median_us(lambda: geoopt_update(man, s, f, d), args.runs)
-            t_core = median_us(lambda: spd_exp_rank2(s, f - (s @ d.unsqueeze(-1)).squeeze(-1), d, 0.5 * ETA), args.runs)
-            t_upd = median_us(lambda: riemannian_update(s, f, d, eta=ETA), args.runs)
+            t_geo = 1e6 * median_seconds(lambda: geoopt_update(man, s, f, d), args.runs)
+            t_core = 1e6 * median_seconds(lambda: spd_exp_rank2(s, f - (s @ d.unsqueeze(-1)).squeeze(-1), d, 0.5 * ETA), args.runs)
+            t_upd = 1e6 * median_seconds(lambda: riemannian_update(s, f, d, eta=ETA), args.runs)
             t_cmp = float("nan")
             if not args.no_compile:
                 with warnings.catch_warnings():
@@ -96,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                         tol = 1e-9 if dtype == torch.float64 else 1e-5
                         torch.testing.assert_close(compiled(s, f, d, eta=ETA).stiffness, ours,
                                                    rtol=tol, atol=tol * float(ours.abs().max()))
-                        t_cmp = median_us(lambda: compiled(s, f, d, eta=ETA), args.runs)
+                        t_cmp = 1e6 * median_seconds(lambda: compiled(s, f, d, eta=ETA), args.runs)
                     except Exception as exc:  # report, don't hide: the row says why
                         print(f"  torch.compile failed at B={batch} {dtype}: {type(exc).__name__}: {exc}")
             name = str(dtype).replace("torch.", "")

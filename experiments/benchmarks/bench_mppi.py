@@ -20,8 +20,9 @@ One thread; median of >= 50 timed calls after warm-up; ratios against the named 
 from __future__ import annotations
 
 import argparse
-import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -36,6 +37,9 @@ from forte_torch.control import (
     osc_settling_fraction,
     sample_cost,
 )
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_seconds
 
 K_ENV = 200.0
 K_C = 450.0
@@ -86,23 +90,12 @@ def check_shared(state, params, dyn, cost, n=64, h=24):
     return float((ours - tot).abs().max() / tot.abs().max())
 
 
-def timeit(fn, calls: int, warmup: int = 10) -> float:
-    for _ in range(warmup):
-        fn()
-    ts = []
-    for _ in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts) * 1e3
-
-
 def ours_row(n, calls, **cfg):
     state, params = problem()
     mppi = EnergyAwareMPPI(MPPIConfig(num_samples=n, horizon=24, dt=DT, noise_std=NOISE_STD,
                                       max_offset=MAX_OFFSET, temperature=TEMPERATURE, **cfg))
     prior = torch.tensor([0.0, 0.0, -0.01])
-    return timeit(lambda: mppi.step(state, params, prior), calls)
+    return 1e3 * median_seconds(lambda: mppi.step(state, params, prior), calls)
 
 
 def pytorch_mppi_row(n, calls, compiled: bool):
@@ -116,7 +109,7 @@ def pytorch_mppi_row(n, calls, compiled: bool):
     if compiled:
         ctrl.compile()
     x0 = state.x_ee[0]
-    return timeit(lambda: ctrl.command(x0), calls, warmup=10 if not compiled else 15)
+    return 1e3 * median_seconds(lambda: ctrl.command(x0), calls, warmup=10 if not compiled else 15)
 
 
 MJCF = f"""
@@ -179,13 +172,7 @@ def paper_scheme_row(control_steps: int, n=128, h=12, iterations=3, substeps=25)
             best = cand[int(np.argmin(costs))]
         return best[0]
 
-    control_step()  # warm-up
-    ts = []
-    for _ in range(control_steps):
-        t0 = time.perf_counter()
-        control_step()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts) * 1e3, model.nv
+    return 1e3 * median_seconds(control_step, control_steps, warmup=1), model.nv
 
 
 def flop_floor(n, h):

@@ -12,8 +12,8 @@ Usage: python experiments/benchmarks/bench_plant.py [--repeats 300] [--scene spr
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
+import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -22,16 +22,8 @@ import torch
 from forte_torch.sim.plant import Plant, PlantConfig
 from forte_torch.sim.scenes import make_scene
 
-
-def _time(fn, repeats: int, warmup: int) -> float:
-    for _ in range(warmup):
-        fn()
-    samples = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - t0)
-    return statistics.median(samples) * 1e6
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_seconds
 
 
 def main() -> None:
@@ -56,7 +48,7 @@ def main() -> None:
             mujoco.mj_step(m, d)
 
     plant.reset()
-    t_phys = _time(physics_only, args.repeats, 20)
+    t_phys = 1e6 * median_seconds(physics_only, args.repeats, 20)
 
     # free-space control steps: small back-and-forth moves
     plant.reset()
@@ -67,7 +59,7 @@ def main() -> None:
         plant.control_step(np.array([0.01 * sign[0], 0.0, 0.0]))
 
     before = plant.physics_steps
-    t_free = _time(free_step, args.repeats, 20)
+    t_free = 1e6 * median_seconds(free_step, args.repeats, 20)
     steps_per_control = (plant.physics_steps - before) / (args.repeats + 20)
 
     # in contact: holding the k=800 button pressed (spring scenes)
@@ -80,12 +72,12 @@ def main() -> None:
         target = top - np.array([0.0, 0.0, 0.035])
         for _ in range(20):
             plant.control_step_to(target)
-        t_contact = _time(lambda: plant.control_step_to(target), args.repeats, 10)
+        t_contact = 1e6 * median_seconds(lambda: plant.control_step_to(target), args.repeats, 10)
         contact_force = float(plant.observe().force[2])
 
     # anchor: torch reference OSC backend
     tplant = Plant(scene, PlantConfig(backend="torch"))
-    t_torch = _time(lambda: tplant.control_step(np.zeros(3)), args.torch_repeats, 3)
+    t_torch = 1e6 * median_seconds(lambda: tplant.control_step(np.zeros(3)), args.torch_repeats, 3)
 
     print(f"scene {args.scene}, {n_sub} substeps of {plant.config.timestep * 1e3:g} ms per "
           f"{plant.config.control_hz:g} Hz control step, torch threads = {torch.get_num_threads()}")
