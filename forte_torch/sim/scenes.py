@@ -431,22 +431,21 @@ class _Entry:
     contact_pairs: tuple[tuple[str, str], ...]
 
 
-_REGISTRY: dict[str, _Entry] = {
-    "spring_button": _Entry(
-        defaults={"k": 200.0, "damping": 5.0, "d_target": 0.02, "cap_mass": 0.02},
-        validate=_spring_params, facts=_spring_facts, xml=_spring_xml,
-        object_bodies={"button": "button"},
-        contact_groups={"hand": _HAND_BODIES, "button": ("button",)},
-        contact_pairs=(("hand", "button"),),
-    ),
-    "tilted_spring": _Entry(
-        defaults={"k": 200.0, "tilt_deg": 20.0, "damping": 5.0, "d_target": 0.02,
+def _spring_entry(**extra_defaults: float) -> _Entry:
+    """The spring-button family; the tilted button only adds ``tilt_deg``."""
+    return _Entry(
+        defaults={"k": 200.0, **extra_defaults, "damping": 5.0, "d_target": 0.02,
                   "cap_mass": 0.02},
         validate=_spring_params, facts=_spring_facts, xml=_spring_xml,
         object_bodies={"button": "button"},
         contact_groups={"hand": _HAND_BODIES, "button": ("button",)},
         contact_pairs=(("hand", "button"),),
-    ),
+    )
+
+
+_REGISTRY: dict[str, _Entry] = {
+    "spring_button": _spring_entry(),
+    "tilted_spring": _spring_entry(tilt_deg=20.0),
     "foam_wall": _Entry(
         defaults={"k_eff": 200.0, "box_mass": 0.573, "gap": 0.155, "mu": 0.5,
                   "force_band": (3.0, 8.0)},
