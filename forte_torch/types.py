@@ -63,7 +63,7 @@ class SceneFacts:
 
     Attributes:
         scene: registry name, e.g. ``"spring_button"``.
-        task_family: ``"spring"``, ``"force_hold"`` or ``"wall_lift"``.
+        task_family: the name of a registered task family (:mod:`forte_torch.tasks`).
         objects: names of the objects present (``"button"``, ``"box"``, ``"wall"``...).
         press_axis: unit vector (world frame) along which the end effector pushes into the
             contact, e.g. ``(0, 0, -1)`` for the button.
@@ -92,9 +92,12 @@ class SceneFacts:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.task_family not in ("spring", "force_hold", "wall_lift"):
+        from forte_torch import _registry
+
+        families = _registry.family_names()
+        if self.task_family not in families:
             raise ConfigError(
-                f"unknown task_family {self.task_family!r}; accepted: spring, force_hold, wall_lift"
+                f"unknown task_family {self.task_family!r}; registered: {', '.join(families)}"
             )
         norm = sum(c * c for c in self.press_axis) ** 0.5
         if abs(norm - 1.0) > 1e-6:

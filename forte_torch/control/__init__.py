@@ -1,55 +1,66 @@
-"""Control: the eq. (3) cost, the task-space contact rollout and the Energy-Aware MPPI."""
+"""Control: the eq. (3) cost, the task-space contact rollout and the Energy-Aware MPPI.
+"""
 
 from __future__ import annotations
 
-from forte_torch.control.cost import (
-    CostParams,
-    CostTerms,
-    cost_terms,
-    horizon_cost_terms,
-    penetration,
-    predicted_force,
-)
-from forte_torch.control.mppi import (
-    EnergyAwareMPPI,
-    MPPIConfig,
-    MPPIResult,
-    mppi_step,
-    noise_factor,
-    refine_plan,
-    sample_cost,
-)
-from forte_torch.control.osc import (
-    PANDA_TORQUE_LIMITS,
-    OSCConfig,
-    OSCOutput,
-    clip_action,
-    orientation_error,
-    orientation_error_numpy,
-    osc_torque,
-    osc_torque_numpy,
-    task_stiffness,
-)
-from forte_torch.control.rollout import (
-    ContactState,
-    contact_step_matrices,
-    inv3,
-    osc_settling_fraction,
-    predict_step,
-    rollout_positions,
-    rollout_relative,
-)
+from typing import TYPE_CHECKING
+
+from forte_torch._lazy import lazy_exports
+
+_EXPORTS = {
+    "ControllerConfig": "forte_torch.control.config",
+    "MPPIConfig": "forte_torch.control.config",
+    "OSCConfig": "forte_torch.control.config",
+    "PANDA_TORQUE_LIMITS": "forte_torch.control.config",
+    "TemperatureMode": "forte_torch.control.config",
+    "ContactReading": "forte_torch.control.controller",
+    "ForceController": "forte_torch.control.controller",
+    "CostParams": "forte_torch.control.cost",
+    "CostTerms": "forte_torch.control.cost",
+    "cost_terms": "forte_torch.control.cost",
+    "horizon_cost_terms": "forte_torch.control.cost",
+    "penetration": "forte_torch.control.cost",
+    "predicted_force": "forte_torch.control.cost",
+    "EnergyAwareMPPI": "forte_torch.control.mppi",
+    "MPPIResult": "forte_torch.control.mppi",
+    "adaptive_temperature": "forte_torch.control.mppi",
+    "mppi_step": "forte_torch.control.mppi",
+    "noise_factor": "forte_torch.control.mppi",
+    "refine_plan": "forte_torch.control.mppi",
+    "sample_cost": "forte_torch.control.mppi",
+    "OSCOutput": "forte_torch.control.osc",
+    "clip_action": "forte_torch.control.osc",
+    "orientation_error": "forte_torch.control.osc",
+    "orientation_error_numpy": "forte_torch.control.osc",
+    "osc_torque": "forte_torch.control.osc",
+    "osc_torque_numpy": "forte_torch.control.osc",
+    "task_stiffness": "forte_torch.control.osc",
+    "ContactState": "forte_torch.control.rollout",
+    "contact_step_matrices": "forte_torch.control.rollout",
+    "inv3": "forte_torch.control.rollout",
+    "osc_settling_fraction": "forte_torch.control.rollout",
+    "predict_step": "forte_torch.control.rollout",
+    "rollout_positions": "forte_torch.control.rollout",
+    "rollout_relative": "forte_torch.control.rollout",
+}
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
     "PANDA_TORQUE_LIMITS",
+    "ContactReading",
     "ContactState",
+    "ControllerConfig",
     "CostParams",
     "CostTerms",
     "EnergyAwareMPPI",
+    "ForceController",
     "MPPIConfig",
     "MPPIResult",
     "OSCConfig",
     "OSCOutput",
+    "TemperatureMode",
+    "adaptive_temperature",
     "clip_action",
     "contact_step_matrices",
     "cost_terms",
@@ -71,3 +82,48 @@ __all__ = [
     "sample_cost",
     "task_stiffness",
 ]
+
+if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
+    from forte_torch.control.config import (
+        PANDA_TORQUE_LIMITS,
+        ControllerConfig,
+        MPPIConfig,
+        OSCConfig,
+        TemperatureMode,
+    )
+    from forte_torch.control.controller import ContactReading, ForceController
+    from forte_torch.control.cost import (
+        CostParams,
+        CostTerms,
+        cost_terms,
+        horizon_cost_terms,
+        penetration,
+        predicted_force,
+    )
+    from forte_torch.control.mppi import (
+        EnergyAwareMPPI,
+        MPPIResult,
+        adaptive_temperature,
+        mppi_step,
+        noise_factor,
+        refine_plan,
+        sample_cost,
+    )
+    from forte_torch.control.osc import (
+        OSCOutput,
+        clip_action,
+        orientation_error,
+        orientation_error_numpy,
+        osc_torque,
+        osc_torque_numpy,
+        task_stiffness,
+    )
+    from forte_torch.control.rollout import (
+        ContactState,
+        contact_step_matrices,
+        inv3,
+        osc_settling_fraction,
+        predict_step,
+        rollout_positions,
+        rollout_relative,
+    )

@@ -26,12 +26,13 @@ has autograd gradients in lambda_E, rho, gamma, Q, Sigma_hat and the nominal pla
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
 
+from forte_torch.control.config import MPPIConfig, TemperatureMode
 from forte_torch.control.cost import CostParams, CostTerms, cost_terms, horizon_cost_terms
 from forte_torch.control.rollout import ContactState, rollout_positions, rollout_relative
 from forte_torch.exceptions import ConfigError, ShapeError
@@ -40,77 +41,12 @@ __all__ = [
     "EnergyAwareMPPI",
     "MPPIConfig",
     "MPPIResult",
+    "adaptive_temperature",
     "mppi_step",
     "noise_factor",
     "refine_plan",
     "sample_cost",
 ]
-
-
-@dataclass(frozen=True, kw_only=True)
-class MPPIConfig:
-    """Settings of :class:`EnergyAwareMPPI` (validated here, resolved once at construction).
-
-    Attributes:
-        num_samples: N >= 2.
-        horizon: H >= 1 control steps.
-        dt: control period [s] (20 Hz -> 0.05).
-        temperature: lambda > 0 of the weights exp(-(S - min S) / lambda) [cost units];
-            the default 0.05 suits eq. (3) costs of O(0.01..10) per horizon.
-        noise_std: per-axis std [m] of the action noise (scalar or 3 values); ignored when
-            ``noise_covariance`` is given.
-        noise_covariance: optional (3, 3) symmetric PSD covariance Sigma_u [m^2].
-        max_offset: action bound [m] per axis (scalar or 3 values): u in [-max, max].
-        warm_start_fraction: share of samples centred on the shifted previous plan, [0, 1].
-        include_nominal: make the first sample of each group its noise-free mean.
-        iterations: sampling updates per control step (>= 1).
-        refine_steps: autograd steps on the plan after sampling (0 = off).
-        refine_step_size: length [m] of each normalised refine step (largest component).
-        seed: seed of the controller's own torch.Generator.
-        compile: wrap the rollout + cost in torch.compile (opt-in).
-    """
-
-    num_samples: int = 128
-    horizon: int = 24
-    dt: float = 0.05
-    temperature: float = 0.05
-    noise_std: float | tuple[float, float, float] = 0.01
-    noise_covariance: tuple[tuple[float, float, float], ...] | None = None
-    max_offset: float | tuple[float, float, float] = 0.05
-    warm_start_fraction: float = 0.5
-    include_nominal: bool = True
-    iterations: int = 1
-    refine_steps: int = 0
-    refine_step_size: float = 2e-3
-    seed: int = 0
-    compile: bool = False
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.num_samples, int) or self.num_samples < 2:
-            raise ConfigError(f"num_samples must be an int >= 2 (MPPI weights need several samples), got {self.num_samples!r}")
-        if not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ConfigError(f"horizon must be an int >= 1, got {self.horizon!r}")
-        if not self.dt > 0:
-            raise ConfigError(f"dt must be > 0 s, got {self.dt!r}")
-        if not self.temperature > 0:
-            raise ConfigError(f"temperature (lambda) must be > 0, got {self.temperature!r}")
-        if not 0.0 <= self.warm_start_fraction <= 1.0:
-            raise ConfigError(f"warm_start_fraction must lie in [0, 1], got {self.warm_start_fraction!r}")
-        if not isinstance(self.iterations, int) or self.iterations < 1:
-            raise ConfigError(f"iterations must be an int >= 1, got {self.iterations!r}")
-        if not isinstance(self.refine_steps, int) or self.refine_steps < 0:
-            raise ConfigError(f"refine_steps must be an int >= 0, got {self.refine_steps!r}")
-        if not self.refine_step_size > 0:
-            raise ConfigError(f"refine_step_size must be > 0 m, got {self.refine_step_size!r}")
-        mo = torch.as_tensor(self.max_offset, dtype=torch.float64).reshape(-1)
-        if mo.numel() not in (1, 3) or not bool((mo > 0).all()):
-            raise ConfigError(f"max_offset must be one or three values > 0 m, got {self.max_offset!r}")
-        noise_factor(self)  # raises on a bad covariance / std
-
-    @property
-    def num_warm(self) -> int:
-        """Number of samples centred on the shifted previous plan."""
-        return round(self.warm_start_fraction * self.num_samples)
 
 
 def noise_factor(config: MPPIConfig) -> torch.Tensor:
@@ -149,6 +85,7 @@ class MPPIResult(NamedTuple):
         expected_cost: ``(B,)`` ``sum_n w_n S_n`` (differentiable).
         valid: ``(B,)`` bool; False where every cost was inf/NaN (fallback plan used).
         ess: ``(B,)`` effective sample size ``1 / sum w^2``.
+        temperature: ``(B,)`` the lambda each problem's weights used.
     """
 
     action: torch.Tensor
@@ -160,6 +97,7 @@ class MPPIResult(NamedTuple):
     expected_cost: torch.Tensor
     valid: torch.Tensor
     ess: torch.Tensor
+    temperature: torch.Tensor | None = None
 
 
 def sample_cost(state: ContactState, params: CostParams, actions: torch.Tensor) -> CostTerms:
@@ -183,7 +121,7 @@ def mppi_step(
     max_offset: torch.Tensor,
     num_samples: int,
     num_warm: int,
-    temperature: float,
+    temperature: float | torch.Tensor,
     include_nominal: bool = True,
     generator: torch.Generator | None = None,
     cost_fn: Callable[[ContactState, CostParams, torch.Tensor], CostTerms] = sample_cost,
@@ -199,7 +137,7 @@ def mppi_step(
         noise_l: ``(3, 3)`` factor of the noise covariance (``L L^T = Sigma_u``) [m].
         max_offset: ``(3,)`` action bound [m].
         num_samples, num_warm: N and how many of them are centred on ``plan``.
-        temperature: lambda > 0.
+        temperature: lambda > 0: a float, or ``(B,)`` one per problem.
         include_nominal: first sample of each group is its noise-free mean.
         generator: torch.Generator for the noise (None: the global RNG).
         cost_fn: ``(state, params, actions (B, N, H, 3)) -> CostTerms (B, N)``.
@@ -226,6 +164,11 @@ def mppi_step(
     bound = max_offset.to(dtype=dt, device=dev)
     samples = torch.clamp(eps, -bound, bound)                                  # (B, N, H, 3)
     terms = cost_fn(state, params, samples)
+    if isinstance(temperature, torch.Tensor):
+        lam = temperature.to(dtype=dt, device=dev).reshape(-1)
+        temperature = lam.reshape(-1, 1)
+    else:
+        lam = torch.full((b,), float(temperature), dtype=dt, device=dev)
     inf = float("inf")
     costs = torch.nan_to_num(terms.total, nan=inf, posinf=inf, neginf=inf)     # (B, N)
     # softmax(-S/lambda) == exp(-(S - min S)/lambda) / sum; an all-inf row gives NaN -> 0
@@ -246,7 +189,35 @@ def mppi_step(
         expected_cost=expected,
         valid=valid,
         ess=ess,
+        temperature=lam.expand(b),
     )
+
+
+def adaptive_temperature(costs: torch.Tensor, target_ess: float, floor: float) -> float:
+    """The lambda at which ``costs`` (N,) give an effective sample size of ``target_ess * N``.
+
+    ESS(lambda) = 1 / sum softmax(-S/lambda)^2 rises monotonically from 1 (lambda -> 0) to
+    the number of finite costs (lambda -> inf); bisection on log lambda over [1e-6, 1e6]
+    times the cost spread (40 halvings). Floored at ``floor``; ``floor`` itself when fewer
+    than two costs are finite or they are all equal.
+    """
+    finite = costs[torch.isfinite(costs)].double()
+    target = target_ess * costs.numel()
+    if finite.numel() < 2 or target <= 1.0:
+        return floor
+    s = finite - finite.min()
+    spread = float(s.max())
+    if spread <= 0:
+        return floor
+    lo, hi = math.log(spread * 1e-6), math.log(spread * 1e6)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        w = torch.softmax(-s / math.exp(mid), dim=0)
+        if float(1.0 / (w * w).sum()) < target:
+            lo = mid
+        else:
+            hi = mid
+    return max(floor, math.exp(0.5 * (lo + hi)))
 
 
 def refine_plan(
@@ -305,6 +276,7 @@ class EnergyAwareMPPI:
         self._max_offset = mo.clone()
         self._generators: dict[str, torch.Generator] = {}
         self._plan: torch.Tensor | None = None
+        self._next_temperature: list[float] | None = None
         self._cost_fn: Callable = sample_cost
         if self.config.compile:
             self._cost_fn = torch.compile(sample_cost, dynamic=False)
@@ -321,6 +293,7 @@ class EnergyAwareMPPI:
                 raise ShapeError(f"plan must be (B, {self.config.horizon}, 3), got {tuple(plan.shape)}")
             plan = plan.detach().clone()
         self._plan = plan
+        self._next_temperature = None
         if seed is not None:
             self.config = _replace_seed(self.config, seed)
             self._generators.clear()
@@ -375,13 +348,14 @@ class EnergyAwareMPPI:
         else:
             plan = shift_plan(self._plan, prior)
         gen = self._generator(dev)
+        temperature = self._temperature(b, dt, dev)
         result = None
         for _ in range(cfg.iterations):
             result = mppi_step(
                 plan, prior, state, params,
                 noise_l=self._noise_l, max_offset=bound,
                 num_samples=cfg.num_samples, num_warm=cfg.num_warm,
-                temperature=cfg.temperature, include_nominal=cfg.include_nominal,
+                temperature=temperature, include_nominal=cfg.include_nominal,
                 generator=gen, cost_fn=self._cost_fn,
             )
             plan = result.plan
@@ -391,7 +365,26 @@ class EnergyAwareMPPI:
                                   step_size=cfg.refine_step_size, max_offset=bound)
             result = result._replace(plan=refined, action=refined[:, 0])
         self._plan = result.plan.detach()
+        if cfg.temperature_mode is TemperatureMode.ADAPTIVE:
+            costs = result.costs.detach()
+            self._next_temperature = [adaptive_temperature(costs[i], cfg.target_ess, cfg.temperature)
+                                      for i in range(b)]
         return result
+
+    def _temperature(self, b: int, dtype: torch.dtype, device: torch.device) -> float | torch.Tensor:
+        """This step's lambda: the configured one, or the adaptive one the previous step's
+        costs gave (per problem; the configured one on the first step or after a batch change)."""
+        nxt = self._next_temperature
+        if self.config.temperature_mode is TemperatureMode.FIXED or nxt is None or len(nxt) != b:
+            return self.config.temperature
+        if b == 1:
+            return nxt[0]
+        return torch.tensor(nxt, dtype=dtype, device=device)
+
+    @property
+    def next_temperature(self) -> list[float] | None:
+        """The lambda per problem the next step will use (adaptive mode), else None."""
+        return None if self._next_temperature is None else list(self._next_temperature)
 
     def predict(self, state: ContactState, params: CostParams, plan: torch.Tensor | None = None):
         """Roll a plan ``(B, H, 3)`` (default: the stored one) through the model.

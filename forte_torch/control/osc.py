@@ -36,14 +36,13 @@ Tests check that they agree.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 import torch
 
 from forte_torch._tensor import check_trailing_shape
+from forte_torch.control.config import PANDA_TORQUE_LIMITS, OSCConfig
 from forte_torch.exceptions import ConfigError
 
 __all__ = [
@@ -57,71 +56,6 @@ __all__ = [
     "osc_torque_numpy",
     "task_stiffness",
 ]
-
-#: Franka's documented joint torque limits [N m].
-PANDA_TORQUE_LIMITS: tuple[float, ...] = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
-
-
-@dataclass(frozen=True, kw_only=True)
-class OSCConfig:
-    """Gains and limits of the OSC.
-
-    Attributes:
-        kp: translational stiffness gain [1/s^2] (paper: 150).
-        damping_ratio: zeta of the translational axes (paper: 1).
-        kp_rot: rotational stiffness gain [1/s^2] (paper: 150).
-        damping_ratio_rot: zeta of the rotational axes.
-        null_kp: posture gain of the null-space term [1/s^2].
-        null_damping_ratio: zeta of the posture term.
-        max_offset: per-axis clip of the action (target offset) [m] (paper: 0.05).
-        max_rot_error: clip of the orientation error norm [rad] (paper: 0.5).
-        force_limit: optional per-axis clip of the translational task force [N]; None = off.
-        torque_limits: per-joint torque limits [N m].
-    """
-
-    kp: float = 150.0
-    damping_ratio: float = 1.0
-    kp_rot: float = 150.0
-    damping_ratio_rot: float = 1.0
-    null_kp: float = 10.0
-    null_damping_ratio: float = 1.0
-    max_offset: float = 0.05
-    max_rot_error: float = 0.5
-    force_limit: float | None = None
-    torque_limits: tuple[float, ...] = PANDA_TORQUE_LIMITS
-
-    def __post_init__(self) -> None:
-        for name in ("kp", "kp_rot", "max_offset", "max_rot_error"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"OSCConfig.{name} must be a finite number > 0, got {v!r}")
-        for name in ("damping_ratio", "damping_ratio_rot", "null_kp", "null_damping_ratio"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ConfigError(f"OSCConfig.{name} must be a finite number >= 0, got {v!r}")
-        if self.force_limit is not None and not self.force_limit > 0:
-            raise ConfigError(f"OSCConfig.force_limit must be > 0 N or None, got {self.force_limit!r}")
-        if len(self.torque_limits) != 7 or not all(t > 0 for t in self.torque_limits):
-            raise ConfigError(f"OSCConfig.torque_limits must be 7 positive values [N m], got {self.torque_limits!r}")
-
-    @property
-    def kd(self) -> float:
-        """Translational damping gain 2 zeta sqrt(kp) [1/s]."""
-        return 2.0 * self.damping_ratio * math.sqrt(self.kp)
-
-    @property
-    def kd_rot(self) -> float:
-        return 2.0 * self.damping_ratio_rot * math.sqrt(self.kp_rot)
-
-    @property
-    def null_kd(self) -> float:
-        return 2.0 * self.null_damping_ratio * math.sqrt(self.null_kp)
-
-    @property
-    def nominal_force_budget(self) -> float:
-        """kp * max_offset [N] (7.5 with the paper's gains): the paper's per-axis figure."""
-        return self.kp * self.max_offset
-
 
 class OSCOutput(NamedTuple):
     """Result of one OSC evaluation.

@@ -20,9 +20,9 @@ from typing import NamedTuple, Protocol
 import torch
 
 from forte_torch._tensor import check_trailing_shape
+from forte_torch.estimation.config import EstimatorKind
 from forte_torch.exceptions import ShapeError
 from forte_torch.spd.functional import sym_funcm
-from forte_torch.types import OptionEnum
 
 __all__ = [
     "EstimatorKind",
@@ -33,18 +33,6 @@ __all__ = [
     "max_condition",
     "prediction_loss",
 ]
-
-
-class EstimatorKind(OptionEnum):
-    """The three estimators of the ablation."""
-
-    RIEMANNIAN = "riemannian"
-    EUCLIDEAN_CLIPPED = "euclidean_clipped"
-    DIAGONAL = "diagonal"
-
-    @classmethod
-    def option_name(cls) -> str:
-        return "estimator"
 
 
 class UpdateResult(NamedTuple):

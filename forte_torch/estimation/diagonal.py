@@ -15,11 +15,10 @@ import math
 import torch
 
 from forte_torch.estimation.base import UpdateResult, finish, prediction_loss, prepare
-from forte_torch.estimation.riemannian import DEFAULT_ETA_RIEMANNIAN
+from forte_torch.estimation.config import DEFAULT_ETA_DIAGONAL
 
 __all__ = ["DEFAULT_ETA_DIAGONAL", "diagonal_update"]
 
-DEFAULT_ETA_DIAGONAL = DEFAULT_ETA_RIEMANNIAN
 
 
 def diagonal_update(

@@ -9,86 +9,23 @@ State lives in ``nn.Module`` buffers, so ``.to(device, dtype)`` moves it.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import torch
 from torch import nn
 
-from forte_torch.estimation.base import EstimatorKind, UpdateResult
-from forte_torch.estimation.diagonal import DEFAULT_ETA_DIAGONAL, diagonal_update
-from forte_torch.estimation.euclidean import DEFAULT_ETA_EUCLIDEAN, euclidean_clipped_update
-from forte_torch.estimation.priors import PriorLevels, PriorTopology, parse_topology, prior_matrix
-from forte_torch.estimation.riemannian import (
-    DEFAULT_ETA_RIEMANNIAN,
-    normalized_eta,
-    riemannian_update,
-)
-from forte_torch.exceptions import ConfigError, ShapeError
+from forte_torch.estimation.base import UpdateResult
+from forte_torch.estimation.config import EstimatorConfig, EstimatorKind
+from forte_torch.estimation.diagonal import diagonal_update
+from forte_torch.estimation.euclidean import euclidean_clipped_update
+from forte_torch.estimation.priors import PriorTopology, parse_topology, prior_matrix
+from forte_torch.estimation.riemannian import normalized_eta, riemannian_update
+from forte_torch.exceptions import ShapeError
 from forte_torch.spd.functional import check_spd
 from forte_torch.types import StiffnessLevel
 
-__all__ = ["DEFAULT_ETA0_NORMALIZED", "EstimatorConfig", "EstimatorStep", "StiffnessEstimator", "update_function"]
-
-#: Default η₀ of the normalised (scale-invariant) riemannian step.
-DEFAULT_ETA0_NORMALIZED = 0.5
-
-_DEFAULT_ETA = {
-    EstimatorKind.RIEMANNIAN: DEFAULT_ETA_RIEMANNIAN,
-    EstimatorKind.EUCLIDEAN_CLIPPED: DEFAULT_ETA_EUCLIDEAN,
-    EstimatorKind.DIAGONAL: DEFAULT_ETA_DIAGONAL,
-}
-
-
-@dataclass(frozen=True, kw_only=True)
-class EstimatorConfig:
-    """Configuration of a stiffness estimator.
-
-    Attributes:
-        kind: ``riemannian`` (eq. 2), ``euclidean_clipped`` or ``diagonal``.
-        eta: learning rate; ``None`` picks the kind's default (5e-3, 250, 5e-3).
-        floor: eigenvalue floor [N/m] (floating-point safety only for eq. 2).
-        step_clip: riemannian only: optional per-step relative clip (authors': 0.025).
-        normalized: riemannian only: use the scale-invariant, bounded step
-            ``η = eta / max(‖Σ̂δ‖², ‖Σ̂^½e‖‖Σ̂^½δ‖)`` (see
-            :func:`forte_torch.estimation.normalized_eta`); ``eta`` is then η₀
-            (default 0.5). Off by default: the paper's eq. (2) uses a fixed η.
-        eig_max: euclidean_clipped only: upper eigenvalue clip [N/m].
-        prior: per-axis prior topology (the paper starts at MEDIUM on every axis).
-        levels: stiffness of each prior level.
-    """
-
-    kind: EstimatorKind | str = EstimatorKind.RIEMANNIAN
-    eta: float | None = None
-    floor: float = 0.1
-    step_clip: float | None = None
-    normalized: bool = False
-    eig_max: float = 1e5
-    prior: tuple[StiffnessLevel | str, ...] | StiffnessLevel | str = StiffnessLevel.MEDIUM
-    levels: PriorLevels = field(default_factory=PriorLevels)
-
-    def __post_init__(self) -> None:
-        kind = EstimatorKind.parse(self.kind)
-        object.__setattr__(self, "kind", kind)
-        if self.normalized and kind is not EstimatorKind.RIEMANNIAN:
-            raise ConfigError("normalized applies to the riemannian estimator only")
-        default = DEFAULT_ETA0_NORMALIZED if self.normalized else _DEFAULT_ETA[kind]
-        eta = default if self.eta is None else float(self.eta)
-        if not (math.isfinite(eta) and eta > 0):
-            raise ConfigError(f"eta must be a finite number > 0, got {self.eta}")
-        object.__setattr__(self, "eta", eta)
-        if not self.floor > 0:
-            raise ConfigError(f"floor must be > 0 N/m, got {self.floor}")
-        if self.step_clip is not None:
-            if kind is not EstimatorKind.RIEMANNIAN:
-                raise ConfigError("step_clip applies to the riemannian estimator only")
-            if not 0 < self.step_clip < 1:
-                raise ConfigError(f"step_clip must be in (0, 1), got {self.step_clip}")
-        if not self.eig_max > self.floor:
-            raise ConfigError(f"eig_max ({self.eig_max}) must exceed floor ({self.floor})")
-        object.__setattr__(self, "prior", parse_topology(self.prior))
+__all__ = ["EstimatorConfig", "EstimatorStep", "StiffnessEstimator", "update_function"]
 
 
 class EstimatorStep(NamedTuple):
@@ -101,22 +38,31 @@ class EstimatorStep(NamedTuple):
 
 
 def update_function(config: EstimatorConfig) -> Callable[..., UpdateResult]:
-    """The pure update of ``config.kind`` with its options bound (resolved once)."""
+    """The pure update of ``config`` with its options bound (resolved once).
+
+    The returned ``fn(stiffness, force, delta, *, eta=None, mask=None)`` uses the rate of
+    the step rule in force (``config.rate``: η₀ or η) unless ``eta`` overrides it (a tensor
+    with ``requires_grad`` to differentiate in it).
+    """
     kind = EstimatorKind.parse(config.kind)
+    rate = config.rate
     if kind is EstimatorKind.RIEMANNIAN and config.normalized:
-        def fn(s, f, d, *, eta, mask=None):
+        def fn(s, f, d, *, eta=None, mask=None):
+            eta0 = rate if eta is None else eta
             return riemannian_update(
-                s, f, d, eta=normalized_eta(s, f, d, eta), mask=mask, floor=config.floor, step_clip=config.step_clip
+                s, f, d, eta=normalized_eta(s, f, d, eta0), mask=mask, floor=config.floor, step_clip=config.step_clip
             )
     elif kind is EstimatorKind.RIEMANNIAN:
-        def fn(s, f, d, *, eta, mask=None):
-            return riemannian_update(s, f, d, eta=eta, mask=mask, floor=config.floor, step_clip=config.step_clip)
+        def fn(s, f, d, *, eta=None, mask=None):
+            return riemannian_update(s, f, d, eta=rate if eta is None else eta, mask=mask, floor=config.floor,
+                                     step_clip=config.step_clip)
     elif kind is EstimatorKind.EUCLIDEAN_CLIPPED:
-        def fn(s, f, d, *, eta, mask=None):
-            return euclidean_clipped_update(s, f, d, eta=eta, mask=mask, floor=config.floor, eig_max=config.eig_max)
+        def fn(s, f, d, *, eta=None, mask=None):
+            return euclidean_clipped_update(s, f, d, eta=rate if eta is None else eta, mask=mask, floor=config.floor,
+                                            eig_max=config.eig_max)
     else:
-        def fn(s, f, d, *, eta, mask=None):
-            return diagonal_update(s, f, d, eta=eta, mask=mask, floor=config.floor)
+        def fn(s, f, d, *, eta=None, mask=None):
+            return diagonal_update(s, f, d, eta=rate if eta is None else eta, mask=mask, floor=config.floor)
     return fn
 
 
@@ -152,7 +98,7 @@ class StiffnessEstimator(nn.Module):
         self.config = config or EstimatorConfig()
         self._update = update_function(self.config)
         self.batch_shape = tuple(int(b) for b in batch_shape)
-        self.topology: PriorTopology = self.config.prior  # type: ignore[assignment]
+        self.topology: PriorTopology = self.config.topology
         prior = prior_matrix(self.topology, self.config.levels, dtype=dtype, device=device)
         self.register_buffer("prior_stiffness", prior)
         if initial is None:
@@ -173,13 +119,14 @@ class StiffnessEstimator(nn.Module):
 
     @property
     def eta(self) -> float:
-        return float(self.config.eta)  # type: ignore[arg-type]
+        """The rate of the step rule in force (η₀ for the normalised step, else η)."""
+        return self.config.rate
 
     def update(
         self, force: torch.Tensor, delta: torch.Tensor, mask: torch.Tensor | None = None
     ) -> EstimatorStep:
         """Update from one reading: force (*batch, 3) [N], delta (*batch, 3) [m]."""
-        res = self._update(self.stiffness, force, delta, eta=self.config.eta, mask=mask)
+        res = self._update(self.stiffness, force, delta, mask=mask)
         self.stiffness = res.stiffness.detach()
         self.n_updates += res.updated.long()
         self.n_nonfinite += res.nonfinite.long()
@@ -206,4 +153,4 @@ class StiffnessEstimator(nn.Module):
         return torch.linalg.eigvalsh(self.stiffness)
 
     def extra_repr(self) -> str:
-        return f"kind={self.config.kind.value}, eta={self.config.eta:g}, batch_shape={self.batch_shape}"  # type: ignore[union-attr]
+        return f"kind={self.config.kind.value}, step={self.config.step.value}, rate={self.config.rate:g}, batch_shape={self.batch_shape}"  # type: ignore[union-attr]

@@ -11,14 +11,11 @@ from __future__ import annotations
 import torch
 
 from forte_torch.estimation.base import UpdateResult, finish, loss_gradient, prepare
+from forte_torch.estimation.config import DEFAULT_ETA_EUCLIDEAN
 from forte_torch.spd.functional import sym, sym_funcm
 
 __all__ = ["DEFAULT_ETA_EUCLIDEAN", "euclidean_clipped_update"]
 
-#: Default step for the Euclidean ablation [1/m²]. In 1-D the Euclidean step is
-#: ``η' δ² (k - K)``; with the paper's 2 cm press (δ² = 4e-4) η' = 250 moves 10 % of the
-#: way per contact step, which is the same order as eq. (2) at K = 200 N/m.
-DEFAULT_ETA_EUCLIDEAN = 250.0
 
 
 def euclidean_clipped_update(

@@ -41,7 +41,6 @@ def unroll(
     if forces.shape != deltas.shape or forces.ndim < 2 or forces.shape[-1] != 3:
         raise ShapeError(f"forces and deltas must both be (T, ..., 3); got {tuple(forces.shape)} and {tuple(deltas.shape)}")
     fn = update_function(config)
-    eta = config.eta if eta is None else eta
     out = [stiffness0]
     s = stiffness0
     for t in range(forces.shape[0]):
@@ -98,7 +97,7 @@ def fit_learning_rate(
     config = config or EstimatorConfig()
     if steps < 1:
         raise ConfigError(f"steps must be >= 1, got {steps}")
-    start = float(config.eta if eta0 is None else eta0)  # type: ignore[arg-type]
+    start = float(config.rate if eta0 is None else eta0)
     if not start > 0:
         raise ConfigError(f"eta0 must be > 0, got {start}")
     log_eta = torch.tensor(math.log(start), dtype=stiffness0.dtype, requires_grad=True)

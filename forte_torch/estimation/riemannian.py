@@ -12,12 +12,11 @@ from __future__ import annotations
 import torch
 
 from forte_torch.estimation.base import UpdateResult, finish, prepare
+from forte_torch.estimation.config import DEFAULT_ETA_RIEMANNIAN
 from forte_torch.spd.rank2 import bmm, spd_exp_rank2
 
 __all__ = ["DEFAULT_ETA_RIEMANNIAN", "normalized_eta", "riemannian_update"]
 
-#: The paper's learning rate.
-DEFAULT_ETA_RIEMANNIAN = 5e-3
 
 
 def riemannian_update(

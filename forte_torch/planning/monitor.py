@@ -19,6 +19,7 @@ import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any, ClassVar
 
 from forte_torch.exceptions import ConfigError
 from forte_torch.planning.schema import (
@@ -75,12 +76,17 @@ class MonitorConfig:
         stall_steps: ... over this many steps (8) while F >= F_min.
         drop_height_m: a box drop is a fall of more than this below the phase's best
             height [m] (0.01).
-        height_families: families whose height is watched for stall and drop.
+        watchers: the events watched (``MonitorEvent`` values); None: every event. In an
+            episode, None means the task family's watchers. Stall and the height part of
+            drop also need ``Metrics.height_m``, which only families with an object to lift
+            report.
         revision_period: a periodic revision every this many steps (20).
         max_model_revisions: accepted model revisions before rule edits take over (5).
         max_failures: failed model calls before rule edits take over (3).
         rule_edit_min_N, rule_edit_max_N: a rule edit moves the band by this much [N].
     """
+
+    __pydantic_config__: ClassVar[dict[str, Any]] = {"extra": "forbid"}
 
     in_band_min_force_N: float = 0.25
     drop_jump_N: float = 1.0
@@ -90,7 +96,7 @@ class MonitorConfig:
     stall_tol_m: float = 1e-3
     stall_steps: int = 8
     drop_height_m: float = 0.01
-    height_families: tuple[str, ...] = ("wall_lift",)
+    watchers: tuple[str, ...] | None = None
     revision_period: int = 20
     max_model_revisions: int = 5
     max_failures: int = 3
@@ -116,10 +122,17 @@ class MonitorConfig:
             raise ConfigError(
                 "need 0 < rule_edit_min_N <= rule_edit_max_N, got "
                 f"{self.rule_edit_min_N}, {self.rule_edit_max_N}")
-        bad = set(self.height_families) - {"spring", "force_hold", "wall_lift"}
-        if bad:
-            raise ConfigError(f"unknown height_families {sorted(bad)}; accepted: spring, "
-                              "force_hold, wall_lift")
+        if self.watchers is not None:
+            known = [e.value for e in MonitorEvent]
+            bad = [w for w in self.watchers if w not in known]
+            if bad:
+                raise ConfigError(f"monitor.watchers: unknown event(s) {', '.join(map(repr, bad))}; "
+                                  f"accepted: {', '.join(known)}")
+            object.__setattr__(self, "watchers", tuple(self.watchers))
+
+    def watches(self, event: MonitorEvent) -> bool:
+        """Whether ``event`` is watched."""
+        return self.watchers is None or event.value in self.watchers
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -233,7 +246,7 @@ def monitor_step(state: MonitorState, plan: PhasePlan, m: Metrics,
     established = s.contact_established or (force_phase and m.in_contact and F >= f_lo)
     lost_now = established and force_phase and (F < cfg.contact_lost_frac * f_lo
                                                 or not m.in_contact)
-    if lost_now and not s.contact_lost_active:
+    if lost_now and not s.contact_lost_active and cfg.watches(MonitorEvent.CONTACT_LOST):
         events.append(MonitorEvent.CONTACT_LOST)
 
     # Force drop: below F_min after a fall of more than drop_jump_N in one step.
@@ -245,7 +258,7 @@ def monitor_step(state: MonitorState, plan: PhasePlan, m: Metrics,
     # Over-force: k consecutive steps above factor * F_max.
     over = force_phase and F > cfg.over_force_factor * f_hi
     over_count = s.over_count + 1 if over else 0
-    if over and over_count == cfg.over_force_steps:
+    if over and over_count == cfg.over_force_steps and cfg.watches(MonitorEvent.OVER_FORCE):
         events.append(MonitorEvent.OVER_FORCE)
 
     # Box height: stall and drop.
@@ -253,19 +266,19 @@ def monitor_step(state: MonitorState, plan: PhasePlan, m: Metrics,
     best = s.best_height
     stall_active = s.stall_active
     drop_active = s.drop_active
-    if plan.task_family in cfg.height_families and m.height_m is not None:
+    if m.height_m is not None and (cfg.watches(MonitorEvent.STALL) or cfg.watches(MonitorEvent.DROP)):
         heights = (*heights, float(m.height_m))[-(cfg.stall_steps + 1):]
         best = m.height_m if best is None else max(best, m.height_m)
         stall = (len(heights) == cfg.stall_steps + 1 and F >= f_lo and force_phase
                  and max(heights) - min(heights) < cfg.stall_tol_m)
-        if stall and not stall_active:
+        if stall and not stall_active and cfg.watches(MonitorEvent.STALL):
             events.append(MonitorEvent.STALL)
         stall_active = stall
         fell = best - m.height_m > cfg.drop_height_m
         if fell and not drop_active:
             drop_now = True
         drop_active = fell
-    if drop_now:
+    if drop_now and cfg.watches(MonitorEvent.DROP):
         events.append(MonitorEvent.DROP)
 
     # Revision policy: periodic, plus on any event.

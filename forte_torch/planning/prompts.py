@@ -2,7 +2,8 @@
 
 The scene description is built from :class:`~forte_torch.types.SceneFacts` and never carries
 the declared stiffness, the target force it implies (F* = k d*), or a band derived from it.
-The authors' prompt leaked k; ours leaves it to the validator.
+The authors' prompt leaked k; ours leaves it to the validator. The task sentence is the
+family's (:attr:`forte_torch.tasks.TaskFamily.task_prompt`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from forte_torch import _registry
 from forte_torch.exceptions import ConfigError
 from forte_torch.planning.schema import PhasePlan, plan_json_schema_text
 from forte_torch.types import SceneFacts
@@ -29,22 +31,8 @@ __all__ = [
 #: Bumped whenever the wording changes, so cached plans of older prompts stay apart.
 PROMPT_VERSION = 1
 
-_TASKS = {
-    "spring": (
-        "Press the spring-loaded button straight down with the open hand and hold a steady "
-        "force for 20 consecutive control steps."
-    ),
-    "force_hold": (
-        "Push the box against the wall and hold the wall-normal force inside the force band "
-        "for 20 consecutive control steps."
-    ),
-    "wall_lift": (
-        "Press the box against the wall and slide it upwards along the wall using friction."
-    ),
-}
-
 _FIELDS = """Fields:
-- task_family: one of spring, force_hold, wall_lift.
+- task_family: one of {families}.
 - stiffness_prior: expected stiffness per axis x, y, z: LOW, MEDIUM or HIGH.
 - task_frame: reference (world or object) and yaw_deg about world z.
 - phases: ordered phases. Each phase has
@@ -120,8 +108,8 @@ def describe_scene(facts: SceneFacts) -> str:
     lines.append(f"Press direction into the surface (world unit vector): {_vec(facts.press_axis)}.")
     if facts.target_depth is not None:
         lines.append(f"Target press depth: {facts.target_depth:.3f} m.")
-    if facts.force_band is not None and facts.task_family != "spring":
-        # A box-wall band is the task's specification; a spring band would be k-derived.
+    if facts.force_band is not None:
+        # A declared band is the task's specification (a family never declares a k-derived one).
         lo, hi = facts.force_band
         lines.append(f"Required force band: [{lo:.2f}, {hi:.2f}] N.")
     lines.append(f"The controller can exert about {facts.force_budget:.1f} N per axis.")
@@ -130,7 +118,7 @@ def describe_scene(facts: SceneFacts) -> str:
     if facts.friction is not None:
         lines.append(f"Object-wall friction coefficient: {facts.friction:.2f}.")
     lines.append("The stiffness of the contact is unknown; it is estimated online.")
-    lines.append("Task: " + _TASKS[facts.task_family])
+    lines.append("Task: " + _registry.get_family(facts.task_family).task_prompt)
     return "\n".join(lines)
 
 
@@ -164,7 +152,7 @@ def build_messages(ctx: PlanContext) -> list[dict[str, str]]:
     system = (
         "You are the phase planner of a robot arm with a force-aware controller. "
         "Reply with one JSON object that follows the schema below, and nothing else.\n"
-        + _FIELDS
+        + _FIELDS.replace("{families}", ", ".join(_registry.family_names()))
         + f"\nUse exactly {ctx.n_phases} phases.\nJSON schema:\n"
         + plan_json_schema_text(ctx.n_phases)
     )

@@ -16,8 +16,9 @@ import copy
 import json
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from forte_torch import _registry
 from forte_torch.exceptions import ConfigError
 from forte_torch.types import StiffnessLevel
 
@@ -56,7 +57,6 @@ Force = Annotated[float, Field(ge=0.0, le=100.0)]
 PriorStep = Annotated[float, Field(ge=-ACTION_PRIOR_LIMIT_M, le=ACTION_PRIOR_LIMIT_M)]
 Axis = Literal["x", "y", "z"]
 Sign = Literal["+", "-"]
-TaskFamily = Literal["spring", "force_hold", "wall_lift"]
 
 
 class InitialTrigger(BaseModel):
@@ -157,13 +157,21 @@ class PhasePlan(BaseModel):
     """A whole plan: family, per-axis stiffness prior, task frame, phases, recovery hints."""
 
     model_config = _STRICT
-    task_family: TaskFamily
+    task_family: Name
     stiffness_prior: Annotated[list[StiffnessLevel], Field(min_length=3, max_length=3)]
     task_frame: TaskFrame
     phases: Annotated[list[Phase], Field(min_length=1, max_length=MAX_PHASES)]
     recovery_hints: Annotated[
         list[Annotated[str, Field(pattern=TEXT_PATTERN)]], Field(max_length=4)
     ] = Field(default_factory=list)
+
+    @field_validator("task_family")
+    @classmethod
+    def _registered_family(cls, v: str) -> str:
+        names = _registry.family_names()
+        if v not in names:
+            raise ValueError(f"unknown task_family {v!r}; registered: {', '.join(names)}")
+        return v
 
     def phase_index(self, name: str) -> int | None:
         """Index of the phase called ``name``, or None."""
@@ -207,6 +215,8 @@ def plan_json_schema(n_phases: int | None = None) -> dict[str, Any]:
             tend to stop after one phase.
     """
     schema = copy.deepcopy(PhasePlan.model_json_schema())
+    # The family is one of the registered ones (registration order), for decoding too.
+    schema["properties"]["task_family"] = {"enum": list(_registry.family_names()), "type": "string"}
     if n_phases is not None:
         if not isinstance(n_phases, int) or not 1 <= n_phases <= MAX_PHASES:
             raise ConfigError(f"n_phases must be an int in [1, {MAX_PHASES}], got {n_phases!r}")

@@ -7,33 +7,40 @@
 
 from __future__ import annotations
 
-from forte_torch.runner.config import (
-    ControlOptions,
-    EpisodeConfig,
-    EstimatorOptions,
-    MonitorOptions,
-    MPPIOptions,
-    PlannerOptions,
-    PlantOptions,
-)
-from forte_torch.runner.loop import EpisodeSummary, evaluation_band, run_episode
-from forte_torch.runner.planning import FilePlanner, PlanCall, build_planner, call_planner
-from forte_torch.runner.records import read_steps
+from typing import TYPE_CHECKING
 
-__all__ = [
-    "ControlOptions",
-    "EpisodeConfig",
-    "EpisodeSummary",
-    "EstimatorOptions",
-    "FilePlanner",
-    "MPPIOptions",
-    "MonitorOptions",
-    "PlanCall",
-    "PlannerOptions",
-    "PlantOptions",
-    "build_planner",
-    "call_planner",
-    "evaluation_band",
-    "read_steps",
-    "run_episode",
-]
+from forte_torch._lazy import lazy_exports
+
+_EXPORTS = {
+    "EpisodeConfig": "forte_torch.runner.config",
+    "explain_validation_error": "forte_torch.runner.config",
+    "Episode": "forte_torch.runner.episode",
+    "run_episode": "forte_torch.runner.episode",
+    "read_steps": "forte_torch.runner.records",
+    "EpisodeStats": "forte_torch.runner.summary",
+    "EpisodeSummary": "forte_torch.runner.summary",
+    "SweepConfig": "forte_torch.runner.sweep",
+    "SweepResult": "forte_torch.runner.sweep",
+    "expand_sweep": "forte_torch.runner.sweep",
+    "load_sweep_config": "forte_torch.runner.sweep",
+    "run_sweep": "forte_torch.runner.sweep",
+    "summaries_in": "forte_torch.runner.sweep",
+}
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+
+__all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
+    from forte_torch.runner.config import EpisodeConfig, explain_validation_error
+    from forte_torch.runner.episode import Episode, run_episode
+    from forte_torch.runner.records import read_steps
+    from forte_torch.runner.summary import EpisodeStats, EpisodeSummary
+    from forte_torch.runner.sweep import (
+        SweepConfig,
+        SweepResult,
+        expand_sweep,
+        load_sweep_config,
+        run_sweep,
+        summaries_in,
+    )

@@ -1,195 +1,54 @@
-"""The episode configuration: one validated pydantic model, checked before anything runs.
+"""The episode configuration: one validated model, checked before anything runs.
+
+Its sections *are* the components' own configurations (one layer, one default each):
+``planner`` is :class:`~forte_torch.planning.PlannerConfig`, ``estimator``
+:class:`~forte_torch.estimation.EstimatorConfig`, ``mppi``
+:class:`~forte_torch.control.MPPIConfig`, ``control``
+:class:`~forte_torch.control.ControllerConfig`, ``plant``
+:class:`~forte_torch.sim.PlantConfig` and ``monitor``
+:class:`~forte_torch.planning.MonitorConfig`. So ``EstimatorConfig()`` is what an episode
+runs, and a value out of range fails with the component's own message.
 
 Every field is bounded and unknown keys are refused, so a typo (``"setps": 200``) or an
-out-of-range value (``"steps": -1``) fails at :meth:`EpisodeConfig.model_validate` with the
-field named, before a scene is built or a model loaded. The resolved config (every default
-filled in) is what a run folder's ``config.json`` holds; loading that file back gives the
-same episode.
+out-of-range value (``"steps": -1``) fails at :meth:`EpisodeConfig.model_validate` with a
+:class:`~forte_torch.exceptions.ConfigError` that names the field, lists the accepted keys
+and suggests the nearest one. The resolved config (every default filled in) is what a run
+folder's ``config.json`` holds; loading that file back gives the same episode.
+
+This module imports neither torch nor MuJoCo: a config error prints before either loads.
 
 Units: forces [N], lengths [m], stiffness [N/m], times [s].
 """
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import typing
+from collections.abc import Mapping
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from forte_torch.exceptions import ForteError
+from forte_torch.control.config import ControllerConfig, MPPIConfig
+from forte_torch.estimation.config import EstimatorConfig
+from forte_torch.exceptions import ConfigError, ForteError
+from forte_torch.planning.factory import PlannerConfig
+from forte_torch.planning.monitor import MonitorConfig
+from forte_torch.sim.config import PlantConfig
 
-__all__ = [
-    "ControlOptions",
-    "EpisodeConfig",
-    "EstimatorOptions",
-    "MPPIOptions",
-    "MonitorOptions",
-    "PlannerOptions",
-    "PlantOptions",
-]
+__all__ = ["EpisodeConfig", "explain_validation_error", "set_path"]
 
+_PREFIX = "invalid episode config: "
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
-PositiveFloat = Annotated[float, Field(gt=0.0)]
-Level = Literal["LOW", "MEDIUM", "HIGH"]
-
-
-class PlannerOptions(BaseModel):
-    """Which planner writes (and revises) the phase plan.
-
-    Attributes:
-        name: ``scripted`` (templates, default), ``smollm2`` (the local model), ``cache``
-            (replay ``cache_dir``, keyed by model id + prompt + scene) or ``file`` (replay the
-            one plan in ``plan_file`` at every call).
-        cache_dir: plan cache folder (``cache``; also the store for ``smollm2`` when set).
-        plan_file: a cache entry ``.json`` (its raw text is replayed) or a plan ``.plan.json``.
-        model_id: cache only: which model's plans to replay (None: any).
-        seed: sampling seed (smollm2) or which cached sample to replay (cache; None: first).
-        timeout_s: a call that takes longer is discarded and counted as a failure.
-        n_phases: phase count asked of the model.
-        max_new_tokens, temperature: smollm2 decoding.
-        revision_mode: ``monitor`` (the paper's policy: model revisions, then bounded rule
-            edits), ``rule_only`` (every due revision is a rule edit) or ``off``.
-    """
-
-    model_config = _STRICT
-    name: Literal["scripted", "smollm2", "cache", "file"] = "scripted"
-    cache_dir: str | None = None
-    plan_file: str | None = None
-    model_id: str | None = None
-    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = None
-    timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 180.0
-    n_phases: Annotated[int, Field(ge=1, le=6)] = 3
-    max_new_tokens: Annotated[int, Field(ge=16, le=8192)] = 1024
-    temperature: Annotated[float, Field(gt=0.0, le=5.0)] = 0.7
-    revision_mode: Literal["monitor", "rule_only", "off"] = "monitor"
-
-    @model_validator(mode="after")
-    def _sources(self) -> PlannerOptions:
-        if self.name == "cache" and not self.cache_dir:
-            raise ValueError("planner.name 'cache' needs planner.cache_dir (the plan cache folder)")
-        if self.name == "file" and not self.plan_file:
-            raise ValueError("planner.name 'file' needs planner.plan_file")
-        return self
-
-
-class EstimatorOptions(BaseModel):
-    """The stiffness estimator (see :mod:`forte_torch.estimation`).
-
-    Attributes:
-        kind: ``riemannian`` (eq. 2), ``euclidean_clipped`` or ``diagonal``.
-        eta: learning rate; None: the kind's default (riemannian 5e-3, the paper's; with
-            ``normalized`` the gain eta0 of the normalised step).
-        normalized: riemannian only: use the normalised step ``eta0 / |Sigma delta|^2``
-            (:func:`forte_torch.estimation.normalized_eta`), which makes eq. (2)
-            scale-invariant. None (default): on for riemannian. In this loop the paper's
-            fixed eta = 5e-3 diverges at k = 800 (its log-step is eta Sigma^2 delta^2, above
-            2 at 2.5 cm) and needs hundreds of contact steps at k = 50.
-        floor: eigenvalue floor [N/m] (floating-point safety only).
-        step_clip: riemannian only: the authors' per-step relative clip (e.g. 0.025).
-        prior: initial per-axis prior levels; None: the first plan's ``stiffness_prior``.
-        update_on_prediction: also update while the penetration is past ``contact_depth_m``
-            and the *predicted* normal force ``n^T Sigma_hat delta`` exceeds
-            ``contact_force_N`` even though the measured one does not: an over-estimated
-            Sigma_hat otherwise holds the end effector where the measured force stays under
-            the gate and never learns (seen with a HIGH prior at k = 50).
-        contact_depth_m, contact_force_N: update only while depth > contact_depth_m and
-            F_n > contact_force_N (REFERENCE: 1 mm, 0.5 N).
-    """
-
-    model_config = _STRICT
-    kind: Literal["riemannian", "euclidean_clipped", "diagonal"] = "riemannian"
-    eta: Annotated[float, Field(gt=0.0, le=1e6)] | None = None
-    normalized: bool | None = None
-    floor: Annotated[float, Field(gt=0.0, le=1e3)] = 0.1
-    step_clip: Annotated[float, Field(gt=0.0, lt=1.0)] | None = None
-    prior: tuple[Level, Level, Level] | None = None
-    contact_depth_m: Annotated[float, Field(ge=0.0, le=0.05)] = 1e-3
-    contact_force_N: Annotated[float, Field(ge=0.0, le=50.0)] = 0.5
-    update_on_prediction: bool = True
-
-    @model_validator(mode="after")
-    def _kind_options(self) -> EstimatorOptions:
-        if self.normalized is None:
-            object.__setattr__(self, "normalized", self.kind == "riemannian")
-        if self.normalized and self.kind != "riemannian":
-            raise ValueError("estimator.normalized applies to kind 'riemannian' only")
-        if self.step_clip is not None and self.kind != "riemannian":
-            raise ValueError("estimator.step_clip applies to kind 'riemannian' only")
-        return self
-
-
-class MPPIOptions(BaseModel):
-    """Energy-Aware MPPI settings (see :class:`forte_torch.control.MPPIConfig`).
-
-    Attributes:
-        temperature: lambda of the weights exp(-S/lambda); with ``temperature_mode``
-            ``adaptive`` it is the floor of the adaptive value.
-        temperature_mode: ``fixed`` or ``adaptive``: lambda_t is the value at which the
-            previous step's sample costs would have had an effective sample size of
-            ``target_ess`` * N (found by bisection on log lambda; floored at ``temperature``).
-            eq. (3) costs range from ~0.1 (free-space tracking) to ~1e3 (a force
-            error of a few N under rho = gamma = 50); a fixed lambda collapses the weights to
-            one sample there (ESS = 1), and the warm-started plan then random-walks by the
-            sampling noise (about 1 cm per step at H = 24).
-    """
-
-    model_config = _STRICT
-    num_samples: Annotated[int, Field(ge=2, le=65536)] = 128
-    horizon: Annotated[int, Field(ge=1, le=200)] = 24
-    temperature: Annotated[float, Field(gt=0.0, le=1e4)] = 0.05
-    temperature_mode: Literal["fixed", "adaptive"] = "adaptive"
-    target_ess: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.1
-    noise_std: Annotated[float, Field(gt=0.0, le=0.05)] = 0.01
-    warm_start_fraction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
-    iterations: Annotated[int, Field(ge=1, le=20)] = 1
-    refine_steps: Annotated[int, Field(ge=0, le=50)] = 0
-    dtype: Literal["float32", "float64"] = "float64"
-
-
-class ControlOptions(BaseModel):
-    """How a phase becomes the MPPI's cost and contact model.
-
-    Attributes:
-        alpha: settling fraction of the rollout model per control step; None: from the OSC
-            gains (:func:`forte_torch.control.osc_settling_fraction`, 0.264 at 20 Hz).
-        band_margin: the cost aims inside the phase band: it uses
-            ``[lo + m (hi - lo), hi - m (hi - lo)]``. With m = 0 the energy term parks the
-            force on the band's lower edge, where half the steps fall out of band.
-        kc_every: recompute the controller stiffness Lambda*Kp every this many steps.
-        contact_set: the contact point is the point of the face plane under the EE (the
-            paper's "contact set" direction), so delta lies along the face normal; False
-            uses the declared face point itself, and a lateral offset of the EE then reads
-            as penetration and biases Sigma_hat along the press axis.
-    """
-
-    model_config = _STRICT
-    alpha: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
-    band_margin: Annotated[float, Field(ge=0.0, lt=0.5)] = 0.25
-    kc_every: Annotated[int, Field(ge=1, le=1000)] = 1
-    contact_set: bool = True
-
-
-class PlantOptions(BaseModel):
-    """Plant and sensing settings (see :class:`forte_torch.sim.PlantConfig`)."""
-
-    model_config = _STRICT
-    timestep: Annotated[float, Field(gt=0.0, le=0.01)] = 0.002
-    backend: Literal["numpy", "torch"] = "numpy"
-    kp: Annotated[float, Field(gt=0.0, le=2000.0)] = 150.0
-    force_noise_std: Annotated[float, Field(ge=0.0, le=10.0)] = 0.0
-    force_latency: Annotated[int, Field(ge=0, le=20)] = 0
-    pose_noise_std: Annotated[float, Field(ge=0.0, le=0.05)] = 0.0
-    pose_latency: Annotated[int, Field(ge=0, le=20)] = 0
-
-
-class MonitorOptions(BaseModel):
-    """Semantic-monitor revision policy (see :class:`forte_torch.planning.MonitorConfig`)."""
-
-    model_config = _STRICT
-    revision_period: Annotated[int, Field(ge=1, le=10000)] = 20
-    max_model_revisions: Annotated[int, Field(ge=0, le=100)] = 5
-    max_failures: Annotated[int, Field(ge=0, le=100)] = 3
-    over_force_steps: Annotated[int, Field(ge=1, le=100)] = 3
+#: Fields the episode sets itself: component field -> where its value comes from.
+_DERIVED = {
+    ("mppi", "dt"): "the plant's control period 1 / plant.control_hz",
+    ("mppi", "max_offset"): "plant.osc.max_offset",
+    ("mppi", "seed"): "the episode's seed",
+    ("plant", "seed"): "the episode's seed",
+}
 
 
 class EpisodeConfig(BaseModel):
@@ -198,20 +57,20 @@ class EpisodeConfig(BaseModel):
 
     Attributes:
         name: run name (folder name under ``out_dir`` in sweeps); None: derived.
-        scene: registry name (``spring_button``, ``tilted_spring``, ...).
+        scene: a registered scene (``spring_button``, ``tilted_spring``, ...).
         scene_params: scene parameters (``k``, ``damping``, ``d_target``, ``tilt_deg``...),
-            checked against the scene's own validation.
-        planner, estimator, mppi, control, plant, monitor: the components' options.
+            checked by the scene's family.
+        planner, estimator, mppi, control, plant, monitor: the components' configurations.
+            ``mppi.dt``, ``mppi.max_offset`` and the component seeds come from the episode
+            (the plant's control rate, the OSC's action bound, ``seed``).
         keep_matrix: on a plan revision keep Sigma_hat and change only the prior topology
             (True, ours); False re-initialises it to the new prior (the paper's code).
         use_validator: run the typed validator on every plan (False: Table II ablation).
         validator_rules: ``full`` (ours: the paper's rules plus the contact-target contract)
-            or ``paper`` (the paper's rules only); see
-            :class:`forte_torch.planning.ValidatorConfig`.
+            or ``paper`` (the paper's rules only).
         seed: seeds the MPPI noise and the sensing noise.
         steps: control-step budget (paper: 200).
         success_consecutive: consecutive in-band steps for success (paper: 20).
-        in_band_min_force_N: least F_n of an in-band step (paper: 0.25 N).
         stop_on_success: end the episode at success (paper: yes).
         out_dir: run folder (config.json, steps.jsonl, summary.json, plots); None: no files.
         plots: write PNG plots when matplotlib is installed.
@@ -224,19 +83,18 @@ class EpisodeConfig(BaseModel):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.=+-]{1,120}$")] | None = None
     scene: str = "spring_button"
     scene_params: dict[str, float | tuple[float, float]] = Field(default_factory=dict)
-    planner: PlannerOptions = Field(default_factory=PlannerOptions)
-    estimator: EstimatorOptions = Field(default_factory=EstimatorOptions)
-    mppi: MPPIOptions = Field(default_factory=MPPIOptions)
-    control: ControlOptions = Field(default_factory=ControlOptions)
-    plant: PlantOptions = Field(default_factory=PlantOptions)
-    monitor: MonitorOptions = Field(default_factory=MonitorOptions)
+    planner: PlannerConfig = Field(default_factory=PlannerConfig)
+    estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
+    mppi: MPPIConfig = Field(default_factory=MPPIConfig)
+    control: ControllerConfig = Field(default_factory=ControllerConfig)
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    monitor: MonitorConfig = Field(default_factory=MonitorConfig)
     keep_matrix: bool = True
     use_validator: bool = True
     validator_rules: Literal["full", "paper"] = "full"
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     steps: Annotated[int, Field(ge=1, le=5000)] = 200
     success_consecutive: Annotated[int, Field(ge=1, le=1000)] = 20
-    in_band_min_force_N: Annotated[float, Field(ge=0.0, le=100.0)] = 0.25
     stop_on_success: bool = True
     out_dir: str | None = None
     plots: bool = True
@@ -245,6 +103,25 @@ class EpisodeConfig(BaseModel):
     video_every: Annotated[int, Field(ge=1, le=100)] = 1
     threads: Annotated[int, Field(ge=1, le=256)] | None = None
 
+    def __init__(self, /, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise ConfigError(explain_validation_error(exc, type(self))) from None
+
+    @classmethod
+    def model_validate(cls, obj: Any, *args: Any, **kwargs: Any) -> EpisodeConfig:  # type: ignore[override]
+        """Validate ``obj`` (a mapping) into a config; raises :class:`ConfigError`."""
+        if isinstance(obj, cls):
+            return obj
+        if not isinstance(obj, Mapping):
+            raise ConfigError(f"an episode config is a JSON object (a mapping of fields), "
+                              f"got {type(obj).__name__}")
+        try:
+            return super().model_validate(obj, *args, **kwargs)
+        except ValidationError as exc:
+            raise ConfigError(explain_validation_error(exc, cls)) from None
+
     @field_validator("scene")
     @classmethod
     def _known_scene(cls, v: str) -> str:
@@ -252,22 +129,30 @@ class EpisodeConfig(BaseModel):
 
         names = available_scenes()
         if v not in names:
-            raise ValueError(f"unknown scene {v!r}; available: {', '.join(names)}")
+            close = difflib.get_close_matches(v, names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(f"unknown scene {v!r}{hint}; available: {', '.join(names)}")
         return v
 
     @model_validator(mode="after")
-    def _scene_params_valid(self) -> EpisodeConfig:
+    def _consistent(self) -> EpisodeConfig:
         from forte_torch.sim.scenes import scene_facts
 
         try:
             scene_facts(self.scene, **self.scene_params)
         except ForteError as exc:
             raise ValueError(f"scene_params: {exc}") from None
+        for (section, key), source in _DERIVED.items():
+            comp = getattr(self, section)
+            default = getattr(type(comp)(), key)
+            if getattr(comp, key) != default:
+                raise ValueError(f"{section}.{key} is set by the episode from {source}; "
+                                 "leave it out of the config")
         return self
 
     @property
     def run_name(self) -> str:
-        """``name`` or one derived from the scene, k, estimator and seed."""
+        """``name`` or one derived from the scene, its parameters, planner, estimator and seed."""
         if self.name:
             return self.name
         parts = [self.scene]
@@ -276,9 +161,100 @@ class EpisodeConfig(BaseModel):
             if isinstance(val, float) and val.is_integer():
                 val = int(val)
             parts.append(f"{key}={val}")
-        parts += [self.planner.name, self.estimator.kind, f"seed={self.seed}"]
+        parts += [self.planner.name, self.estimator.kind.value, f"seed={self.seed}"]  # type: ignore[union-attr]
         return "_".join(str(p) for p in parts).replace(" ", "").replace("(", "").replace(")", "").replace(",", "-")
 
     def resolved(self) -> dict[str, Any]:
         """Every field with defaults filled in, as JSON-ready data."""
         return self.model_dump(mode="json")
+
+
+# --------------------------------------------------------------------------- error messages
+
+
+def _fields_of(tp: Any) -> dict[str, Any] | None:
+    """Field name -> type of a pydantic model or a dataclass (None for anything else)."""
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return {k: f.annotation for k, f in tp.model_fields.items()}
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        hints = typing.get_type_hints(tp)
+        return {f.name: hints.get(f.name, Any) for f in dataclasses.fields(tp)}
+    return None
+
+
+def _container(tp: Any) -> Any:
+    """The model or dataclass inside ``tp`` (``X | None`` and the like), else ``tp``."""
+    if _fields_of(tp) is not None:
+        return tp
+    for arg in typing.get_args(tp):
+        if _fields_of(arg) is not None:
+            return arg
+    return tp
+
+
+def _walk(model: type, loc: tuple[Any, ...]) -> tuple[list[str], Any]:
+    """The field path named by a pydantic ``loc`` (union tags dropped) and the type at it."""
+    path: list[str] = []
+    tp: Any = model
+    for part in loc:
+        fields = _fields_of(_container(tp))
+        if fields is not None and part in fields:
+            path.append(str(part))
+            tp = fields[part]
+        elif isinstance(part, int) or fields is None:
+            if isinstance(part, int):
+                path.append(str(part))
+        # anything else is a union tag or a validator name: not part of the path
+    return path, tp
+
+
+def explain_validation_error(exc: ValidationError, model: type) -> str:
+    """One line per problem: the field path, what was wrong and what is accepted.
+
+    Unknown keys list the accepted keys of their section and the nearest one; values that
+    a component rejected carry the component's own message. No pydantic boilerplate.
+    """
+    lines: list[str] = []
+    for err in exc.errors(include_url=False):
+        loc = tuple(err.get("loc", ()))
+        kind = err.get("type", "")
+        msg = str(err.get("msg", ""))
+        if kind in ("extra_forbidden", "unexpected_keyword_argument"):
+            parent, tp = _walk(model, loc[:-1])
+            key = str(loc[-1])
+            fields = _fields_of(_container(tp)) or {}
+            accepted = sorted(k for k in fields if not k.startswith("_"))
+            close = difflib.get_close_matches(key, accepted, n=1)
+            where = ".".join([*parent, key])
+            hint = f"; did you mean {'.'.join([*parent, close[0]])!r}?" if close else ""
+            lines.append(f"unknown key {where!r}{hint} accepted in "
+                         f"{'.'.join(parent) or 'the episode config'}: {', '.join(accepted)}")
+            continue
+        path, _ = _walk(model, loc)
+        where = ".".join(path) or "config"
+        for prefix in ("Value error, ", "Assertion failed, "):
+            if msg.startswith(prefix):
+                msg = msg[len(prefix):]
+        if kind in ("value_error", "assertion_error"):
+            if msg.startswith(_PREFIX):  # raised by a nested explanation (custom __init__)
+                lines.append(msg[len(_PREFIX):])
+            else:
+                lines.append(msg if msg.startswith(where) else f"{where}: {msg}")
+        else:
+            got = err.get("input")
+            shown = repr(got) if not isinstance(got, Mapping) else "an object"
+            lines.append(f"{where}: {msg[0].lower() + msg[1:] if msg else 'invalid'} (got {shown})")
+    return _PREFIX + "; ".join(dict.fromkeys(lines))
+
+
+def set_path(data: dict[str, Any], dotted: str, value: Any, *, what: str = "key") -> None:
+    """Set ``data[a][b][c] = value`` for ``dotted = "a.b.c"``, creating sections."""
+    keys = dotted.split(".")
+    if not all(keys):
+        raise ConfigError(f"{what} {dotted!r}: empty path segment")
+    node = data
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{what} {dotted!r}: {k!r} is not a section")
+    node[keys[-1]] = value

@@ -34,9 +34,10 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from forte_torch.exceptions import ConfigError
-from forte_torch.runner.config import EpisodeConfig
-from forte_torch.runner.loop import EpisodeSummary, run_episode
+from forte_torch.runner.config import EpisodeConfig, set_path
+from forte_torch.runner.episode import run_episode
 from forte_torch.runner.records import SUMMARY_FILE
+from forte_torch.runner.summary import EpisodeSummary
 
 __all__ = [
     "SweepConfig",
@@ -78,16 +79,6 @@ def load_sweep_config(path: str | Path) -> SweepConfig:
     return SweepConfig.model_validate(data)
 
 
-def _set(d: dict[str, Any], dotted: str, value: Any) -> None:
-    keys = dotted.split(".")
-    node = d
-    for k in keys[:-1]:
-        node = node.setdefault(k, {})
-        if not isinstance(node, dict):
-            raise ConfigError(f"grid key {dotted!r}: {k!r} is not a section")
-    node[keys[-1]] = value
-
-
 def _label(key: str, value: Any) -> str:
     short = key.split(".")[-1]
     if isinstance(value, float) and value.is_integer():
@@ -106,13 +97,13 @@ def expand_sweep(sweep: SweepConfig) -> list[EpisodeConfig]:
     for combo in combos:
         d = copy.deepcopy(sweep.base)
         for k, v in zip(keys, combo, strict=True):
-            _set(d, k, v)
+            set_path(d, k, v, what="grid key")
         name = d.get("name") or "_".join(_label(k, v) for k, v in zip(keys, combo, strict=True))
         specs.append((d, name or "run"))
     for i, extra in enumerate(sweep.runs):
         d = copy.deepcopy(sweep.base)
         for k, v in extra.items():
-            _set(d, k, v)
+            set_path(d, k, v, what="grid key")
         specs.append((d, str(d.get("name") or f"run{i}")))
     seen: set[str] = set()
     for d, name in specs:

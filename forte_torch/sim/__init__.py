@@ -5,15 +5,28 @@ text) and compiled by :class:`Plant`. Rendering lives in :mod:`forte_torch.sim.r
 is imported only when used.
 """
 
-from forte_torch.sim.plant import (
-    GroundTruth,
-    Observation,
-    OSCBackend,
-    Plant,
-    PlantConfig,
-    estimator_inputs,
-)
-from forte_torch.sim.scenes import HOME_QPOS, Scene, available_scenes, make_scene, scene_facts
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from forte_torch._lazy import lazy_exports
+
+_EXPORTS = {
+    "OSCBackend": "forte_torch.sim.config",
+    "PlantConfig": "forte_torch.sim.config",
+    "GroundTruth": "forte_torch.sim.plant",
+    "Observation": "forte_torch.sim.plant",
+    "Plant": "forte_torch.sim.plant",
+    "estimator_inputs": "forte_torch.sim.plant",
+    "HOME_QPOS": "forte_torch.sim.scenes",
+    "Scene": "forte_torch.sim.scenes",
+    "SceneSpec": "forte_torch.sim.scenes",
+    "available_scenes": "forte_torch.sim.scenes",
+    "make_scene": "forte_torch.sim.scenes",
+    "scene_facts": "forte_torch.sim.scenes",
+}
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
     "HOME_QPOS",
@@ -23,8 +36,21 @@ __all__ = [
     "Plant",
     "PlantConfig",
     "Scene",
+    "SceneSpec",
     "available_scenes",
     "estimator_inputs",
     "make_scene",
     "scene_facts",
 ]
+
+if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
+    from forte_torch.sim.config import OSCBackend, PlantConfig
+    from forte_torch.sim.plant import GroundTruth, Observation, Plant, estimator_inputs
+    from forte_torch.sim.scenes import (
+        HOME_QPOS,
+        Scene,
+        SceneSpec,
+        available_scenes,
+        make_scene,
+        scene_facts,
+    )

@@ -52,15 +52,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_config(args: argparse.Namespace) -> Any:
-    from forte_torch.runner.config import EpisodeConfig
-    from forte_torch.runner.sweep import _set
+    from forte_torch.runner.config import EpisodeConfig, set_path
 
     data: dict[str, Any] = {}
     if args.config:
         path = Path(args.config)
         if not path.is_file():
             raise ConfigError(f"config file {args.config!r} does not exist")
-        data = json.loads(path.read_text(encoding="utf-8"))
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"config file {args.config!r} is not valid JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"config file {args.config!r} must hold a JSON object (an episode "
+                              f"config), not a {type(data).__name__}")
         data.pop("out_dir", None)
     if args.scene:
         data["scene"] = args.scene
@@ -87,22 +92,17 @@ def build_config(args: argparse.Namespace) -> Any:
     if args.out:
         data["out_dir"] = args.out
     for key, value in args.set:
-        _set(data, key, value)
+        set_path(data, key, value, what="--set")
     return EpisodeConfig.model_validate(data)
 
 
 def run(args: argparse.Namespace) -> int:
-    from pydantic import ValidationError
-
-    from forte_torch.runner.loop import run_episode
-    from forte_torch.runner.report import run_table
-
-    try:
-        cfg = build_config(args)
-    except ValidationError as exc:
-        raise ConfigError(f"invalid episode config: {exc}") from exc
+    cfg = build_config(args)
     if cfg.video and cfg.out_dir is None:
         raise ConfigError("--video needs --out (the MP4 goes into the run folder)")
+    from forte_torch.runner.episode import run_episode
+    from forte_torch.runner.report import run_table
+
     summary = run_episode(cfg)
     if args.json:
         print(json.dumps(summary.to_dict(), indent=1))

@@ -30,7 +30,9 @@ def run(args: argparse.Namespace) -> int:
             sweep = sweep.model_copy(update={"out_dir": args.out})
         configs = expand_sweep(sweep)
     except ValidationError as exc:
-        raise ConfigError(f"invalid sweep config {args.config}: {exc}") from exc
+        raise ConfigError(f"invalid sweep config {args.config}: "
+                          + "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}"
+                                      for e in exc.errors(include_url=False))) from None
     if args.dry_run:
         for c in configs:
             print(c.out_dir)

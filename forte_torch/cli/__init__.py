@@ -1,9 +1,11 @@
-"""The ``forte`` command: one argparse subcommand per module.
+"""The ``forte`` command: ``run``, ``sweep``, ``report``, ``plan`` and ``show``.
 
-Each subcommand lives in its own module exposing ``HELP`` (one line),
-``add_arguments(parser)`` and ``run(args) -> int``. Adding ``forte run``, ``forte sweep`` or
-``forte report`` is one line in :data:`SUBCOMMANDS`. Modules are imported only when their
-subcommand is used, so ``forte plan`` does not import MuJoCo and vice versa.
+Each subcommand is one module of this package exposing ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``; adding one is a line in
+:data:`SUBCOMMANDS`. Only the subcommand named on the command line is imported, and the
+modules import torch, MuJoCo or transformers only inside ``run``, after the arguments and
+the configuration are checked: ``forte --help`` and a config error print before any of them
+loads.
 """
 
 from __future__ import annotations
@@ -19,10 +21,20 @@ __all__ = ["SUBCOMMANDS", "build_parser", "main"]
 
 #: subcommand -> module path.
 SUBCOMMANDS: dict[str, str] = {
-    "plan": "forte_torch.planning.cli_plan",
-    "run": "forte_torch.cli_run",
-    "sweep": "forte_torch.runner.cli_sweep",
-    "report": "forte_torch.runner.cli_report",
+    "run": "forte_torch.cli.run",
+    "sweep": "forte_torch.cli.sweep",
+    "report": "forte_torch.cli.report",
+    "plan": "forte_torch.cli.plan",
+    "show": "forte_torch.cli.show",
+}
+
+#: One line per subcommand for ``forte --help`` (no module import needed).
+_SUMMARIES: dict[str, str] = {
+    "run": "run one closed-loop episode (writes a run folder with --out)",
+    "sweep": "run a grid of episodes from a sweep config (skips finished runs)",
+    "report": "print tables of finished runs (run or sweep folders)",
+    "plan": "write validated phase plans (and the raw model text) into a plan cache",
+    "show": "render a scene to a PNG (and optionally an MP4)",
 }
 
 
@@ -34,7 +46,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     wanted = next((a for a in (argv or ()) if a in SUBCOMMANDS), None)
     for name, module_path in SUBCOMMANDS.items():
         if wanted is not None and name != wanted:
-            sub.add_parser(name, help=f"see `forte {name} --help`")
+            sub.add_parser(name, help=_SUMMARIES[name])
             continue
         module = importlib.import_module(module_path)
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)

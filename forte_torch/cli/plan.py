@@ -36,10 +36,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", type=_param, action="append", default=[],
                    metavar="NAME=VALUE", help="other scene parameter (repeatable)")
     p.add_argument("--planner", default="smollm2",
-                   help="scripted, smollm2, transformers or cached (default smollm2)")
+                   help="scripted, smollm2, transformers or cache (default smollm2)")
     p.add_argument("--model", default=None, help="local model folder (planner transformers)")
     p.add_argument("--seed", type=int, nargs="+", default=None,
-                   help="sampling seed(s) (default 0; for --planner cached: any stored one)")
+                   help="sampling seed(s) (default 0; for --planner cache: any stored one)")
     p.add_argument("--greedy", action="store_true", help="greedy decoding instead of sampling")
     p.add_argument("--temperature", type=float, default=0.7)
     p.add_argument("--n-phases", type=int, default=3)
@@ -52,34 +52,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "~/.cache/forte_torch)")
 
 
-def _planner(args: argparse.Namespace, seed: int) -> Any:
-    from forte_torch.planning.planners import (
-        PLANNERS,
-        CachedPlanner,
-        ScriptedPlanner,
-        TransformersPlanner,
-        TransformersPlannerConfig,
-    )
+def _planner(args: argparse.Namespace, seed: int | None) -> Any:
+    from forte_torch.planning.factory import make_planner
 
-    if args.planner == "scripted":
-        return ScriptedPlanner()
-    if args.planner == "cached":
-        return CachedPlanner(args.out, seed=seed)
+    if args.planner == "cache":
+        return make_planner("cache", directory=args.out, seed=seed)
     if args.planner in ("smollm2", "transformers"):
         if args.planner == "transformers" and not args.model:
             raise ConfigError("--planner transformers needs --model <local folder>")
-        cfg = TransformersPlannerConfig(
-            model="smollm2" if args.planner == "smollm2" else args.model,
-            seed=seed, do_sample=not args.greedy, temperature=args.temperature,
+        kw: dict[str, Any] = dict(
+            seed=seed or 0, do_sample=not args.greedy, temperature=args.temperature,
             n_phases=args.n_phases, max_new_tokens=args.max_new_tokens,
             timeout_s=args.timeout, num_threads=args.threads, cache_dir=args.cache_dir)
-        return TransformersPlanner(cfg)
-    raise ConfigError(f"unknown planner {args.planner!r}; available: {', '.join(PLANNERS)}")
+        if args.planner == "transformers":
+            kw["model"] = args.model
+        return make_planner(args.planner, **kw)
+    return make_planner(args.planner)
 
 
 def run(args: argparse.Namespace) -> int:
-    from forte_torch.planning.planners import propose, write_cache_entry
+    from forte_torch.planning.cache import write_cache_entry
     from forte_torch.planning.prompts import PlanContext
+    from forte_torch.planning.results import propose
     from forte_torch.sim.scenes import scene_facts
 
     params = dict(args.param)
@@ -89,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     ctx = PlanContext(facts=facts, n_phases=args.n_phases)
     failures = 0
-    seeds = args.seed or ([None] if args.planner == "cached" else [0])
+    seeds = args.seed or ([None] if args.planner == "cache" else [0])
     base = _planner(args, seeds[0])
     for seed in seeds:
         # Transformers planners share one loaded model across seeds.
@@ -104,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"[seed {seed}] planner failed: {prop.failure}")
             continue
         path = out / "x.json"
-        if args.planner != "cached":
+        if args.planner != "cache":
             path = write_cache_entry(out, o, facts, validated=prop.outcome)
         else:
             path = out / str(o.meta.get("cache_file", "cached.json"))

@@ -1,12 +1,14 @@
-"""Render a scene to a PNG (and optionally an MP4): ``python -m forte_torch.sim.show``.
+"""``forte show SCENE``: render a scene to a PNG (and optionally an MP4).
 
 Examples::
 
-    python -m forte_torch.sim.show spring_button --k 800 --out frame.png
-    python -m forte_torch.sim.show spring_button --k 200 --press 0.02 --out pressed.png
-    python -m forte_torch.sim.show foam_wall --steps 40 --action 0 0.02 0 --mp4 push.mp4
+    forte show spring_button --k 800 --out frame.png
+    forte show spring_button --k 200 --press 0.02 --out pressed.png
+    forte show foam_wall --steps 40 --action 0 0.02 0 --mp4 push.mp4
 
 This is an entry point: it sets ``MUJOCO_GL`` (default ``egl``) before any rendering.
+``--press`` servoes the fingertips onto the contact point along the press axis to a depth
+(the scene's own joint reports the depth reached).
 """
 
 from __future__ import annotations
@@ -16,21 +18,23 @@ import os
 import sys
 from collections.abc import Sequence
 
-__all__ = ["main"]
+from forte_torch.exceptions import ConfigError
+
+__all__ = ["HELP", "add_arguments", "main", "run"]
+
+HELP = "render a scene to a PNG (and optionally an MP4)"
 
 
-def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
-    from forte_torch.sim.scenes import available_scenes
-
-    ap = argparse.ArgumentParser(prog="python -m forte_torch.sim.show", description=__doc__.split("\n")[0])
-    ap.add_argument("scene", choices=available_scenes())
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("scene", help="a registered scene (forte_torch.tasks.available_scenes())")
     ap.add_argument("--k", type=float, help="button stiffness [N/m] (spring scenes)")
     ap.add_argument("--tilt-deg", type=float, help="button tilt [deg] (tilted_spring)")
     ap.add_argument("--k-eff", type=float, help="foam stiffness [N/m] (foam_wall)")
     ap.add_argument("--box-mass", type=float, help="box mass [kg] (box scenes)")
     ap.add_argument("--mu", type=float, help="box-wall friction (box scenes)")
     ap.add_argument("--press", type=float, metavar="DEPTH",
-                    help="spring scenes: servo the fingertips onto the cap to this depth [m] first")
+                    help="servo the fingertips onto the contact point to this depth [m] first "
+                         "(scenes with one sliding joint, e.g. the spring button)")
     ap.add_argument("--steps", type=int, default=0, help="control steps to run before the frame")
     ap.add_argument("--action", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("DX", "DY", "DZ"),
                     help="constant action (EE target offset [m]) during --steps")
@@ -40,11 +44,16 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--out", default="frame.png", help="PNG path of the final frame")
     ap.add_argument("--mp4", help="also write an MP4 with one frame per control step")
     ap.add_argument("--gl", default=None, help="GL backend (egl, osmesa, glfw); default $MUJOCO_GL or egl")
-    return ap.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parse(argv)
+    """``forte show`` as a standalone entry point."""
+    ap = argparse.ArgumentParser(prog="forte show", description=HELP)
+    add_arguments(ap)
+    return run(ap.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
     os.environ["MUJOCO_GL"] = args.gl or os.environ.get("MUJOCO_GL") or "egl"
 
     import numpy as np
@@ -66,8 +75,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         grab()
         if args.press is not None:
-            if plant.scene.facts.task_family != "spring":
-                raise SystemExit("--press applies to the spring scenes only")
+            slides = [k for k in plant.ground_truth().joint_qpos]
+            if len(slides) != 1:
+                raise ConfigError(f"--press needs a scene with one sliding joint; {args.scene} "
+                                  f"has {len(slides)}")
             top = np.asarray(plant.scene.facts.contact_point)
             axis = -np.asarray(plant.scene.facts.press_axis)  # button axis, outwards
             for _ in range(20):
@@ -77,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for _ in range(60):
                 plant.control_step_to(target)
                 grab()
-                depth = -plant.ground_truth().joint_qpos["button_slide"]
+                depth = -plant.ground_truth().joint_qpos[slides[0]]
                 target = target - 0.3 * (args.press - depth) * axis
         for _ in range(args.steps):
             plant.control_step(np.asarray(args.action, dtype=np.float64))

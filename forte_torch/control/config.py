@@ -1,0 +1,258 @@
+"""Configurations of the control stack: the OSC, the MPPI and the force controller.
+
+These are the one source of every control default: the standalone components and the
+closed loop (:class:`forte_torch.runner.EpisodeConfig` nests these very classes) run the
+same numbers. The module imports neither torch nor MuJoCo, so a configuration is checked in
+milliseconds, before anything heavy loads.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from forte_torch.exceptions import ConfigError
+from forte_torch.types import OptionEnum
+
+__all__ = [
+    "PANDA_TORQUE_LIMITS",
+    "ControllerConfig",
+    "MPPIConfig",
+    "OSCConfig",
+    "TemperatureMode",
+]
+
+#: Reject unknown keys when pydantic validates these dataclasses inside an episode config.
+_STRICT: dict[str, Any] = {"extra": "forbid"}
+
+#: Franka's documented joint torque limits [N m].
+PANDA_TORQUE_LIMITS: tuple[float, ...] = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+
+
+def _finite(name: str, v: Any, lo: float, hi: float, *, lo_open: bool = True, owner: str = "") -> None:
+    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    ok = ok and (v > lo if lo_open else v >= lo) and v <= hi
+    if not ok:
+        left = "(" if lo_open else "["
+        raise ConfigError(f"{owner}{name} must lie in {left}{lo:g}, {hi:g}], got {v!r}")
+
+
+def _values(name: str, v: Any, *, owner: str) -> list[float]:
+    vals = list(v) if isinstance(v, list | tuple) else [v]
+    if len(vals) not in (1, 3) or not all(isinstance(x, int | float) and math.isfinite(x) for x in vals):
+        raise ConfigError(f"{owner}{name} must be one or three finite numbers, got {v!r}")
+    return [float(x) for x in vals]
+
+
+@dataclass(frozen=True, kw_only=True)
+class OSCConfig:
+    """Gains and limits of the OSC.
+
+    Attributes:
+        kp: translational stiffness gain [1/s^2] (paper: 150).
+        damping_ratio: zeta of the translational axes (paper: 1).
+        kp_rot: rotational stiffness gain [1/s^2] (paper: 150).
+        damping_ratio_rot: zeta of the rotational axes.
+        null_kp: posture gain of the null-space term [1/s^2].
+        null_damping_ratio: zeta of the posture term.
+        max_offset: per-axis clip of the action (target offset) [m] (paper: 0.05).
+        max_rot_error: clip of the orientation error norm [rad] (paper: 0.5).
+        force_limit: optional per-axis clip of the translational task force [N]; None = off.
+        torque_limits: per-joint torque limits [N m].
+    """
+
+    __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
+
+    kp: float = 150.0
+    damping_ratio: float = 1.0
+    kp_rot: float = 150.0
+    damping_ratio_rot: float = 1.0
+    null_kp: float = 10.0
+    null_damping_ratio: float = 1.0
+    max_offset: float = 0.05
+    max_rot_error: float = 0.5
+    force_limit: float | None = None
+    torque_limits: tuple[float, ...] = PANDA_TORQUE_LIMITS
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kp_rot", "max_offset", "max_rot_error"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"OSCConfig.{name} must be a finite number > 0, got {v!r}")
+        for name in ("damping_ratio", "damping_ratio_rot", "null_kp", "null_damping_ratio"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"OSCConfig.{name} must be a finite number >= 0, got {v!r}")
+        if self.force_limit is not None and not self.force_limit > 0:
+            raise ConfigError(f"OSCConfig.force_limit must be > 0 N or None, got {self.force_limit!r}")
+        if len(self.torque_limits) != 7 or not all(t > 0 for t in self.torque_limits):
+            raise ConfigError(f"OSCConfig.torque_limits must be 7 positive values [N m], got {self.torque_limits!r}")
+
+    @property
+    def kd(self) -> float:
+        """Translational damping gain 2 zeta sqrt(kp) [1/s]."""
+        return 2.0 * self.damping_ratio * math.sqrt(self.kp)
+
+    @property
+    def kd_rot(self) -> float:
+        return 2.0 * self.damping_ratio_rot * math.sqrt(self.kp_rot)
+
+    @property
+    def null_kd(self) -> float:
+        return 2.0 * self.null_damping_ratio * math.sqrt(self.null_kp)
+
+    @property
+    def nominal_force_budget(self) -> float:
+        """kp * max_offset [N] (7.5 with the paper's gains): the paper's per-axis figure."""
+        return self.kp * self.max_offset
+
+
+class TemperatureMode(OptionEnum):
+    """How the MPPI picks its temperature lambda each step."""
+
+    FIXED = "fixed"
+    ADAPTIVE = "adaptive"
+
+    @classmethod
+    def option_name(cls) -> str:
+        return "temperature_mode"
+
+
+@dataclass(frozen=True, kw_only=True)
+class MPPIConfig:
+    """Settings of :class:`~forte_torch.control.EnergyAwareMPPI` (resolved once at construction).
+
+    Attributes:
+        num_samples: N in [2, 65536].
+        horizon: H in [1, 200] control steps.
+        dt: control period [s] (20 Hz -> 0.05). In an episode it is the plant's control
+            period, so an episode config may not set it.
+        temperature: lambda > 0 of the weights exp(-(S - min S) / lambda) [cost units]; with
+            ``temperature_mode="adaptive"`` the floor of the adaptive value.
+        temperature_mode: ``adaptive`` (default): each step uses the lambda at which the
+            previous step's sample costs would have had an effective sample size of
+            ``target_ess * N`` (bisection on log lambda, floored at ``temperature``).
+            eq. (3) costs range from ~0.1 (free-space tracking) to ~1e3 (a force error of a
+            few N under rho = gamma = 50), so a fixed lambda collapses the weights onto one
+            sample (ESS = 1) in contact. ``fixed`` uses ``temperature`` at every step.
+        target_ess: the adaptive mode's effective sample size, as a fraction of N, in (0, 1).
+        noise_std: per-axis std [m] of the action noise (scalar or 3 values, each <= 0.05);
+            ignored when ``noise_covariance`` is given.
+        noise_covariance: optional (3, 3) symmetric PSD covariance Sigma_u [m^2].
+        max_offset: action bound [m] per axis (scalar or 3 values): u in [-max, max]. In an
+            episode it is the OSC's ``max_offset``.
+        warm_start_fraction: share of samples centred on the shifted previous plan, [0, 1].
+        include_nominal: make the first sample of each group its noise-free mean.
+        iterations: sampling updates per control step, in [1, 20].
+        refine_steps: autograd steps on the plan after sampling, in [0, 50] (0 = off).
+        refine_step_size: length [m] of each normalised refine step (largest component).
+        dtype: ``float64`` or ``float32``: the dtype the episode runs the MPPI in.
+        seed: seed of the controller's own torch.Generator. In an episode, the episode's
+            ``seed``.
+        compile: wrap the rollout + cost in torch.compile (opt-in).
+    """
+
+    __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
+
+    num_samples: int = 128
+    horizon: int = 24
+    dt: float = 0.05
+    temperature: float = 0.05
+    temperature_mode: TemperatureMode | str = TemperatureMode.ADAPTIVE
+    target_ess: float = 0.1
+    noise_std: float | tuple[float, float, float] = 0.01
+    noise_covariance: tuple[tuple[float, float, float], ...] | None = None
+    max_offset: float | tuple[float, float, float] = 0.05
+    warm_start_fraction: float = 0.5
+    include_nominal: bool = True
+    iterations: int = 1
+    refine_steps: int = 0
+    refine_step_size: float = 2e-3
+    dtype: str = "float64"
+    seed: int = 0
+    compile: bool = False
+
+    def __post_init__(self) -> None:
+        own = "mppi."
+        if not isinstance(self.num_samples, int) or not 2 <= self.num_samples <= 65536:
+            raise ConfigError(f"{own}num_samples must be an int in [2, 65536] (MPPI weights need several samples), got {self.num_samples!r}")
+        if not isinstance(self.horizon, int) or not 1 <= self.horizon <= 200:
+            raise ConfigError(f"{own}horizon must be an int in [1, 200], got {self.horizon!r}")
+        _finite("dt", self.dt, 0.0, 1.0, owner=own)
+        _finite("temperature", self.temperature, 0.0, 1e4, owner=own)
+        object.__setattr__(self, "temperature_mode", TemperatureMode.parse(self.temperature_mode))
+        if not (isinstance(self.target_ess, int | float) and 0.0 < self.target_ess < 1.0):
+            raise ConfigError(f"{own}target_ess must lie in (0, 1) (a fraction of num_samples), got {self.target_ess!r}")
+        _finite("warm_start_fraction", self.warm_start_fraction, 0.0, 1.0, lo_open=False, owner=own)
+        if not isinstance(self.iterations, int) or not 1 <= self.iterations <= 20:
+            raise ConfigError(f"{own}iterations must be an int in [1, 20], got {self.iterations!r}")
+        if not isinstance(self.refine_steps, int) or not 0 <= self.refine_steps <= 50:
+            raise ConfigError(f"{own}refine_steps must be an int in [0, 50], got {self.refine_steps!r}")
+        _finite("refine_step_size", self.refine_step_size, 0.0, 0.05, owner=own)
+        if self.dtype not in ("float64", "float32"):
+            raise ConfigError(f"{own}dtype must be float64 or float32, got {self.dtype!r}")
+        mo = _values("max_offset", self.max_offset, owner=own)
+        if not all(v > 0 for v in mo):
+            raise ConfigError(f"{own}max_offset must be one or three values > 0 m, got {self.max_offset!r}")
+        if self.noise_covariance is None:
+            std = _values("noise_std", self.noise_std, owner=own)
+            if not all(0 <= v <= 0.05 for v in std) or not any(v > 0 for v in std):
+                raise ConfigError(f"{own}noise_std must be one or three values in [0, 0.05] m, not all zero, got {self.noise_std!r}")
+        else:
+            from forte_torch.control.mppi import noise_factor  # torch only for a covariance
+
+            noise_factor(self)  # raises on a covariance that is not PSD
+
+    @property
+    def num_warm(self) -> int:
+        """Number of samples centred on the shifted previous plan."""
+        return round(self.warm_start_fraction * self.num_samples)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig:
+    """How the force controller turns a phase into the MPPI's cost and contact model.
+
+    Attributes:
+        alpha: settling fraction of the rollout model per control step; None: from the OSC
+            gains (:func:`forte_torch.control.osc_settling_fraction`, 0.264 at 20 Hz).
+        band_margin: the cost aims inside the phase band: it uses
+            ``[lo + m (hi - lo), hi - m (hi - lo)]``, m in [0, 0.5). With m = 0 the energy
+            term parks the force on the band's lower edge, where half the steps fall out of
+            band.
+        kc_every: recompute the controller stiffness Lambda*Kp every this many steps.
+        contact_set: the contact point is the point of the face plane under the EE (the
+            paper's "contact set" direction), so delta lies along the face normal; False
+            uses the declared face point itself, and a lateral offset of the EE then reads
+            as penetration and biases Sigma_hat along the press axis.
+        contact_depth_m, contact_force_N: the estimator updates only while the penetration
+            exceeds ``contact_depth_m`` [m] and F_n exceeds ``contact_force_N`` [N]
+            (REFERENCE: 1 mm, 0.5 N); the same test decides "in contact".
+        update_on_prediction: also update while the penetration is past
+            ``contact_depth_m`` and the *predicted* normal force ``n^T Sigma_hat delta``
+            exceeds ``contact_force_N`` although the measured one does not: an
+            over-estimated Sigma_hat otherwise holds the end effector where the measured
+            force stays under the gate and never learns (seen with a HIGH prior at k = 50).
+    """
+
+    __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
+
+    alpha: float | None = None
+    band_margin: float = 0.25
+    kc_every: int = 1
+    contact_set: bool = True
+    contact_depth_m: float = 1e-3
+    contact_force_N: float = 0.5
+    update_on_prediction: bool = True
+
+    def __post_init__(self) -> None:
+        own = "control."
+        if self.alpha is not None:
+            _finite("alpha", self.alpha, 0.0, 1.0, owner=own)
+        if not (isinstance(self.band_margin, int | float) and 0.0 <= self.band_margin < 0.5):
+            raise ConfigError(f"{own}band_margin must lie in [0, 0.5), got {self.band_margin!r}")
+        if not isinstance(self.kc_every, int) or not 1 <= self.kc_every <= 1000:
+            raise ConfigError(f"{own}kc_every must be an int in [1, 1000], got {self.kc_every!r}")
+        _finite("contact_depth_m", self.contact_depth_m, 0.0, 0.05, lo_open=False, owner=own)
+        _finite("contact_force_N", self.contact_force_N, 0.0, 50.0, lo_open=False, owner=own)

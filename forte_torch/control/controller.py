@@ -1,0 +1,130 @@
+"""The force controller: the estimator, the MPPI and its temperature policy, as one stage.
+
+One control step of the loop calls, in order:
+
+    reading = controller.sense(normal, delta, force)     # depth, F_n, contact, update gate
+    controller.estimate(force, delta, reading)           # eq. (2) only in contact
+    action, log = controller.act(x_ee, x_contact, params, prior, robot)
+
+The controller predicts force from its own estimate Sigma_hat, never from the true k. It
+knows the robot only through the controller stiffness Lambda*Kp
+(:func:`~forte_torch.control.task_stiffness`), recomputed every ``kc_every`` steps from the
+Jacobian and mass matrix the caller provides.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
+from forte_torch.control.cost import CostParams
+from forte_torch.control.mppi import EnergyAwareMPPI
+from forte_torch.control.osc import task_stiffness
+from forte_torch.control.rollout import ContactState, osc_settling_fraction
+from forte_torch.estimation.config import EstimatorConfig
+from forte_torch.estimation.estimator import update_function
+
+__all__ = ["ContactReading", "ForceController"]
+
+
+@dataclass(frozen=True)
+class ContactReading:
+    """What one force reading says along the contact normal.
+
+    Attributes:
+        depth: penetration ``n . delta`` [m] (positive past the surface).
+        f_n: normal force ``n . F`` [N] (may be negative or NaN: a raw reading).
+        in_contact: depth and F_n both past the gate thresholds.
+        gate: whether the estimator may update (in contact, or past the surface with a
+            predicted force above the threshold under ``update_on_prediction``).
+    """
+
+    depth: float
+    f_n: float
+    in_contact: bool
+    gate: bool
+
+
+def _scalar(x: torch.Tensor) -> float:
+    return float(x.detach())
+
+
+class ForceController:
+    """Owns Sigma_hat, the estimator update, the MPPI (with its temperature policy) and K_c.
+
+    Args:
+        estimator, mppi, control, osc: the component configurations.
+        sigma0: (3, 3) initial Sigma_hat [N/m] (float64).
+    """
+
+    def __init__(self, *, estimator: EstimatorConfig, mppi: MPPIConfig, control: ControllerConfig,
+                 osc: OSCConfig, sigma0: torch.Tensor) -> None:
+        self.estimator_config = estimator
+        self.config = control
+        self._update = update_function(estimator)
+        self.mppi = EnergyAwareMPPI(mppi)
+        self.dtype = torch.float64 if mppi.dtype == "float64" else torch.float32
+        self.osc = osc
+        self.alpha = control.alpha if control.alpha is not None else osc_settling_fraction(
+            mppi.dt, kp=osc.kp, damping_ratio=osc.damping_ratio)
+        self.sigma = sigma0.to(torch.float64)
+        self._kc: torch.Tensor | None = None
+        self._step = 0
+
+    # ---- sense and estimate
+    def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor) -> ContactReading:
+        """Read depth and F_n along ``normal`` and decide contact and the update gate."""
+        c = self.config
+        depth = float(normal @ delta)
+        f_n = float(normal @ force)
+        in_contact = depth > c.contact_depth_m and f_n > c.contact_force_N
+        gate = in_contact
+        if not gate and c.update_on_prediction and depth > c.contact_depth_m:
+            gate = float(normal @ (self.sigma @ delta)) > c.contact_force_N
+        return ContactReading(depth=depth, f_n=f_n, in_contact=in_contact, gate=gate)
+
+    def estimate(self, force: torch.Tensor, delta: torch.Tensor, reading: ContactReading) -> bool:
+        """One estimator update when the gate is open; returns whether Sigma_hat moved."""
+        if not reading.gate:
+            return False
+        res = self._update(self.sigma, force, delta)
+        self.sigma = res.stiffness
+        return bool(res.updated)
+
+    def reset_estimate(self, sigma: torch.Tensor) -> None:
+        """Replace Sigma_hat (a revision that re-initialises it to the new prior)."""
+        self.sigma = sigma.to(torch.float64)
+
+    def press_stiffness(self, normal: torch.Tensor) -> float:
+        """``n^T Sigma_hat n`` [N/m]."""
+        return float(normal @ self.sigma @ normal)
+
+    # ---- act
+    def act(self, x_ee: torch.Tensor, x_contact: torch.Tensor, params: CostParams,
+            prior: torch.Tensor, *, jacobian: Callable[[], torch.Tensor],
+            mass_matrix: Callable[[], torch.Tensor]) -> tuple[torch.Tensor, dict[str, Any]]:
+        """One MPPI step with Sigma_hat; returns the action (3,) [m] and its log record.
+
+        ``jacobian`` and ``mass_matrix`` are called only when K_c is due (every
+        ``kc_every`` calls).
+        """
+        if self._kc is None or self._step % self.config.kc_every == 0:
+            self._kc = task_stiffness(jacobian(), mass_matrix(), self.osc.kp)
+        self._step += 1
+        state = ContactState.create(x_ee=x_ee, x_contact=x_contact, sigma_hat=self.sigma,
+                                    k_c=self._kc, alpha=self.alpha, dtype=self.dtype)
+        result = self.mppi.step(state, params, prior.to(self.dtype))
+        w = result.weights[0]
+        log = {
+            "cost_terms": {name: _scalar((w * term[0]).sum())
+                           for name, term in result.cost_terms._asdict().items()},
+            "expected_cost": _scalar(result.expected_cost[0]),
+            "ess": _scalar(result.ess[0]), "valid": bool(result.valid[0]),
+            "temperature": float(result.temperature[0]) if result.temperature is not None
+            else self.mppi.config.temperature,
+        }
+        return result.action[0].to(torch.float64), log

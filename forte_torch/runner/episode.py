@@ -1,0 +1,254 @@
+"""The closed loop of one episode, as the data flow of the README's diagram:
+
+    sense -> estimate -> monitor -> plan/revise + validate -> MPPI -> OSC -> plant
+
+Each stage is a named object from the package it belongs to: the task family
+(:mod:`forte_torch.tasks`: contact geometry, metrics, evaluation band, success), the
+:class:`~forte_torch.control.ForceController` (estimator, MPPI and its temperature policy),
+the :class:`~forte_torch.planning.PlanManager` (planner, validator, monitor, revisions) and
+the :class:`~forte_torch.sim.Plant`. This module only wires them and records what happened.
+
+:func:`run_episode` is a pure function of its :class:`EpisodeConfig` (and the files it
+names): the same config and seed give the same summary, so any engine can dispatch it.
+The controller side reads only the plant's :class:`~forte_torch.sim.Observation`, the robot
+model (J, M for the controller stiffness) and the scene's declared geometry; ground truth
+(:meth:`Plant.ground_truth`) is logged, never fed back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import Counter, deque
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from forte_torch.control.controller import ForceController
+from forte_torch.estimation.priors import prior_matrix
+from forte_torch.exceptions import PlantError
+from forte_torch.planning.factory import make_planner
+from forte_torch.planning.manager import PlanManager
+from forte_torch.planning.results import Planner
+from forte_torch.runner.config import EpisodeConfig
+from forte_torch.runner.records import CONFIG_FILE, STEPS_FILE, SUMMARY_FILE, StepLog, write_json
+from forte_torch.runner.summary import EpisodeStats, EpisodeSummary, finish_episode, round_record
+from forte_torch.runner.video import VideoRecorder
+from forte_torch.sim.plant import Plant
+from forte_torch.sim.scenes import make_scene
+from forte_torch.tasks import family_of_scene
+from forte_torch.tasks.base import StepReading
+from forte_torch.tasks.geometry import phase_cost_params
+
+__all__ = ["Episode", "run_episode"]
+
+
+def run_episode(config: EpisodeConfig | Mapping[str, Any], *,
+                planner: Planner | None = None) -> EpisodeSummary:
+    """Run one closed-loop episode and return its summary (writes the run folder if
+    ``config.out_dir`` is set).
+
+    Args:
+        config: an :class:`EpisodeConfig` or a mapping validated into one (unknown keys and
+            out-of-range values raise :class:`~forte_torch.exceptions.ConfigError` naming
+            the field, before anything runs).
+        planner: an explicit planner instead of ``config.planner`` (tests, engines that share
+            a loaded model). It must follow the :class:`~forte_torch.planning.Planner` protocol.
+    """
+    cfg = EpisodeConfig.model_validate(config)
+    threads = torch.get_num_threads()
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    try:
+        with torch.no_grad():
+            return Episode(cfg, planner=planner).run()
+    finally:
+        torch.set_num_threads(threads)
+
+
+class Episode:
+    """One episode's stages and bookkeeping; :meth:`run` runs it once."""
+
+    def __init__(self, cfg: EpisodeConfig, *, planner: Planner | None = None) -> None:
+        self.t_start = time.perf_counter()
+        self.cfg = cfg
+        self.run_dir = _prepare_run_dir(cfg)
+        scene = make_scene(cfg.scene, **cfg.scene_params)
+        self.facts = scene.facts
+        self.family = family_of_scene(cfg.scene)
+        monitor = cfg.monitor
+        if monitor.watchers is None:
+            monitor = dataclasses.replace(monitor, watchers=self.family.watchers)
+        self.plans = PlanManager(
+            planner if planner is not None else make_planner(cfg.planner), self.facts,
+            validate=cfg.validator_rules if cfg.use_validator else False,
+            timeout_s=cfg.planner.timeout_s, n_phases=cfg.planner.n_phases,
+            revision_mode=cfg.planner.revision_mode, monitor=monitor)
+        self.plant = Plant(scene, dataclasses.replace(cfg.plant, seed=cfg.seed))
+        self.mppi_config = dataclasses.replace(
+            cfg.mppi, dt=1.0 / self.plant.config.control_hz,
+            max_offset=self.plant.config.osc.max_offset, seed=cfg.seed)
+        self.band = self.family.evaluation_band(self.facts)
+        self.log = StepLog(self.run_dir / STEPS_FILE if self.run_dir is not None else None)
+        self.video = VideoRecorder(self.plant, cfg.video_camera, cfg.video_every) if cfg.video else None
+        self.stats = EpisodeStats()
+        self.counts: Counter[str] = Counter()
+        self.timing: Counter[str] = Counter()
+        self.recent: deque[dict[str, Any]] = deque(maxlen=5)
+
+    def _prior(self, topology: Any) -> torch.Tensor:
+        return prior_matrix(topology, self.cfg.estimator.levels, dtype=torch.float64)
+
+    def run(self) -> EpisodeSummary:
+        """Plan, then step until success, the budget or a plant failure; write the summary."""
+        first = self.plans.start()
+        self.obs = self.plant.observe()
+        sigma0 = self._prior(self.cfg.estimator.topology)
+        if not first.ok:
+            self.log.write({"step": 0, "kind": "plan_error", "error": first.failure})
+            self.controller = None
+            return self._finish("plan_error", first.failure, 0, sigma0)
+        assert first.plan is not None
+        if self.cfg.estimator.prior is None:
+            sigma0 = self._prior(first.plan.stiffness_prior)
+        self.topology = tuple(lvl.value for lvl in first.plan.stiffness_prior)
+        self.controller = ForceController(
+            estimator=self.cfg.estimator, mppi=self.mppi_config, control=self.cfg.control,
+            osc=self.plant.config.osc, sigma0=sigma0)
+        self.geometry = self.family.contact_geometry(self.facts, self.obs,
+                                                     contact_set=self.cfg.control.contact_set)
+        self.first_repairs = [r.to_dict() for r in first.repairs]
+        status, error, last_step = "budget", None, 0
+        for t in range(self.cfg.steps + 1):
+            last_step = t
+            done = self.step(t)
+            if done:
+                status = "success" if self.stats.success_step is not None else "budget"
+                break
+            tp = time.perf_counter()
+            try:
+                self.obs = self.plant.control_step(self.action)
+            except PlantError as exc:
+                status, error, last_step = "plant_error", f"PlantError: {exc}", t + 1
+                self.counts["plant_error"] += 1
+                break
+            finally:
+                self.timing["plant_s"] += time.perf_counter() - tp
+            if self.video is not None:
+                self.video.grab(t)
+        if status == "success" and self.cfg.stop_on_success and self.stats.success_step is not None:
+            last_step = self.stats.success_step
+        return self._finish(status, error, last_step, self.controller.sigma)
+
+    def step(self, t: int) -> bool:
+        """One control step up to the action (``self.action``); True when the episode ends."""
+        ts = time.perf_counter()
+        ctl, plans, obs = self.controller, self.plans, self.obs
+        assert ctl is not None
+        # ---- sense
+        phase_idx, plan = plans.phase_index, plans.plan
+        face = self.geometry.of(plans.phase)
+        x_ee, force = obs.ee_pos, obs.force
+        delta = x_ee - self.geometry.contact_point(face, x_ee)                # (3,) [m]
+        reading = ctl.sense(face.normal, delta, force)
+        # ---- estimate (only in contact: measured, or predicted past the surface)
+        te = time.perf_counter()
+        est_updated = ctl.estimate(force, delta, reading)
+        if reading.gate:
+            self.timing["estimator_s"] += time.perf_counter() - te
+        # ---- monitor
+        step_reading = StepReading(step=t, x_ee=x_ee, f_n=reading.f_n, depth=reading.depth,
+                                   in_contact=reading.in_contact)
+        task = self.family.metrics(step_reading, obs, self.geometry, face, plan, phase_idx)
+        mres = plans.observe(task.monitor)
+        for e in mres.events:
+            self.counts[e.value] += 1
+        # ---- plan / revise + validate
+        revision = self._revise(mres, task.monitor)
+        phase_idx, phase = plans.phase_index, plans.phase
+        face = self.geometry.of(phase)
+        x_c = self.geometry.contact_point(face, x_ee)
+        # ---- evaluate (the family's band and success predicate)
+        band = self.band if self.band is not None else tuple(sorted((phase.f_min, phase.f_max)))
+        in_band = self.family.in_band(step_reading, phase_idx, band,
+                                      self.plans.monitor_config.in_band_min_force_N)
+        self.stats.observe(t, reading.f_n, reading.in_contact, phase_idx, in_band,
+                           lambda streak: self.family.success(streak, self.cfg.success_consecutive))
+        if self.stats.success_step == t:
+            self.stats.sigma_at_success = ctl.press_stiffness(face.normal)
+        gt = self.plant.ground_truth()
+        f_true_n = self.family.true_normal_force(gt.contact_forces, face.normal)
+        self.stats.max_force_true = max(self.stats.max_force_true, f_true_n)
+        done = (self.stats.success_step is not None and self.cfg.stop_on_success) or t == self.cfg.steps
+        # ---- MPPI with Sigma_hat
+        self.action, mppi_log = torch.zeros(3, dtype=torch.float64), {}
+        if not done:
+            tm = time.perf_counter()
+            params = phase_cost_params(phase, face, self.cfg.control.band_margin, ctl.dtype)
+            prior = torch.tensor([float(v) for v in phase.action_prior], dtype=ctl.dtype)
+            self.action, mppi_log = ctl.act(x_ee, x_c, params, prior, jacobian=self.plant.ee_jacobian,
+                                            mass_matrix=self.plant.mass_matrix)
+            self.timing["mppi_s"] += time.perf_counter() - tm
+        self._record(t, mres, revision, reading, delta, est_updated, in_band, x_c, face, gt,
+                     f_true_n, mppi_log, task.extra)
+        self.timing["loop_s"] += time.perf_counter() - ts
+        return done
+
+    def _revise(self, mres: Any, metrics: Any) -> dict[str, Any] | None:
+        """Hand a due revision to the plan manager; adopt an accepted plan's prior."""
+        ctl = self.controller
+        assert ctl is not None
+        eig = tuple(float(v) for v in torch.linalg.eigvalsh(ctl.sigma)) if mres.revision.due else ()
+        record, accepted = self.plans.revise(mres, metrics, eigenvalues=eig, recent=tuple(self.recent))
+        if accepted is not None:
+            new_top = tuple(lvl.value for lvl in accepted.stiffness_prior)
+            if not self.cfg.keep_matrix:
+                ctl.reset_estimate(self._prior(new_top))
+            self.topology = new_top
+        return record
+
+    def _record(self, t: int, mres: Any, revision: Any, reading: Any, delta: torch.Tensor,
+                est_updated: bool, in_band: bool, x_c: torch.Tensor, face: Any, gt: Any,
+                f_true_n: float, mppi_log: dict[str, Any], extra: Mapping[str, float]) -> None:
+        """Write the step's record to the log and remember it for revision prompts."""
+        ctl, obs, phase = self.controller, self.obs, self.plans.phase
+        assert ctl is not None
+        record = {
+            "step": t, "time": obs.time, "phase": phase.name, "phase_index": self.plans.phase_index,
+            "advanced": mres.advanced, "events": [e.value for e in mres.events],
+            "revision": revision, "repairs": self.first_repairs if t == 0 else [],
+            "in_contact": reading.in_contact, "depth": reading.depth, "f_n": reading.f_n,
+            "in_band": in_band, "in_phase_band": bool(mres.in_band),
+            "consecutive": self.stats.consecutive, "force": obs.force, "delta": delta,
+            "est_updated": est_updated, "sigma_hat": ctl.sigma,
+            "sigma_eig": torch.linalg.eigvalsh(ctl.sigma), "sigma_press": ctl.press_stiffness(face.normal),
+            "x_contact": x_c, "topology": list(self.topology), "band_phase": [phase.f_min, phase.f_max],
+            "action": self.action, "ee_pos": obs.ee_pos, "ee_rot": obs.ee_rot,
+            "gt": {"ee_pos": gt.ee_pos, "contact_forces": {k: v.tolist() for k, v in gt.contact_forces.items()},
+                   "joint_qpos": gt.joint_qpos, "f_n": f_true_n},
+            **({"task": dict(extra)} if extra else {}),
+            **mppi_log,
+        }
+        self.log.write(round_record(record))
+        f_pos = reading.f_n if reading.f_n == reading.f_n else 0.0
+        self.recent.append({"step": t, "phase": phase.name, "force_n": round(max(f_pos, 0.0), 4),
+                            "in_contact": reading.in_contact, "depth_m": round(reading.depth, 5)})
+
+    def _finish(self, status: str, error: str | None, steps: int, sigma: torch.Tensor) -> EpisodeSummary:
+        self.log.close()
+        self.counts.update(self.plans.counts())
+        self.timing["planner_s"] += self.plans.planner_s
+        return finish_episode(self, status=status, error=error, steps=steps, sigma=sigma)
+
+
+def _prepare_run_dir(cfg: EpisodeConfig) -> Path | None:
+    """Create the run folder, drop a stale summary, write the resolved config."""
+    if cfg.out_dir is None:
+        return None
+    run_dir = Path(cfg.out_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / SUMMARY_FILE).unlink(missing_ok=True)
+    write_json(run_dir / CONFIG_FILE, cfg.resolved())
+    return run_dir

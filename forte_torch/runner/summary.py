@@ -1,0 +1,219 @@
+"""What an episode did: the running statistics of the evaluation and the typed summary.
+
+Evaluation (the paper's): a step is in band when, in a phase after the first, the EE is in
+contact and F_n lies in the task band (the family's evaluation band, else the active phase's
+band) and F_n >= ``monitor.in_band_min_force_N``. Success is ``success_consecutive`` such
+steps in a row.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from forte_torch.runner.records import jsonable
+
+__all__ = ["EpisodeStats", "EpisodeSummary", "finish_episode", "rel_error", "round_record", "round_value"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodeSummary:
+    """What one episode did (``summary.json``).
+
+    Attributes:
+        name, scene, scene_params, seed, planner, estimator, keep_matrix, use_validator:
+            what ran.
+        status: ``success`` | ``budget`` (ran out of steps) | ``plan_error`` (no first
+            plan) | ``plant_error`` (the physics blew up; ``error`` says how).
+        success: 20 (``success_consecutive``) consecutive in-band steps reached.
+        steps: control steps applied. success_step: the step index of success (None).
+        steps_in_band: in-band steps before the end; in_band_ratio = steps_in_band / steps.
+        max_consecutive_in_band: the longest in-band streak.
+        max_force_n: the largest sensed F_n [N]; max_force_n_true: the largest ground-truth
+            hand-object normal force [N].
+        first_contact_step: first step in contact (None: never).
+        press_step: first step in a phase after the first (None: never).
+        band: the task band [N] used for evaluation; target_force: F* [N].
+        k_true: the declared stiffness along the press axis [N/m] (None: none declared).
+        revisions_model, revisions_rule, planner_calls, planner_failures, events: revision
+            bookkeeping (``events`` counts monitor events and planner failures by name).
+        sigma_hat: final estimate (3, 3) [N/m]; sigma_eig: its eigenvalues, ascending.
+        sigma_press: final n^T Sigma_hat n [N/m]; sigma_press_rel_error: (sigma_press - k)/k.
+        sigma_press_at_success, sigma_press_rel_error_at_success: the same at success.
+        estimator_updates: contact steps that updated Sigma_hat.
+        error: the error message (plant_error / plan_error).
+        run_dir: the run folder (None without ``out_dir``).
+        timing: wall-clock numbers (not part of the deterministic summary).
+    """
+
+    name: str
+    scene: str
+    scene_params: dict[str, Any]
+    seed: int
+    planner: str
+    estimator: str
+    keep_matrix: bool
+    use_validator: bool
+    status: str
+    success: bool
+    steps: int
+    success_step: int | None
+    steps_in_band: int
+    in_band_ratio: float
+    max_consecutive_in_band: int
+    max_force_n: float
+    max_force_n_true: float
+    first_contact_step: int | None
+    press_step: int | None
+    band: tuple[float, float] | None
+    target_force: float | None
+    k_true: float | None
+    revisions_model: int
+    revisions_rule: int
+    planner_calls: int
+    planner_failures: int
+    events: dict[str, int]
+    sigma_hat: list[list[float]]
+    sigma_eig: list[float]
+    sigma_press: float
+    sigma_press_rel_error: float | None
+    sigma_press_at_success: float | None
+    sigma_press_rel_error_at_success: float | None
+    estimator_updates: int
+    error: str | None = None
+    run_dir: str | None = None
+    timing: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return jsonable(asdict(self))
+
+    def deterministic(self) -> dict[str, Any]:
+        """:meth:`to_dict` without the wall-clock numbers and the folder (for comparisons)."""
+        d = self.to_dict()
+        d.pop("timing")
+        d.pop("run_dir")
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> EpisodeSummary:
+        d = dict(data)
+        if d.get("band") is not None:
+            d["band"] = tuple(d["band"])
+        return cls(**d)
+
+
+def round_value(x: Any, nd: int = 6) -> Any:
+    """``x`` as JSON-ready data, floats rounded to ``nd`` places (non-finite -> None)."""
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().tolist()
+    if isinstance(x, np.ndarray):
+        x = x.tolist()
+    if isinstance(x, list):
+        return [round_value(v, nd) for v in x]
+    if isinstance(x, float):
+        return round(x, nd) if math.isfinite(x) else None
+    return x
+
+
+def round_record(rec: Mapping[str, Any]) -> dict[str, Any]:
+    """A step record with every float rounded (nested mappings too)."""
+    return {k: round_record(v) if isinstance(v, Mapping) else round_value(v) for k, v in rec.items()}
+
+
+def rel_error(value: float | None, k: float | None) -> float | None:
+    """(value - k) / k, or None when either is missing."""
+    if value is None or k is None:
+        return None
+    return (value - k) / k
+
+
+@dataclass
+class EpisodeStats:
+    """Running statistics of the evaluation (see the module docstring)."""
+
+    consecutive: int = 0
+    best_streak: int = 0
+    in_band_steps: int = 0
+    max_force: float = 0.0
+    max_force_true: float = 0.0
+    first_contact: int | None = None
+    press_step: int | None = None
+    success_step: int | None = None
+    sigma_at_success: float | None = None
+
+    def observe(self, t: int, f_n: float, in_contact: bool, phase_idx: int, in_band: bool,
+                success: Callable[[int], bool]) -> None:
+        """Count one step; ``success(streak)`` is the family's verdict on the in-band streak."""
+        if f_n == f_n:  # a NaN reading never becomes the maximum
+            self.max_force = max(self.max_force, f_n)
+        if in_contact and self.first_contact is None:
+            self.first_contact = t
+        if phase_idx > 0 and self.press_step is None:
+            self.press_step = t
+        if self.success_step is not None:
+            return
+        self.consecutive = self.consecutive + 1 if in_band else 0
+        self.in_band_steps += int(in_band)
+        self.best_streak = max(self.best_streak, self.consecutive)
+        if success(self.consecutive):
+            self.success_step = t
+
+
+def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
+                   sigma: torch.Tensor) -> EpisodeSummary:
+    """Build the summary of a finished :class:`~forte_torch.runner.episode.Episode` and write
+    its plots, video and ``summary.json`` into the run folder (if any)."""
+    from forte_torch.runner.records import (
+        PLOT_FILE,
+        SUMMARY_FILE,
+        VIDEO_FILE,
+        plot_episode,
+        write_json,
+    )
+
+    cfg, run_dir, stats, counts, timing = ep.cfg, ep.run_dir, ep.stats, ep.counts, ep.timing
+    facts, band, k_true, records = ep.facts, ep.band, ep.facts.declared_stiffness, ep.log.records
+    if ep.video is not None and run_dir is not None:
+        ep.video.write(run_dir / VIDEO_FILE)
+    n = torch.tensor(facts.press_axis, dtype=torch.float64)
+    sig_press = float(n @ sigma @ n)
+    wall = time.perf_counter() - ep.t_start
+    tdict = {k: round(v, 4) for k, v in timing.items()}
+    tdict["wall_s"] = round(wall, 4)
+    tdict["steps_per_s"] = round(steps / wall, 2) if wall > 0 else 0.0
+    est_updates = sum(1 for r in records if r.get("est_updated"))
+    summary = EpisodeSummary(
+        name=cfg.run_name, scene=cfg.scene, scene_params=dict(cfg.scene_params), seed=cfg.seed,
+        planner=cfg.planner.name, estimator=cfg.estimator.label,
+        keep_matrix=cfg.keep_matrix, use_validator=cfg.use_validator, status=status,
+        success=stats.success_step is not None, steps=steps, success_step=stats.success_step,
+        steps_in_band=stats.in_band_steps,
+        in_band_ratio=round(stats.in_band_steps / steps, 6) if steps else 0.0,
+        max_consecutive_in_band=stats.best_streak, max_force_n=round(stats.max_force, 6),
+        max_force_n_true=round(stats.max_force_true, 6),
+        first_contact_step=stats.first_contact, press_step=stats.press_step,
+        band=band, target_force=facts.target_force, k_true=k_true,
+        revisions_model=ep.plans.revisions_model, revisions_rule=ep.plans.revisions_rule,
+        planner_calls=ep.plans.planner_calls,
+        planner_failures=counts.get("planner_failure", 0), events=dict(sorted(counts.items())),
+        sigma_hat=round_value(sigma.tolist()), sigma_eig=round_value(torch.linalg.eigvalsh(sigma).tolist()),
+        sigma_press=round(sig_press, 6), sigma_press_rel_error=round_value(rel_error(sig_press, k_true)),
+        sigma_press_at_success=round_value(stats.sigma_at_success),
+        sigma_press_rel_error_at_success=round_value(rel_error(stats.sigma_at_success, k_true)),
+        estimator_updates=est_updates, error=error,
+        run_dir=str(run_dir) if run_dir is not None else None, timing=tdict,
+    )
+    if run_dir is not None:
+        if cfg.plots and records:
+            steps_only = [r for r in records if "sigma_press" in r]
+            if steps_only:
+                plot_episode(run_dir / PLOT_FILE, steps_only, k_true=k_true, band=band,
+                             title=f"{summary.name}: {status}")
+        write_json(run_dir / SUMMARY_FILE, summary.to_dict())
+    return summary

@@ -1,0 +1,181 @@
+"""The task-family protocol: everything one kind of task owns, in one object.
+
+A family (mink's ``Task`` is the model) owns its scenes and :class:`SceneFacts`, its prompt
+section and scripted template, its validator rules and force-budget feasibility check, the
+metrics it reads from an observation, its evaluation band and success predicate, its monitor
+watchers and its contact geometry. The runner, the planners, the prompts and the monitor
+ask the family; nothing outside :mod:`forte_torch.tasks` switches on a family name.
+
+Subclass :class:`TaskFamily`, set ``name``, ``scenes`` and ``task_prompt``, implement
+:meth:`~TaskFamily.validator` and :meth:`~TaskFamily.template`, and register an instance
+with :func:`forte_torch.tasks.register_family`. The defaults of the other methods suit a
+family that presses one face of one object.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from forte_torch.planning.monitor import Metrics, MonitorEvent
+from forte_torch.planning.validators import Feasibility, PlanValidator, ValidatorConfig
+from forte_torch.sim.scenes import SceneSpec
+from forte_torch.types import SceneFacts, StiffnessLevel
+
+if TYPE_CHECKING:  # torch-using types; imported lazily so the registry loads without torch
+    import torch
+
+    from forte_torch.planning.schema import PhasePlan
+    from forte_torch.sim.plant import Observation
+    from forte_torch.tasks.geometry import Face, FaceGeometry
+
+__all__ = ["StepReading", "TaskFamily", "TaskMetrics", "plan_dict", "plan_phase"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepReading:
+    """What the loop measured this step, as a family's metrics and band predicates read it.
+
+    Attributes:
+        step: control-step index.
+        x_ee: (3,) end-effector position [m].
+        f_n: sensed normal force along the face normal [N] (raw: may be negative or NaN).
+        depth: penetration along the face normal [m].
+        in_contact: past the contact gate (depth and force).
+    """
+
+    step: int
+    x_ee: Any
+    f_n: float
+    depth: float
+    in_contact: bool
+
+
+@dataclass(frozen=True)
+class TaskMetrics:
+    """A family's metrics of one step: the monitor's :class:`Metrics` and extra log values."""
+
+    monitor: Metrics
+    extra: Mapping[str, float] = field(default_factory=dict)
+
+
+class TaskFamily:
+    """Base class of a task family; see the module docstring.
+
+    Class attributes:
+        name: the family name (``PhasePlan.task_family``), a lower-case identifier.
+        scenes: scene name -> :class:`~forte_torch.sim.scenes.SceneSpec`.
+        task_prompt: the task sentence of the planner prompt. It must not carry scene
+            parameters the prompt may not see (a stiffness, a force derived from one).
+        watchers: the monitor events this family watches (``MonitorEvent`` values).
+        manipulated: label of the object whose sensed pose places the contact faces; None:
+            the first of ``facts.objects``.
+    """
+
+    name: ClassVar[str] = ""
+    scenes: ClassVar[Mapping[str, SceneSpec]] = {}
+    task_prompt: ClassVar[str] = ""
+    watchers: ClassVar[tuple[str, ...]] = (
+        MonitorEvent.OVER_FORCE.value, MonitorEvent.CONTACT_LOST.value, MonitorEvent.DROP.value)
+    manipulated: ClassVar[str | None] = None
+
+    # ---- planning
+    def validator(self, config: ValidatorConfig) -> PlanValidator:
+        """The family's validator with the rule numbers ``config`` (full or paper set)."""
+        raise NotImplementedError(f"task family {self.name!r} defines no validator")
+
+    def feasibility(self, facts: SceneFacts) -> Feasibility:
+        """Force-budget check: by default the task needs the lower edge of its evaluation
+        band, which must fit the budget."""
+        band = self.evaluation_band(facts)
+        need = float(band[0]) if band is not None else 0.0
+        ok = need <= facts.force_budget
+        msg = (f"{facts.task_family} needs at least {need:.2f} N; force budget "
+               f"{facts.force_budget:.2f} N: " + ("feasible" if ok else "infeasible"))
+        return Feasibility(feasible=ok, required_N=need, budget_N=facts.force_budget, message=msg)
+
+    def template(self, facts: SceneFacts, level: StiffnessLevel) -> dict[str, Any]:
+        """The scripted plan (JSON-ready) for ``facts`` with the stiffness level ``level``
+        chosen from the estimate (the scripted planner's revisions)."""
+        raise NotImplementedError(f"task family {self.name!r} defines no scripted template")
+
+    # ---- evaluation
+    def evaluation_band(self, facts: SceneFacts) -> tuple[float, float] | None:
+        """The band [N] the task is judged against: the scene's declared band, else None
+        (the active phase's band is used)."""
+        if facts.force_band is not None:
+            return (float(facts.force_band[0]), float(facts.force_band[1]))
+        return None
+
+    def in_band(self, reading: StepReading, phase_index: int, band: tuple[float, float],
+                min_force: float) -> bool:
+        """The paper's in-band step: in a phase after the first, in contact, F_n inside
+        ``band`` and at least ``min_force``."""
+        return bool(phase_index > 0 and reading.in_contact and band[0] <= reading.f_n <= band[1]
+                    and reading.f_n >= min_force)
+
+    def success(self, consecutive_in_band: int, need: int) -> bool:
+        """Success: ``need`` consecutive in-band steps (the paper's 20)."""
+        return consecutive_in_band >= need
+
+    # ---- sensing and geometry
+    def manipulated_label(self, facts: SceneFacts) -> str | None:
+        if self.manipulated is not None and self.manipulated in facts.objects:
+            return self.manipulated
+        return facts.objects[0] if facts.objects else None
+
+    def contact_geometry(self, facts: SceneFacts, obs: Observation, *, contact_set: bool) -> FaceGeometry:
+        """The faces the cost uses, placed by the manipulated object's pose at the start."""
+        from forte_torch.tasks.geometry import FaceGeometry, quat_to_rot
+
+        label = self.manipulated_label(facts)
+        pos = obs.object_pos.get(label) if label else None
+        rot = quat_to_rot(obs.object_quat[label]) if label and label in obs.object_quat else None
+        return FaceGeometry(facts, pos, rot, contact_set=contact_set)
+
+    def metrics(self, reading: StepReading, obs: Observation, geometry: FaceGeometry, face: Face,
+                plan: PhasePlan, phase_index: int) -> TaskMetrics:
+        """The monitor's metrics of one step (EE distance to the contact target, F_n >= 0,
+        contact); families with an object to lift or a wall add theirs."""
+        force = reading.f_n if reading.f_n == reading.f_n else 0.0  # NaN reads as no force
+        return TaskMetrics(Metrics(
+            step=reading.step,
+            ee_to_contact_m=geometry.proximity_distance(plan, phase_index, reading.x_ee, face),
+            force_n=max(force, 0.0), in_contact=reading.in_contact))
+
+    def true_normal_force(self, contact_forces: Mapping[str, Any], normal: torch.Tensor) -> float:
+        """The ground-truth hand-on-object force along ``normal`` [N] (logged, never fed back)."""
+        import numpy as np
+
+        n = normal.numpy()
+        return max((float(np.dot(n, np.asarray(v))) for k, v in contact_forces.items()
+                    if k.startswith("hand->")), default=0.0)
+
+    def __repr__(self) -> str:
+        return f"<task family {self.name!r}: scenes {', '.join(sorted(self.scenes))}>"
+
+
+def plan_phase(name: str, q: list[float], lam: float, rho: float, gamma: float,
+               band: list[float], axis: str, sign: str, standoff: float, prior: list[float],
+               trigger: dict[str, Any], offset: float = 0.0) -> dict[str, Any]:
+    """One phase of a scripted plan, as the JSON a model would write."""
+    return {
+        "name": name, "Q": q, "lambda_E": lam, "rho": rho, "gamma": gamma,
+        "force_band": band,
+        "contact": {"face_axis": axis, "sign": sign, "standoff_m": standoff,
+                    "vertical_offset_m": offset, "gripper": "open"},
+        "action_prior": prior, "trigger": trigger,
+    }
+
+
+def plan_dict(family: str, prior: list[StiffnessLevel], phases: list[dict[str, Any]],
+              hints: list[str]) -> dict[str, Any]:
+    """A whole scripted plan (world task frame), as the JSON a model would write."""
+    return {
+        "task_family": family,
+        "stiffness_prior": [p.value for p in prior],
+        "task_frame": {"reference": "world", "yaw_deg": 0.0},
+        "phases": phases,
+        "recovery_hints": hints,
+    }

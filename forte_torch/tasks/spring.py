@@ -1,0 +1,344 @@
+"""The spring-button family: press a spring-loaded cap to a target depth and hold the force.
+
+Scenes:
+
+``spring_button(k=200, damping=5, d_target=0.02, cap_mass=0.02)``
+    A push button on the floor 0.55 m in front of the base. The cap (cylinder, radius
+    0.04 m, half-height 0.02 m) rides a slide joint along +z with range [-0.06, 0] m and
+    stiffness ``k``. Its top is 0.12 m above the floor at rest. The cap's mass is explicit
+    (``cap_mass``; the visual stem is massless) and the spring is preloaded by its weight
+    (``springref = m g / k``), so the cap rests at q = 0 for every k and pressing it by d
+    takes exactly k·d.
+``tilted_spring(k=200, tilt_deg=20, damping=5, d_target=0.02, cap_mass=0.02)``
+    The same button with its axis tilted by ``tilt_deg`` about the world y axis (positive
+    tilts the axis towards +x). In the world-aligned task frame the stiffness is
+    k n nᵀ, a coupled (non-diagonal) matrix: the anisotropic case.
+
+Evaluation (the paper's): the task band is [0.7 F*, 1.3 F*] with F* = k d*; a step is in
+band in a phase after the first, in contact, with F_n in the band and F_n >= 0.25 N.
+
+Validator rules: press phases (every phase after the first) get a force-threshold trigger
+(any other is replaced by 0.5 N); the band is clipped to ``[max(0.5, 0.7F*),
+max(lo + 0.5, 1.3F*)]``; the action prior pushes along the press axis; rho, gamma and
+lambda_E get floors. Beyond the paper (rule set ``full``, the default), the contact-target
+contract: goals past the surface, tracking-weight floors, and an action prior along the
+press axis (see :class:`~forte_torch.planning.ValidatorConfig`); ``paper`` leaves it out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from forte_torch.exceptions import SceneError
+from forte_torch.planning.schema import PhasePlan
+from forte_torch.planning.validators import (
+    PlanEditor,
+    ValidationResult,
+    ValidatorConfig,
+    clip_band,
+    common_rules,
+    face_for,
+    round6,
+)
+from forte_torch.sim.scenes import (
+    GRAVITY,
+    HAND_BODIES,
+    NOMINAL_FORCE_BUDGET,
+    SceneSpec,
+    floor_xml,
+    fmt,
+    merge_robot_xml,
+    num_param,
+    resolve_params,
+)
+from forte_torch.tasks.base import TaskFamily, plan_dict, plan_phase
+from forte_torch.types import SceneFacts, StiffnessLevel
+
+__all__ = [
+    "BUTTON_BASE",
+    "BUTTON_TRAVEL",
+    "CAP_TOP_HEIGHT",
+    "SpringFamily",
+    "SpringValidator",
+    "spring_band",
+]
+
+FAMILY = "spring"
+
+#: World position [m] of the spring button's base (on the floor).
+BUTTON_BASE: tuple[float, float, float] = (0.55, 0.0, 0.0)
+#: Height [m] of the cap top above the button base, at rest.
+CAP_TOP_HEIGHT = 0.12
+CAP_RADIUS = 0.04
+CAP_HALF_HEIGHT = 0.02
+BUTTON_TRAVEL = 0.06
+
+
+# --------------------------------------------------------------------------- scenes
+
+
+def _spring_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
+    p = resolve_params(name, defaults, params)
+    p["k"] = num_param("k", p["k"], lo=0.0, what=" [N/m]")
+    p["damping"] = num_param("damping", p["damping"], lo=0.0, lo_open=False, what=" [N*s/m]")
+    p["d_target"] = num_param("d_target", p["d_target"], lo=0.0, hi=BUTTON_TRAVEL, hi_open=True,
+                         what=" [m] (the button travels 0.06 m)")
+    p["cap_mass"] = num_param("cap_mass", p["cap_mass"], lo=0.0, hi=1.0, what=" [kg]")
+    if "tilt_deg" in p:
+        p["tilt_deg"] = num_param("tilt_deg", p["tilt_deg"], lo=-80.0, hi=80.0, lo_open=False,
+                             what=" [deg]")
+    # the gravity preload must stay inside the travel: springref = m g / k
+    if p["cap_mass"] * GRAVITY / p["k"] > BUTTON_TRAVEL:
+        raise SceneError(
+            f"k={p['k']:g} N/m is too soft for cap_mass={p['cap_mass']:g} kg: the cap's weight "
+            f"alone would need more than the {BUTTON_TRAVEL} m travel; use k > "
+            f"{p['cap_mass'] * GRAVITY / BUTTON_TRAVEL:.3g} N/m"
+        )
+    return p
+
+
+def _tilt_axis(tilt_deg: float) -> tuple[float, float, float]:
+    """Unit button axis (world) after tilting +z by ``tilt_deg`` about world y."""
+    t = math.radians(tilt_deg)
+    return (math.sin(t), 0.0, math.cos(t))
+
+
+def _spring_facts(name: str, p: dict[str, Any]) -> SceneFacts:
+    tilt = p.get("tilt_deg", 0.0)
+    ax = _tilt_axis(tilt)
+    top = tuple(b + CAP_TOP_HEIGHT * a for b, a in zip(BUTTON_BASE, ax, strict=True))
+    press = tuple(-a + 0.0 for a in ax)  # + 0.0 turns -0.0 into 0.0
+    if tilt == 0.0:
+        geometry = "It stands upright and travels straight down, up to 6 cm."
+    else:
+        geometry = (
+            f"Its axis is tilted {abs(tilt):g} degrees from vertical, towards "
+            f"{'+x (away from the robot)' if tilt > 0 else '-x (towards the robot)'}; the cap "
+            "travels along that axis, up to 6 cm."
+        )
+    desc = (
+        "A spring-loaded push button with a cylindrical cap (radius 4 cm) stands on the floor "
+        f"{BUTTON_BASE[0]:.2f} m in front of the robot base. The cap top is "
+        f"{CAP_TOP_HEIGHT:.2f} m from the button base at rest. {geometry} The task is to press "
+        f"the cap {p['d_target'] * 100:g} cm deep along its axis with the open gripper's "
+        "fingertips and hold it there."
+    )
+    return SceneFacts(
+        scene=name,
+        task_family=FAMILY,
+        objects=("button",),
+        press_axis=press,  # type: ignore[arg-type]
+        contact_point=top,  # type: ignore[arg-type]
+        declared_stiffness=p["k"],
+        target_depth=p["d_target"],
+        force_budget=NOMINAL_FORCE_BUDGET,
+        description=desc,
+        extra={"cap_mass": p["cap_mass"], "damping": p["damping"], "tilt_deg": tilt},
+    )
+
+
+def _button_xml(p: dict[str, Any]) -> str:
+    tilt = math.radians(p.get("tilt_deg", 0.0))
+    quat = (math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0)  # about world y
+    m, k = p["cap_mass"], p["k"]
+    axis = _tilt_axis(p.get("tilt_deg", 0.0))
+    # preload so the cap rests at q = 0: gravity along the axis is -g * axis_z
+    springref = m * GRAVITY * axis[2] / k
+    cap_z = CAP_TOP_HEIGHT - CAP_HALF_HEIGHT
+    # cylinder inertia about its centre
+    r, h = CAP_RADIUS, 2 * CAP_HALF_HEIGHT
+    ixx = m * (3 * r * r + h * h) / 12
+    izz = m * r * r / 2
+    return (
+        f'<body name="button_base" pos="{fmt(*BUTTON_BASE)}" quat="{fmt(*quat)}">'
+        '<geom name="button_housing" type="cylinder" size="0.06 0.0075" pos="0 0 0.0075" '
+        'rgba="0.25 0.25 0.28 1" contype="0" conaffinity="0" mass="0"/>'
+        '<geom name="button_stem" type="cylinder" size="0.012 0.045" pos="0 0 0.05" '
+        'rgba="0.6 0.6 0.6 1" contype="0" conaffinity="0" mass="0"/>'
+        f'<body name="button" pos="0 0 {cap_z:.9g}">'
+        f'<inertial pos="0 0 0" mass="{m:.9g}" diaginertia="{fmt(ixx, ixx, izz)}"/>'
+        f'<joint name="button_slide" type="slide" axis="0 0 1" range="{-BUTTON_TRAVEL:g} 0" '
+        f'limited="true" stiffness="{k:.9g}" springref="{springref:.9g}" damping="{p["damping"]:.9g}"/>'
+        f'<geom name="button_cap" type="cylinder" size="{CAP_RADIUS:g} {CAP_HALF_HEIGHT:g}" '
+        'rgba="0.85 0.15 0.12 1" contype="0" conaffinity="1" mass="0" friction="1 0.005 0.0001" solref="0.004 1"/>'
+        '<site name="button_top" pos="0 0 0.02" size="0.004" rgba="1 1 1 1"/>'
+        "</body></body>"
+    )
+
+
+def _spring_xml(name: str, p: dict[str, Any]) -> str:
+    return merge_robot_xml(name, floor_xml() + _button_xml(p))
+
+
+def _spring_spec(**extra_defaults: float) -> SceneSpec:
+    """A spring-button scene; the tilted button only adds ``tilt_deg``."""
+    return SceneSpec(
+        defaults={"k": 200.0, **extra_defaults, "damping": 5.0, "d_target": 0.02,
+                  "cap_mass": 0.02},
+        validate=_spring_params, facts=_spring_facts, xml=_spring_xml,
+        object_bodies={"button": "button"},
+        contact_groups={"hand": HAND_BODIES, "button": ("button",)},
+        contact_pairs=(("hand", "button"),),
+    )
+
+
+# --------------------------------------------------------------------------- validator
+
+
+def spring_band(target_force: float, cfg: ValidatorConfig | None = None) -> tuple[float, float]:
+    """The spring band rule: [max(0.5, 0.7F*), max(lo + 0.5, 1.3F*)] [N]."""
+    cfg = cfg or ValidatorConfig()
+    lo = max(cfg.band_floor_N, cfg.band_lo_frac * target_force)
+    hi = max(lo + cfg.min_band_width_N, cfg.band_hi_frac * target_force)
+    return round6(lo), round6(hi)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SpringValidator:
+    """Validator of the spring-button family."""
+
+    config: ValidatorConfig = field(default_factory=ValidatorConfig)
+    family: str = FAMILY
+
+    def __call__(self, plan: PhasePlan, facts: SceneFacts) -> ValidationResult:
+        cfg = self.config
+        ed = PlanEditor(plan)
+        common_rules(ed, facts)
+        band = None
+        if facts.target_force is not None:
+            band = spring_band(facts.target_force, cfg)
+            why = f"F* = k d* = {facts.target_force:g} N from the declared stiffness"
+        elif facts.force_band is not None:
+            band = (round6(facts.force_band[0]), round6(facts.force_band[1]))
+            why = "the scene's declared band"
+        for i, ph in enumerate(ed.data["phases"]):
+            if i == 0:
+                continue
+            # Every phase after the first is a press phase in this family.
+            trig = ph["trigger"]
+            hi_ok = band[1] if band is not None else facts.force_budget
+            if trig["kind"] != "force_threshold":
+                extra = ""
+                if trig["kind"] == "proximity" and trig["target"] not in facts.objects:
+                    extra = f"; {trig['target']!r} is not in the scene"
+                ed.set(f"phases.{i}.trigger",
+                       {"kind": "force_threshold", "target_N": cfg.press_trigger_N},
+                       f"press phases start on a force threshold, not {trig['kind']}{extra}")
+            elif not cfg.press_trigger_N <= trig["target_N"] <= hi_ok:
+                ed.set(f"phases.{i}.trigger.target_N", cfg.press_trigger_N,
+                       f"threshold {trig['target_N']:g} N outside [{cfg.press_trigger_N:g}, "
+                       f"{hi_ok:g}] N")
+            if band is not None:
+                clip_band(ed, i, band[0], band[1], why)
+            _press_numbers(ed, i, facts, cfg)
+        if cfg.contact_target:
+            for i in range(len(ed.data["phases"])):
+                _contact_target(ed, i, facts, cfg, band)
+        return ed.result()
+
+
+def _press_numbers(ed: PlanEditor, i: int, facts: SceneFacts, cfg: ValidatorConfig) -> None:
+    ph = ed.data["phases"][i]
+    prior = list(ph["action_prior"])
+    along = sum(p * a for p, a in zip(prior, facts.press_axis, strict=True))
+    if along < cfg.press_prior_m - 1e-6:
+        # Add the missing push along the press axis; clip each component to the bound.
+        add = cfg.press_prior_m - along
+        new = [round6(max(-0.05, min(0.05, p + add * a))) for p, a in zip(prior, facts.press_axis, strict=True)]
+        ed.set(f"phases.{i}.action_prior", new,
+               f"press phases push along the press axis by >= {cfg.press_prior_m:g} m/step")
+    for name, floor in (("rho", cfg.rho_floor), ("gamma", cfg.gamma_floor),
+                        ("lambda_E", cfg.lambda_E_floor)):
+        if ph[name] < floor:
+            ed.set(f"phases.{i}.{name}", floor, f"press phases need {name} >= {floor:g}")
+
+
+def _contact_target(ed: PlanEditor, i: int, facts: SceneFacts, cfg: ValidatorConfig,
+                    band: tuple[float, float] | None) -> None:
+    """The contact-target contract of the spring family (see ``ValidatorConfig``)."""
+    phases = ed.data["phases"]
+    ph = phases[i]
+    nxt = phases[i + 1]["trigger"] if i + 1 < len(phases) else None
+    if i == 0 and nxt is not None and nxt["kind"] == "force_threshold":
+        # The approach (the one phase without the task band in this family) is followed by
+        # a press phase that starts at F >= T: its force bound must let F reach T.
+        lo, hi = ph["force_band"]
+        need_hi = max(2.0 * nxt["target_N"], band[1] if band is not None else 0.0)
+        if hi < 1.5 * nxt["target_N"]:
+            ed.set(f"phases.{i}.force_band", [round6(min(lo, need_hi)), round6(need_hi)],
+                   f"the next phase starts at F >= {nxt['target_N']:g} N, which F_max = {hi:g} N "
+                   "forbids")
+        for name in ("lambda_E", "rho"):
+            if ph[name] > 0:
+                ed.set(f"phases.{i}.{name}", 0.0,
+                       f"the approach ends at the first contact force: {name} there only stops "
+                       "it short of the trigger (the press phases regulate the force)")
+    n = facts.press_axis
+    c = ph["contact"]
+    # goal = contact point - standoff n + vertical_offset e_z: its depth past the surface
+    depth = -c["standoff_m"] + c["vertical_offset_m"] * n[2]
+    need = facts.target_depth if facts.target_depth is not None else 0.01
+    if depth < 0.5 * need - 1e-9 and abs(n[2]) > 0.2:
+        # The schema keeps standoff >= 0, so the depth is set by the vertical offset.
+        why = (f"goal {depth * 100:.1f} cm past the surface never trips a force-threshold "
+               f"trigger; aim at the target depth {need * 100:g} cm")
+        ed.set(f"phases.{i}.contact.standoff_m", 0.0, why)
+        ed.set(f"phases.{i}.contact.vertical_offset_m", round6(max(-0.2, min(0.2, need / n[2]))), why)
+    q = list(ph["Q"])
+    if any(v < cfg.q_floor for v in q):
+        ed.set(f"phases.{i}.Q", [round6(max(v, cfg.q_floor)) for v in q],
+               f"tracking weights >= {cfg.q_floor:g} keep the end effector on the contact target")
+    prior = list(ph["action_prior"])
+    along = sum(p * a for p, a in zip(prior, n, strict=True))
+    new = [round6(max(along, 0.0) * a) for a in n]
+    if any(abs(p - q_) > 1e-6 for p, q_ in zip(prior, new, strict=True)):
+        ed.set(f"phases.{i}.action_prior", new,
+               "the action prior moves along the press axis only, towards the surface")
+
+
+
+
+# --------------------------------------------------------------------------- family
+
+
+class SpringFamily(TaskFamily):
+    """Press the spring button to the target depth and hold the force (Table I)."""
+
+    name = FAMILY
+    scenes: ClassVar[Mapping[str, SceneSpec]] = {"spring_button": _spring_spec(), "tilted_spring": _spring_spec(tilt_deg=20.0)}
+    task_prompt = (
+        "Press the spring-loaded button straight down with the open hand and hold a steady "
+        "force for 20 consecutive control steps."
+    )
+
+    def validator(self, config: ValidatorConfig) -> SpringValidator:
+        return SpringValidator(config=config)
+
+    def evaluation_band(self, facts: SceneFacts) -> tuple[float, float] | None:
+        """[0.7 F*, 1.3 F*] with F* = k d* (the paper's spring band); the declared band or
+        None when the scene declares no F*."""
+        if facts.target_force is not None:
+            return spring_band(facts.target_force)
+        return super().evaluation_band(facts)
+
+    def template(self, facts: SceneFacts, level: StiffnessLevel) -> dict[str, Any]:
+        # The press phases start on a force threshold, so the approach must reach contact:
+        # it aims at the target depth below the cap (the prompt states d*), not at a standoff.
+        axis, sign = face_for(facts.press_axis)
+        push = [round(0.005 * c, 6) for c in facts.press_axis]
+        depth = -round(float(facts.target_depth or 0.02), 6)
+        phases = [
+            plan_phase("approach", [400.0, 400.0, 200.0], 0.0, 0.0, 0.0, [0.0, 1.0], axis, sign,
+                       0.0, [round(0.01 * c, 6) for c in facts.press_axis], {"kind": "initial"},
+                       offset=depth),
+            plan_phase("press", [400.0, 400.0, 50.0], 1.0, 20.0, 20.0, [2.0, 6.0], axis, sign,
+                       0.0, push, {"kind": "force_threshold", "target_N": 0.5}, offset=depth),
+            plan_phase("hold", [400.0, 400.0, 50.0], 1.0, 50.0, 50.0, [2.0, 6.0], axis, sign,
+                       0.0, [0.0, 0.0, 0.0], {"kind": "force_threshold", "target_N": 1.0},
+                       offset=depth),
+        ]
+        return plan_dict(FAMILY, [StiffnessLevel.HIGH, StiffnessLevel.HIGH, level], phases,
+                         ["if contact is lost, descend slowly", "if force is too high, back off"])
