@@ -93,9 +93,9 @@ def press_sequence(cases: list[Case], steps: int, depth: float = 0.02, jitter: f
 
 
 ESTIMATORS = {
-    "riemannian": EstimatorConfig(kind="riemannian"),
-    "riemannian_clip2.5%": EstimatorConfig(kind="riemannian", step_clip=0.025),
-    "riemannian_normalized": EstimatorConfig(kind="riemannian", normalized=True),
+    "riemannian": EstimatorConfig(kind="riemannian", step="paper"),
+    "riemannian_clip2.5%": EstimatorConfig(kind="riemannian", step="paper", step_clip=0.025),
+    "riemannian_normalized": EstimatorConfig(kind="riemannian", step="normalized"),
     "euclidean_clipped": EstimatorConfig(kind="euclidean_clipped"),
     "diagonal": EstimatorConfig(kind="diagonal"),
 }

@@ -89,7 +89,7 @@ class _Estimator:
     while depth > 1 mm and F_n > 0.5 N on the sensed force."""
 
     def __init__(self) -> None:
-        self.cfg = EstimatorConfig(kind="riemannian", normalized=True)
+        self.cfg = EstimatorConfig(kind="riemannian", step="normalized")
         self.update = update_function(self.cfg)
         self.sigma = prior_matrix("MEDIUM", dtype=F64)
 

@@ -21,8 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from forte_torch.planning.outcome import process_raw_text
-from forte_torch.planning.planners import (
+from forte_torch.planning import (
     CachedPlanner,
     TransformersPlanner,
     TransformersPlannerConfig,
@@ -30,6 +29,7 @@ from forte_torch.planning.planners import (
     load_model,
     propose,
 )
+from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.sim.scenes import scene_facts
 

@@ -181,7 +181,10 @@ class MPPIConfig:
             raise ConfigError(f"{own}horizon must be an int in [1, 200], got {self.horizon!r}")
         _finite("dt", self.dt, 0.0, 1.0, owner=own)
         _finite("temperature", self.temperature, 0.0, 1e4, owner=own)
-        object.__setattr__(self, "temperature_mode", TemperatureMode.parse(self.temperature_mode))
+        try:
+            object.__setattr__(self, "temperature_mode", TemperatureMode.parse(self.temperature_mode))
+        except ConfigError as exc:
+            raise ConfigError(f"{own}temperature_mode: {exc}") from None
         if not (isinstance(self.target_ess, int | float) and 0.0 < self.target_ess < 1.0):
             raise ConfigError(f"{own}target_ess must lie in (0, 1) (a fraction of num_samples), got {self.target_ess!r}")
         _finite("warm_start_fraction", self.warm_start_fraction, 0.0, 1.0, lo_open=False, owner=own)

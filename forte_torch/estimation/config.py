@@ -152,12 +152,18 @@ class EstimatorConfig:
     levels: PriorLevels = field(default_factory=PriorLevels)
 
     def __post_init__(self) -> None:
-        kind = EstimatorKind.parse(self.kind)
+        try:
+            kind = EstimatorKind.parse(self.kind)
+        except ConfigError as exc:
+            raise ConfigError(f"estimator.kind: {exc}") from None
         object.__setattr__(self, "kind", kind)
         if self.step is None:
             step = StepRule.NORMALIZED if kind is EstimatorKind.RIEMANNIAN else StepRule.PAPER
         else:
-            step = StepRule.parse(self.step)
+            try:
+                step = StepRule.parse(self.step)
+            except ConfigError as exc:
+                raise ConfigError(f"estimator.step: {exc}") from None
         if step is StepRule.NORMALIZED and kind is not EstimatorKind.RIEMANNIAN:
             raise ConfigError(f"estimator.step 'normalized' applies to kind 'riemannian' only; "
                               f"kind {kind.value!r} accepts step 'paper' (its fixed rate eta)")

@@ -65,7 +65,7 @@ class PlannerConfig:
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS:
-            raise ConfigError(_unknown(self.name))
+            raise ConfigError("planner.name: " + _unknown(self.name))
         if self.name == "cache" and not self.cache_dir:
             raise ConfigError("planner 'cache' needs the plan cache folder: planner.cache_dir "
                               "(`--plans DIR` on the command line)")

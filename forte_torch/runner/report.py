@@ -6,7 +6,7 @@ import statistics
 from collections import defaultdict
 from collections.abc import Sequence
 
-from forte_torch.runner.loop import EpisodeSummary
+from forte_torch.runner.summary import EpisodeSummary
 
 __all__ = ["group_table", "run_table"]
 

@@ -7,9 +7,9 @@ from forte_torch.estimation import EstimatorConfig, EstimatorKind, StiffnessEsti
 from forte_torch.spd import is_spd
 
 CONFIGS = {
-    "riemannian": EstimatorConfig(kind="riemannian"),
-    "riemannian_normalized": EstimatorConfig(kind="riemannian", normalized=True),
-    "riemannian_clipped_step": EstimatorConfig(kind="riemannian", step_clip=0.025),
+    "riemannian": EstimatorConfig(kind="riemannian", step="paper"),
+    "riemannian_normalized": EstimatorConfig(kind="riemannian", step="normalized"),
+    "riemannian_clipped_step": EstimatorConfig(kind="riemannian", step="paper", step_clip=0.025),
     "euclidean_clipped": EstimatorConfig(kind="euclidean_clipped"),
     "diagonal": EstimatorConfig(kind="diagonal"),
 }

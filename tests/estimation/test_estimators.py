@@ -9,6 +9,7 @@ from spd_testing import close, random_spd
 from forte_torch.estimation import (
     EstimatorConfig,
     EstimatorKind,
+    StepRule,
     StiffnessEstimator,
     diagonal_update,
     euclidean_clipped_update,
@@ -100,13 +101,16 @@ def test_exact_prediction_leaves_estimate_unchanged(seed, cond, kind):
 @settings(max_examples=10, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), cond=st.floats(1.0, 16.0))
 def test_persistent_excitation_converges(seed, cond):
+    # The library's step (the normalised one) converges under persistent excitation. The
+    # paper's fixed eta = 5e-3 does not for every seed at cond <= 16 in 1000 steps (11 of 100
+    # hypothesis seeds missed rtol 1e-3): it is not claimed here (see estimator_ablation.py).
     g = torch.Generator().manual_seed(seed)
     k_true = random_spd(cond=cond, scale=200.0, generator=g)
     f, d = _excitation(1000, k_true, g)
     s = prior_matrix("MEDIUM", dtype=torch.float64)
     for t in range(f.shape[0]):
-        s = riemannian_update(s, f[t], d[t], eta=5e-3).stiffness
-    close(s, k_true, rtol=1e-3, atol=1e-2)
+        s = riemannian_update(s, f[t], d[t], eta=normalized_eta(s, f[t], d[t], 0.5)).stiffness
+    close(s, k_true, rtol=1e-6, atol=1e-6 * float(k_true.abs().max()))
 
 
 @pytest.mark.parametrize("kind", sorted(UPDATES))
@@ -237,7 +241,7 @@ def test_unroll_is_differentiable_in_eta_and_initial():
     f, d = _excitation(6, k_true, g)
     s0 = prior_matrix(dtype=torch.float64).requires_grad_(True)
     eta = torch.tensor(5e-3, dtype=torch.float64, requires_grad=True)
-    cfg = EstimatorConfig()
+    cfg = EstimatorConfig(step="paper")
 
     def loss(s0_, eta_):
         return prequential_loss(unroll(cfg, s0_, f, d, eta=eta_), f, d)
@@ -263,7 +267,7 @@ def test_estimator_kind_parse_accepts_strings():
 def test_normalized_step_is_scale_invariant_and_bounded():
     # one axis: log-step = η₀ r / max(1, |r|), r = k/Σ - 1, whatever k and δ
     for k, depth in ((50.0, 0.02), (150.0, 0.001), (1600.0, 0.005)):
-        est = StiffnessEstimator(EstimatorConfig(normalized=True, eta=0.5), dtype=torch.float64)
+        est = StiffnessEstimator(EstimatorConfig(step="normalized", eta0=0.5), dtype=torch.float64)
         f = torch.tensor([0, 0, -k * depth], dtype=torch.float64)
         d = torch.tensor([0, 0, -depth], dtype=torch.float64)
         est.update(f, d)
@@ -282,4 +286,20 @@ def test_normalized_step_is_scale_invariant_and_bounded():
     w = torch.linalg.eigvalsh(whitened)  # generalised eigenvalues of (Σ₁, Σ₀)
     assert (w.log().abs() <= 0.5 + 1e-9).all()
     with pytest.raises(ConfigError, match="normalized"):
-        EstimatorConfig(kind="diagonal", normalized=True)
+        EstimatorConfig(kind="diagonal", step="normalized")
+
+
+def test_config_default_is_what_the_loop_runs_and_names_both_rates():
+    from forte_torch.runner import EpisodeConfig
+
+    cfg = EstimatorConfig()
+    assert cfg.step is StepRule.NORMALIZED and cfg.rate == cfg.eta0 == 0.5
+    assert cfg.eta == 5e-3  # the paper's fixed η, in force only under step="paper"
+    assert EpisodeConfig().estimator == cfg
+    paper = EstimatorConfig(step="paper")
+    assert paper.rate == paper.eta == 5e-3 and not paper.normalized
+    assert EstimatorConfig(kind="diagonal").step is StepRule.PAPER
+    with pytest.raises(ConfigError, match="eta0 must be"):
+        EstimatorConfig(eta0=0.0)
+    with pytest.raises(ConfigError, match="unknown estimator step 'normalised'; accepted: normalized, paper"):
+        EstimatorConfig(step="normalised")

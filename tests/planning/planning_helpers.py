@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from forte_torch.planning.planners import ScriptedPlanner
+from forte_torch.planning import ScriptedPlanner
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.schema import plan_json_schema
 from forte_torch.types import SceneFacts

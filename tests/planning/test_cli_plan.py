@@ -25,7 +25,7 @@ def test_forte_plan_writes_plan_raw_text_and_repairs(tmp_path, capsys):
     plan = json.loads(plans[0].read_text())
     assert plan["phases"][1]["force_band"] == [0.7, 1.3]
     # Replay the cache just written.
-    assert main(["plan", "--task", "spring_button", "--k", "50", "--planner", "cached",
+    assert main(["plan", "--task", "spring_button", "--k", "50", "--planner", "cache",
                  "--out", str(tmp_path)]) == 0
 
 

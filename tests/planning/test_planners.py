@@ -8,8 +8,7 @@ import pytest
 from planning_helpers import spring_facts, wall_facts
 
 from forte_torch.exceptions import ConfigError, PlannerError
-from forte_torch.planning.monitor import MonitorConfig, SemanticMonitor
-from forte_torch.planning.planners import (
+from forte_torch.planning import (
     CachedPlanner,
     Planner,
     PlannerOutput,
@@ -20,6 +19,7 @@ from forte_torch.planning.planners import (
     propose,
     write_cache_entry,
 )
+from forte_torch.planning.monitor import MonitorConfig, SemanticMonitor
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.schema import PhasePlan
 
@@ -47,7 +47,7 @@ def test_scripted_revise_reads_eigenvalues():
 
 def test_registry_lists_valid_names():
     assert isinstance(make_planner("scripted"), Planner)
-    with pytest.raises(ConfigError, match="scripted, smollm2, transformers, cached"):
+    with pytest.raises(ConfigError, match="scripted, smollm2, transformers, cache, file"):
         make_planner("gpt-4o")
 
 

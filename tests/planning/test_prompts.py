@@ -6,7 +6,7 @@ import re
 
 from planning_helpers import spring_facts, wall_facts
 
-from forte_torch.planning.planners import ScriptedPlanner
+from forte_torch.planning import ScriptedPlanner
 from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
 
 

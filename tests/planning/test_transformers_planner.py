@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from forte_torch.exceptions import PlannerError, PlannerTimeoutError
-from forte_torch.planning.planners import (
+from forte_torch.planning import (
     TransformersPlanner,
     TransformersPlannerConfig,
     load_model,

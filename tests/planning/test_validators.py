@@ -16,9 +16,9 @@ from forte_torch.planning.validators import (
     InfeasibleTaskError,
     check_feasibility,
     get_validator,
-    spring_band,
     validate_plan,
 )
+from forte_torch.tasks.spring import spring_band
 
 
 def _repairs_by_field(result):

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from forte_torch.exceptions import PlantError
-from forte_torch.planning.planners import ScriptedPlanner
+from forte_torch.planning import ScriptedPlanner
 from forte_torch.runner import EpisodeSummary, read_steps, run_episode
 from forte_torch.sim import Plant
 

@@ -8,7 +8,7 @@ import pytest
 
 from forte_torch.cli import main
 from forte_torch.exceptions import ConfigError
-from forte_torch.runner import loop
+from forte_torch.runner import episode
 from forte_torch.runner.sweep import SweepConfig, expand_sweep, run_sweep, summaries_in
 
 TINY = {"steps": 6, "mppi": {"num_samples": 16, "horizon": 4}, "plots": False}
@@ -31,7 +31,7 @@ def test_expand_sweep_names_and_validates(tmp_path):
 def test_interrupted_sweep_resumes_without_rerunning(tmp_path, monkeypatch):
     cfgs = expand_sweep(_sweep(tmp_path))
     calls: list[str] = []
-    real = loop.run_episode
+    real = episode.run_episode
 
     def counting(cfg, **kw):
         calls.append(cfg.run_name)

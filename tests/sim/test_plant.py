@@ -8,7 +8,8 @@ import torch
 
 from forte_torch.exceptions import ConfigError, PlantError, ShapeError
 from forte_torch.sim.plant import Plant, PlantConfig, estimator_inputs
-from forte_torch.sim.scenes import CAP_TOP_HEIGHT, make_scene
+from forte_torch.sim.scenes import make_scene
+from forte_torch.tasks.spring import CAP_TOP_HEIGHT
 
 
 def _press(plant: Plant, k: float, d_target: float) -> tuple:

@@ -56,7 +56,7 @@ def test_render_writes_nonempty_png(gl_env, tmp_path) -> None:
 
 
 def test_show_entry_point(gl_env, tmp_path, capsys) -> None:
-    from forte_torch.sim.show import main
+    from forte_torch.cli.show import main
 
     out = tmp_path / "frame.png"
     assert main(["spring_button", "--k", "800", "--out", str(out), "--width", "96", "--height", "72"]) == 0

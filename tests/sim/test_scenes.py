@@ -10,7 +10,7 @@ import pytest
 
 from forte_torch.exceptions import SceneError
 from forte_torch.sim import available_scenes, make_scene, scene_facts
-from forte_torch.sim.scenes import BUTTON_BASE, CAP_TOP_HEIGHT
+from forte_torch.tasks.spring import BUTTON_BASE, CAP_TOP_HEIGHT
 
 
 def test_available_scenes() -> None:
