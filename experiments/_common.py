@@ -60,7 +60,7 @@ def add_common_args(parser: argparse.ArgumentParser, name: str) -> None:
 
 def planner_options(name: str, *, seed: int | None = None,
                     plan_file: str | Path | None = None) -> dict[str, Any]:
-    """PlannerOptions data: ``scripted``, ``smollm2`` (the real local model), ``cache``
+    """PlannerConfig data: ``scripted``, ``smollm2`` (the real local model), ``cache``
     (the shipped SmolLM2 cache in experiments/plans) or ``file`` (one cache entry)."""
     if name == "scripted":
         return {"name": "scripted"}

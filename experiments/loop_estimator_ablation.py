@@ -42,9 +42,9 @@ import _common as C
 from forte_torch.runner import EpisodeSummary
 
 ESTIMATORS: dict[str, dict[str, Any]] = {
-    "riemannian": {"kind": "riemannian", "normalized": False},
-    "riemannian+normalized": {"kind": "riemannian", "normalized": True},
-    "riemannian+clip2.5%": {"kind": "riemannian", "normalized": False, "step_clip": 0.025},
+    "riemannian": {"kind": "riemannian", "step": "paper"},
+    "riemannian+normalized": {"kind": "riemannian", "step": "normalized"},
+    "riemannian+clip2.5%": {"kind": "riemannian", "step": "paper", "step_clip": 0.025},
     "euclidean_clipped": {"kind": "euclidean_clipped"},
     "diagonal": {"kind": "diagonal"},
 }

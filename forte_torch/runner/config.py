@@ -226,8 +226,8 @@ def explain_validation_error(exc: ValidationError, model: type) -> str:
             accepted = sorted(k for k in fields if not k.startswith("_"))
             close = difflib.get_close_matches(key, accepted, n=1)
             where = ".".join([*parent, key])
-            hint = f"; did you mean {'.'.join([*parent, close[0]])!r}?" if close else ""
-            lines.append(f"unknown key {where!r}{hint} accepted in "
+            hint = f" (did you mean {'.'.join([*parent, close[0]])!r}?)" if close else ""
+            lines.append(f"unknown key {where!r}{hint}; accepted in "
                          f"{'.'.join(parent) or 'the episode config'}: {', '.join(accepted)}")
             continue
         path, _ = _walk(model, loc)

@@ -117,3 +117,24 @@ def test_failures_are_counted_and_previous_plan_kept(spring200):
     assert not mon.model_allowed
     kinds = [e["reason"].split(":")[0] for e in mon.log]
     assert kinds == ["parse", "PlannerError", "parse"]
+
+
+def test_make_planner_cache_replays_the_shipped_plans():
+    from pathlib import Path
+
+    from forte_torch.planning import CachedPlanner, PlannerConfig, propose
+    from forte_torch.sim.scenes import scene_facts
+
+    plans = Path(__file__).resolve().parents[2] / "experiments" / "plans"
+    by_name = make_planner("cache", directory=plans, seed=0)
+    by_config = make_planner(PlannerConfig(name="cache", cache_dir=str(plans), seed=0))
+    assert isinstance(by_name, CachedPlanner) and isinstance(by_config, CachedPlanner)
+    assert by_name.name == "cache"
+    ctx = PlanContext(facts=scene_facts("spring_button", k=50.0))
+    a, b = propose(by_name, ctx), propose(by_config, ctx)
+    assert a.ok and a.output.meta["cache_file"].endswith("-s0.json")
+    assert a.plan == b.plan
+    with pytest.raises(ConfigError, match="needs directory"):
+        make_planner("cache")
+    with pytest.raises(ConfigError, match="planner.cache_dir"):
+        PlannerConfig(name="cache")

@@ -65,9 +65,9 @@ def test_sections_are_the_component_configs_with_their_defaults():
 
 
 @pytest.mark.parametrize(("data", "expected"), [
-    ({"mppi": {"num_sample": 64}}, "unknown key 'mppi.num_sample'; did you mean 'mppi.num_samples'?"),
-    ({"setps": 3}, "unknown key 'setps'; did you mean 'steps'?"),
-    ({"plant": {"osc": {"kpp": 3}}}, "unknown key 'plant.osc.kpp'; did you mean 'plant.osc.kp'?"),
+    ({"mppi": {"num_sample": 64}}, "unknown key 'mppi.num_sample' (did you mean 'mppi.num_samples'?)"),
+    ({"setps": 3}, "unknown key 'setps' (did you mean 'steps'?)"),
+    ({"plant": {"osc": {"kpp": 3}}}, "unknown key 'plant.osc.kpp' (did you mean 'plant.osc.kp'?)"),
     ({"estimator": {"eta": -1}}, "estimator.eta must be a finite number in (0, 1e6], got -1"),
 ])
 def test_errors_name_the_field_and_suggest_the_nearest_key(data, expected):
