@@ -97,3 +97,9 @@ def test_cost_ablation_quick(tmp_path):
     run_script("cost_ablation.py", "--quick", "--out", str(out), cwd=tmp_path)
     assert out.is_file() and out.stat().st_size > 0
     json.loads(out.read_text(encoding="utf-8"))
+
+
+@pytest.mark.slow
+def test_bench_import_runs(tmp_path):
+    out = run_script("benchmarks/bench_import.py", "--runs", "1", cwd=tmp_path, timeout=120.0)
+    assert "import torch (anchor)" in out and "target: estimator import" in out

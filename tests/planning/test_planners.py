@@ -136,5 +136,5 @@ def test_make_planner_cache_replays_the_shipped_plans():
     assert a.plan == b.plan
     with pytest.raises(ConfigError, match="needs directory"):
         make_planner("cache")
-    with pytest.raises(ConfigError, match="planner.cache_dir"):
+    with pytest.raises(ConfigError, match=r"planner\.cache_dir"):
         PlannerConfig(name="cache")

@@ -34,7 +34,14 @@ from forte_torch.sim.scenes import (
     num_param,
     resolve_params,
 )
-from forte_torch.tasks import TaskFamily, families, plan_dict, plan_phase, register_family, unregister_family
+from forte_torch.tasks import (
+    TaskFamily,
+    families,
+    plan_dict,
+    plan_phase,
+    register_family,
+    unregister_family,
+)
 from forte_torch.types import SceneFacts, StiffnessLevel
 
 PAD_XY = (0.55, 0.0)
