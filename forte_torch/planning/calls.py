@@ -16,7 +16,10 @@ from forte_torch.planning.results import Planner, propose
 from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import Repair
 
-__all__ = ["PlanCall", "call_planner"]
+__all__ = ["DEFAULT_TIMEOUT_S", "PlanCall", "call_planner"]
+
+#: Wall-clock limit of one planner call [s] (SmolLM2 took 65-105 s a plan on 2 CPU cores).
+DEFAULT_TIMEOUT_S = 180.0
 
 
 @dataclass(frozen=True)

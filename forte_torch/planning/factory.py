@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from forte_torch.exceptions import ConfigError
+from forte_torch.planning.calls import DEFAULT_TIMEOUT_S
+from forte_torch.planning.transformers_backend import DEFAULT_MAX_NEW_TOKENS, DEFAULT_TEMPERATURE
 
 __all__ = ["PLANNERS", "PlannerConfig", "RevisionPolicy", "make_planner"]
 
@@ -57,10 +59,10 @@ class PlannerConfig:
     plan_file: str | None = None
     model_id: str | None = None
     seed: int | None = None
-    timeout_s: float = 180.0
+    timeout_s: float = DEFAULT_TIMEOUT_S
     n_phases: int = 3
-    max_new_tokens: int = 1024
-    temperature: float = 0.7
+    max_new_tokens: int = DEFAULT_MAX_NEW_TOKENS
+    temperature: float = DEFAULT_TEMPERATURE
     revision_mode: str = "monitor"
 
     def __post_init__(self) -> None:

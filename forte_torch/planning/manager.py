@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from forte_torch.exceptions import ConfigError
-from forte_torch.planning.calls import PlanCall, call_planner
+from forte_torch.planning.calls import DEFAULT_TIMEOUT_S, PlanCall, call_planner
 from forte_torch.planning.monitor import (
     Metrics,
     MonitorConfig,
@@ -50,7 +50,7 @@ class PlanManager:
     """
 
     def __init__(self, planner: Planner, facts: SceneFacts, *, validate: bool | str = "full",
-                 timeout_s: float = 180.0, n_phases: int = 3, revision_mode: str = "monitor",
+                 timeout_s: float = DEFAULT_TIMEOUT_S, n_phases: int = 3, revision_mode: str = "monitor",
                  monitor: MonitorConfig | None = None) -> None:
         if revision_mode not in ("monitor", "rule_only", "off"):
             raise ConfigError(f"revision_mode must be monitor, rule_only or off, got {revision_mode!r}")

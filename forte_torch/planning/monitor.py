@@ -111,6 +111,10 @@ class MonitorConfig:
             raise ConfigError(f"contact_lost_frac must be in (0, 1], got {self.contact_lost_frac}")
         if self.over_force_factor < 1:
             raise ConfigError(f"over_force_factor must be >= 1, got {self.over_force_factor}")
+        for name, top in (("over_force_steps", 100), ("stall_steps", 1000), ("revision_period", 10000),
+                          ("max_model_revisions", 100), ("max_failures", 100)):
+            if isinstance(getattr(self, name), int) and getattr(self, name) > top:
+                raise ConfigError(f"MonitorConfig.{name} must be <= {top}, got {getattr(self, name)!r}")
         for name in ("over_force_steps", "stall_steps", "revision_period"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ConfigError(f"MonitorConfig.{name} must be an int >= 1, got "

@@ -27,7 +27,7 @@ class PlannerOutput:
     """What one planner call produced, before any validation.
 
     Attributes:
-        planner: planner name (``scripted``, ``transformers``, ``cached``).
+        planner: planner name (``scripted``, ``transformers``, ``cache``, ``file``).
         model_id: the model that wrote the text (``scripted`` for templates).
         raw_text: the model's text; None when the call failed before producing any.
         prompt_text: the canonical prompt text; prompt_hash its sha256.

@@ -30,6 +30,7 @@ from forte_torch.exceptions import (
     PlannerTimeoutError,
 )
 from forte_torch.planning.cache import cache_root
+from forte_torch.planning.calls import DEFAULT_TIMEOUT_S
 from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
 from forte_torch.planning.results import PlannerOutput, TextPlanner
 from forte_torch.planning.schema import plan_json_schema
@@ -42,6 +43,10 @@ __all__ = [
     "TransformersPlannerConfig",
     "load_model",
 ]
+
+#: Decoding defaults, shared with :class:`~forte_torch.planning.PlannerConfig`.
+DEFAULT_MAX_NEW_TOKENS = 1024
+DEFAULT_TEMPERATURE = 0.7
 
 SMOLLM2_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
 SMOLLM2_MODEL_ID = "HuggingFaceTB/SmolLM2-135M-Instruct:Q4_1"
@@ -124,12 +129,12 @@ class TransformersPlannerConfig:
     model: str = "smollm2"
     gguf_file: str | None = None
     model_id: str | None = None
-    max_new_tokens: int = 1024
+    max_new_tokens: int = DEFAULT_MAX_NEW_TOKENS
     do_sample: bool = True
-    temperature: float = 0.7
+    temperature: float = DEFAULT_TEMPERATURE
     top_p: float = 0.95
     seed: int = 0
-    timeout_s: float = 180.0
+    timeout_s: float = DEFAULT_TIMEOUT_S
     constrained: bool = True
     n_phases: int = 3
     num_threads: int | None = 1
