@@ -15,11 +15,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
     from forte_torch.exceptions import ConfigError
     from forte_torch.runner.report import group_table, run_table
     from forte_torch.runner.sweep import summaries_in
 
-    summaries = summaries_in(args.runs)
+    skipped: list[tuple[str, str]] = []
+    summaries = summaries_in(args.runs, skipped=skipped)
+    for path, why in skipped:
+        print(f"forte report: warning: skipped {path} ({why})", file=sys.stderr)
     if not summaries:
         raise ConfigError(f"no summary.json under {', '.join(args.runs)}")
     if not args.groups_only:

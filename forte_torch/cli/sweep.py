@@ -40,7 +40,12 @@ def run(args: argparse.Namespace) -> int:
     result = run_sweep(configs, workers=args.workers, progress=not args.no_progress)
     print(f"{len(result.ran)} run, {len(result.skipped)} skipped (already finished) "
           f"in {sweep.out_dir}")
+    if result.damaged:
+        print(f"{len(result.damaged)} damaged run(s) rerun (summary and step log disagreed): "
+              + ", ".join(result.damaged))
+    for s in result.errors:
+        print(f"run {s.name} raised: {s.error}")
     print(run_table(result.summaries))
     print()
     print(group_table(result.summaries))
-    return 0
+    return 1 if result.errors else 0

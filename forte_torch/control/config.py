@@ -237,6 +237,18 @@ class ControllerConfig:
             exceeds ``contact_force_N`` although the measured one does not: an
             over-estimated Sigma_hat otherwise holds the end effector where the measured
             force stays under the gate and never learns (seen with a HIGH prior at k = 50).
+        safety: the force safety layer below the MPPI: when the sensed F_n exceeds
+            ``safety_factor`` x the phase's F_max for ``safety_steps`` consecutive steps, the
+            controller stops following the MPPI and backs off along -n (it commands the
+            middle of the phase band through K_c) until F_n is back at or below F_max; from
+            then on, past the surface, the push along n is capped so that the quasi-static
+            force it asks for (K_c u) stays at or below ``safety_factor`` x F_max. On by
+            default; off for ablations.
+        safety_factor, safety_steps: its trigger, in [1, 10] and [1, 100] (1.2, and 1 step:
+            a back-off starts on the first reading over the limit).
+        safety_cap: cap the push from the first step, not only after an over-force. Off by
+            default: it bounds the peak force but slows every press (the MPPI relies on
+            offsets larger than the equilibrium one to move a soft spring within a step).
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -248,9 +260,16 @@ class ControllerConfig:
     contact_depth_m: float = 1e-3
     contact_force_N: float = 0.5
     update_on_prediction: bool = True
+    safety: bool = True
+    safety_factor: float = 1.2
+    safety_steps: int = 1
+    safety_cap: bool = False
 
     def __post_init__(self) -> None:
         own = "control."
+        _finite("safety_factor", self.safety_factor, 1.0, 10.0, lo_open=False, owner=own)
+        if not isinstance(self.safety_steps, int) or not 1 <= self.safety_steps <= 100:
+            raise ConfigError(f"{own}safety_steps must be an int in [1, 100], got {self.safety_steps!r}")
         if self.alpha is not None:
             _finite("alpha", self.alpha, 0.0, 1.0, owner=own)
         if not (isinstance(self.band_margin, int | float) and 0.0 <= self.band_margin < 0.5):

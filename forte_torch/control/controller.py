@@ -74,6 +74,12 @@ class ForceController:
         self.sigma = sigma0.to(torch.float64)
         self._kc: torch.Tensor | None = None
         self._step = 0
+        self._over = 0
+        self.backing_off = False
+        self.backoffs = 0
+        self._band = (0.0, 0.0)
+        self._past_surface = False
+        self._latched = False
 
     # ---- sense and estimate
     def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor) -> ContactReading:
@@ -103,12 +109,58 @@ class ForceController:
         """``n^T Sigma_hat n`` [N/m]."""
         return float(normal @ self.sigma @ normal)
 
+    # ---- the force safety layer
+    def guard(self, reading: ContactReading, band: tuple[float, float]) -> bool:
+        """Update the safety layer with this step's reading and the phase band [N]; returns
+        True on the step it engages (a new back-off). A NaN reading changes nothing."""
+        if not self.config.safety or reading.f_n != reading.f_n:
+            return False
+        lo, hi = sorted(band)
+        over = hi > 0 and reading.f_n > self.config.safety_factor * hi
+        self._over = self._over + 1 if over else 0
+        if self.backing_off and reading.f_n <= hi:
+            self.backing_off = False
+        engaged = not self.backing_off and self._over >= self.config.safety_steps
+        if engaged:
+            self.backing_off = True
+            self.backoffs += 1
+            self._latched = True  # after an over-force, every later push is capped
+        self._band = (lo, hi)
+        self._past_surface = reading.depth > self.config.contact_depth_m
+        return engaged
+
+    def _cap(self, action: torch.Tensor, normal: torch.Tensor) -> tuple[torch.Tensor, bool]:
+        """Past the surface, limit the push along n so that the quasi-static force it asks
+        for, K_c u, stays at or below ``safety_factor`` x F_max."""
+        capping = self.config.safety and (self.config.safety_cap or self._latched)
+        if not (capping and self._past_surface) or self._kc is None:
+            return action, False
+        hi = self._band[1]
+        k_n = float(normal @ self._kc @ normal)
+        if hi <= 0 or k_n <= 0:
+            return action, False
+        cap = self.config.safety_factor * hi / k_n
+        u_n = float(normal @ action)
+        if u_n <= cap:
+            return action, False
+        return action - (u_n - cap) * normal, True
+
+    def _backoff_action(self, normal: torch.Tensor) -> torch.Tensor:
+        """Command the middle of the phase band along n through K_c (a retreat from an
+        over-force): u = n F_mid / (n^T K_c n)."""
+        assert self._kc is not None
+        lo, hi = self._band
+        k_n = float(normal @ self._kc @ normal)
+        return normal * (0.5 * (lo + hi) / max(k_n, 1e-6))
+
     # ---- act
     def act(self, x_ee: torch.Tensor, x_contact: torch.Tensor, params: CostParams,
             prior: torch.Tensor, *, jacobian: Callable[[], torch.Tensor],
             mass_matrix: Callable[[], torch.Tensor]) -> tuple[torch.Tensor, dict[str, Any]]:
         """One MPPI step with Sigma_hat; returns the action (3,) [m] and its log record.
 
+        While the safety layer backs off, the MPPI still runs (its warm start is set to the
+        back-off, so it resumes from there) but the back-off is the action.
         ``jacobian`` and ``mass_matrix`` are called only when K_c is due (every
         ``kc_every`` calls).
         """
@@ -127,4 +179,14 @@ class ForceController:
             "temperature": float(result.temperature[0]) if result.temperature is not None
             else self.mppi.config.temperature,
         }
-        return result.action[0].to(torch.float64), log
+        normal = params.normal.reshape(-1, 3)[0].to(torch.float64)
+        if self.backing_off:
+            action = self._backoff_action(normal)
+            h = self.mppi.config.horizon
+            self.mppi.warm_start(action.to(self.dtype).reshape(1, 1, 3).expand(1, h, 3))
+            log["safety_backoff"] = True
+            return action, log
+        action, capped = self._cap(result.action[0].to(torch.float64), normal)
+        if capped:
+            log["safety_cap"] = True
+        return action, log

@@ -300,6 +300,13 @@ class EnergyAwareMPPI:
         elif plan is None:
             self._generators.clear()
 
+    def warm_start(self, plan: torch.Tensor) -> None:
+        """Replace the stored plan ``(B, H, 3)`` (the next step shifts it), keeping the
+        generator and the adaptive temperature (e.g. after an override of the action)."""
+        if plan.ndim != 3 or plan.shape[1:] != (self.config.horizon, 3):
+            raise ShapeError(f"plan must be (B, {self.config.horizon}, 3), got {tuple(plan.shape)}")
+        self._plan = plan.detach().clone()
+
     def _generator(self, device: torch.device) -> torch.Generator:
         key = str(device)
         gen = self._generators.get(key)

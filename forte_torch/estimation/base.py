@@ -178,6 +178,7 @@ def apply_floor(stiffness: torch.Tensor, floor: float) -> tuple[torch.Tensor, to
         sub_floored = w[..., 0] < floor
         sub_sound = finite & torch.isfinite(w).all(-1) & (w[..., -1] < max_cond * w[..., 0].clamp_min(floor))
     clipped = sym_funcm(sub_safe, lambda v: v.clamp_min(floor), lambda v: (v > floor).to(v.dtype))
+    clipped = 0.5 * (clipped + clipped.mT)  # V diag(w) V^T is symmetric only to rounding
     out = flat.index_copy(0, idx, torch.where(sub_floored[..., None, None], clipped, sub_safe)).reshape(stiffness.shape)
     floored = floored.reshape(-1).index_copy(0, idx, sub_floored).reshape(batch)
     sound = sound.reshape(-1).index_copy(0, idx, sub_sound).reshape(batch)

@@ -37,9 +37,14 @@ def euclidean_clipped_update(
     if eta_t.ndim:  # per-element learning rates, (...,)
         eta_t = eta_t[..., None, None]
     step = sym(stiffness - eta_t * grad)
+    # An element whose step overflowed (a huge delta) is rejected alone: its eigendecomposition
+    # would fail for the whole batch. It is held and counted as non-finite by ``finish``.
+    ok = torch.isfinite(step).flatten(-2).all(-1) & (step.abs().flatten(-2).amax(-1) < 1e30)
+    safe = torch.where(ok[..., None, None], step, stiffness.detach())
     new = sym_funcm(
-        step,
+        safe,
         lambda w: w.clamp(floor, eig_max),
         lambda w: ((w > floor) & (w < eig_max)).to(w.dtype),
     )
+    new = torch.where(ok[..., None, None], new, torch.full_like(new, float("nan")))
     return finish(stiffness, new, active, nonfinite, floor)

@@ -29,7 +29,7 @@ def unroll(
     """Run an estimator over a sequence, keeping the graph.
 
     Args:
-        config: which estimator (its ``eta`` is used unless ``eta`` is given).
+        config: which estimator (its rate, η₀ or η, is used unless ``eta`` is given).
         stiffness0: (..., 3, 3) Σ₀.
         forces, deltas: (T, ..., 3) readings.
         eta: learning rate override (a tensor with ``requires_grad`` to differentiate).
@@ -57,11 +57,16 @@ def prequential_loss(
     ``trajectory`` is the output of :func:`unroll` (T + 1 entries); each reading is
     predicted with the estimate from before it was seen.
     """
+    if mask is not None:
+        keep = mask.to(torch.bool)
+        # zero the masked-out readings first (not err * mask): a masked NaN reading must make
+        # neither the loss nor its gradient NaN
+        forces = torch.where(keep[..., None], forces, 0.0)
+        deltas = torch.where(keep[..., None], deltas, 0.0)
     pred = (trajectory[:-1] @ deltas.unsqueeze(-1)).squeeze(-1)
     err = ((forces - pred) ** 2).sum(-1)
     if mask is not None:
-        m = mask.to(err.dtype)
-        return (err * m).sum() / m.sum().clamp_min(1.0)
+        return torch.where(keep, err, 0.0).sum() / keep.sum().clamp_min(1).to(err.dtype)
     return err.mean()
 
 

@@ -66,11 +66,17 @@ def normalized_eta(
     feeding back through the condition number. ``‖Σδ‖`` is the predicted force: this is a
     normalised (NLMS-style) step with a trust region. Zero penetration gives ``η = 0``.
     """
+    finite = torch.isfinite(force + delta).all(-1, keepdim=True)  # a NaN reading gets η = 0
+    force = torch.where(finite, force, 0.0)
+    delta = torch.where(finite, delta, 0.0)
     sd = (stiffness @ delta.unsqueeze(-1)).squeeze(-1)  # Σδ
     e = force - sd
     se = (stiffness @ e.unsqueeze(-1)).squeeze(-1)  # Σe
     pred2 = (sd * sd).sum(-1)  # ‖Σδ‖²
-    cross = ((e * se).sum(-1).clamp_min(0.0) * (delta * sd).sum(-1).clamp_min(0.0)).sqrt()
+    prod = (e * se).sum(-1).clamp_min(0.0) * (delta * sd).sum(-1).clamp_min(0.0)
+    # sqrt has an infinite derivative at 0 (no penetration, or an exact prediction): take it
+    # only where the product is positive, so gradients stay finite there.
+    cross = torch.where(prod > 0, torch.where(prod > 0, prod, 1.0).sqrt(), 0.0)
     denom = torch.maximum(pred2, cross)
     pos = denom > 0
     return torch.where(pos, eta0 / torch.where(pos, denom, 1.0), 0.0)

@@ -18,12 +18,13 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from forte_torch.exceptions import ConfigError
+from forte_torch.exceptions import ConfigError, ForteError
 from forte_torch.planning.calls import DEFAULT_TIMEOUT_S, PlanCall, call_planner
 from forte_torch.planning.monitor import (
     Metrics,
     MonitorConfig,
     MonitorStepResult,
+    RevisionDecision,
     RevisionMode,
     SemanticMonitor,
 )
@@ -110,6 +111,14 @@ class PlanManager:
         """One monitor step: phase switching, events, and whether a revision is due."""
         return self._monitor.step(metrics)
 
+    def hold(self, step: int) -> MonitorStepResult:
+        """The monitor result of a step without a valid reading: nothing fires, no phase
+        change, no revision (a NaN reading never reaches the monitor)."""
+        mon = self._monitor
+        return MonitorStepResult(step=step, phase_index=mon.state.phase_index,
+                                 phase_name=mon.phase.name, advanced=False, events=(),
+                                 in_band=False, revision=RevisionDecision(due=False))
+
     def revise(self, result: MonitorStepResult, metrics: Metrics, *,
                eigenvalues: Sequence[float] = (), recent: Sequence[Mapping[str, Any]] = (),
                ) -> tuple[dict[str, Any] | None, PhasePlan | None]:
@@ -140,12 +149,18 @@ class PlanManager:
             mon.record_failure(call.failure or "failed")
             record.update(outcome="failed", failure=call.failure)
         elif mode is RevisionMode.RULE:
-            repairs = mon.apply_rule_edit(result, metrics.force_n)
-            if repairs:
-                self.revisions_rule += 1
-                if self.validate:
+            before = (mon.plan, mon.state)
+            try:
+                repairs = mon.apply_rule_edit(result, metrics.force_n)
+                if repairs and self.validate:
                     rules = "full" if self.validate is True else str(self.validate)
                     mon.plan = validate_plan(mon.plan, self.facts, rules).plan
+            except (ForteError, ValueError) as exc:  # a rule edit never ends the episode
+                mon.plan, mon.state = before
+                record.update(outcome="rule_edit_failed", failure=f"{type(exc).__name__}: {exc}")
+                return record, None
+            if repairs:
+                self.revisions_rule += 1
             record.update(outcome="rule_edit" if repairs else "no_change",
                           repairs=[r.to_dict() for r in repairs])
         return record, None

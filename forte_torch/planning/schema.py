@@ -24,6 +24,7 @@ from forte_torch.types import StiffnessLevel
 
 __all__ = [
     "ACTION_PRIOR_LIMIT_M",
+    "MAX_FORCE_N",
     "MAX_PHASES",
     "NAME_PATTERN",
     "TEXT_PATTERN",
@@ -41,6 +42,8 @@ __all__ = [
 
 #: Bound on each action-prior component [m per control step].
 ACTION_PRIOR_LIMIT_M = 0.05
+#: Largest force [N] a plan may name (bands and thresholds).
+MAX_FORCE_N = 100.0
 #: Most phases a plan may hold.
 MAX_PHASES = 6
 #: Phase names and trigger targets: lower-case identifiers.
@@ -53,7 +56,7 @@ _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
 Name = Annotated[str, Field(pattern=NAME_PATTERN)]
 Weight = Annotated[float, Field(ge=0.0, le=1000.0)]
-Force = Annotated[float, Field(ge=0.0, le=100.0)]
+Force = Annotated[float, Field(ge=0.0, le=MAX_FORCE_N)]
 PriorStep = Annotated[float, Field(ge=-ACTION_PRIOR_LIMIT_M, le=ACTION_PRIOR_LIMIT_M)]
 Axis = Literal["x", "y", "z"]
 Sign = Literal["+", "-"]
@@ -71,7 +74,7 @@ class ForceThresholdTrigger(BaseModel):
 
     model_config = _STRICT
     kind: Literal["force_threshold"] = "force_threshold"
-    target_N: Annotated[float, Field(ge=0.0, le=100.0)]
+    target_N: Annotated[float, Field(ge=0.0, le=MAX_FORCE_N)]
 
 
 class ProximityTrigger(BaseModel):

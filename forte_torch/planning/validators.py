@@ -185,9 +185,13 @@ class PlanEditor:
         self.repairs.append(Repair(field=path, old=old, new=new, reason=reason))
 
     def result(self) -> ValidationResult:
-        return ValidationResult(
-            plan=PhasePlan.model_validate(self.data), repairs=tuple(self.repairs)
-        )
+        try:
+            plan = PhasePlan.model_validate(self.data)
+        except ValueError as exc:  # pydantic's ValidationError is a ValueError
+            fields = ", ".join(r.field for r in self.repairs) or "none"
+            raise PlanError(f"the validator's repairs left the plan outside the schema "
+                            f"(repaired: {fields}): {exc}") from None
+        return ValidationResult(plan=plan, repairs=tuple(self.repairs))
 
 
 def common_rules(ed: PlanEditor, facts: SceneFacts) -> None:

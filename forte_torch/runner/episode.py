@@ -28,7 +28,7 @@ import torch
 
 from forte_torch.control.controller import ForceController
 from forte_torch.estimation.priors import prior_matrix
-from forte_torch.exceptions import PlantError
+from forte_torch.exceptions import ConfigError, PlantError
 from forte_torch.planning.factory import make_planner
 from forte_torch.planning.manager import PlanManager
 from forte_torch.planning.results import Planner
@@ -153,6 +153,10 @@ class Episode:
         x_ee, force = obs.ee_pos, obs.force
         delta = x_ee - self.geometry.contact_point(face, x_ee)                # (3,) [m]
         reading = ctl.sense(face.normal, delta, force)
+        valid = reading.f_n == reading.f_n and bool(torch.isfinite(force).all())
+        if not valid:  # a NaN reading: skipped and counted, never estimated or monitored
+            reading = dataclasses.replace(reading, in_contact=False, gate=False)
+            self.counts["nan_reading"] += 1
         # ---- estimate (only in contact: measured, or predicted past the surface)
         te = time.perf_counter()
         est_updated = ctl.estimate(force, delta, reading)
@@ -162,7 +166,7 @@ class Episode:
         step_reading = StepReading(step=t, x_ee=x_ee, f_n=reading.f_n, depth=reading.depth,
                                    in_contact=reading.in_contact)
         task = self.family.metrics(step_reading, obs, self.geometry, face, plan, phase_idx)
-        mres = plans.observe(task.monitor)
+        mres = plans.observe(task.monitor) if valid else plans.hold(t)
         for e in mres.events:
             self.counts[e.value] += 1
         # ---- plan / revise + validate
@@ -172,10 +176,11 @@ class Episode:
         x_c = self.geometry.contact_point(face, x_ee)
         # ---- evaluate (the family's band and success predicate)
         band = self.band if self.band is not None else tuple(sorted((phase.f_min, phase.f_max)))
-        in_band = self.family.in_band(step_reading, phase_idx, band,
-                                      self.plans.monitor_config.in_band_min_force_N)
+        in_band = valid and self.family.in_band(step_reading, phase_idx, band,
+                                                self.plans.monitor_config.in_band_min_force_N)
         self.stats.observe(t, reading.f_n, reading.in_contact, phase_idx, in_band,
-                           lambda streak: self.family.success(streak, self.cfg.success_consecutive))
+                           lambda streak: self.family.success(streak, self.cfg.success_consecutive),
+                           valid=valid)
         if self.stats.success_step == t:
             self.stats.sigma_at_success = ctl.press_stiffness(face.normal)
         gt = self.plant.ground_truth()
@@ -184,6 +189,8 @@ class Episode:
         done = (self.stats.success_step is not None and self.cfg.stop_on_success) or t == self.cfg.steps
         # ---- MPPI with Sigma_hat
         self.action, mppi_log = torch.zeros(3, dtype=torch.float64), {}
+        if ctl.guard(reading, (phase.f_min, phase.f_max)):
+            self.counts["safety_backoff"] += 1
         if not done:
             tm = time.perf_counter()
             params = phase_cost_params(phase, face, self.cfg.control.band_margin, ctl.dtype)
@@ -222,7 +229,8 @@ class Episode:
             "in_contact": reading.in_contact, "depth": reading.depth, "f_n": reading.f_n,
             "in_band": in_band, "in_phase_band": bool(mres.in_band),
             "consecutive": self.stats.consecutive, "force": obs.force, "delta": delta,
-            "est_updated": est_updated, "sigma_hat": ctl.sigma,
+            "est_updated": est_updated, "valid_reading": reading.f_n == reading.f_n,
+            "safety": ctl.backing_off, "sigma_hat": ctl.sigma,
             "sigma_eig": torch.linalg.eigvalsh(ctl.sigma), "sigma_press": ctl.press_stiffness(face.normal),
             "x_contact": x_c, "topology": list(self.topology), "band_phase": [phase.f_min, phase.f_max],
             "action": self.action, "ee_pos": obs.ee_pos, "ee_rot": obs.ee_rot,
@@ -248,7 +256,11 @@ def _prepare_run_dir(cfg: EpisodeConfig) -> Path | None:
     if cfg.out_dir is None:
         return None
     run_dir = Path(cfg.out_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / SUMMARY_FILE).unlink(missing_ok=True)
-    write_json(run_dir / CONFIG_FILE, cfg.resolved())
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / SUMMARY_FILE).unlink(missing_ok=True)
+        write_json(run_dir / CONFIG_FILE, cfg.resolved())
+    except OSError as exc:
+        raise ConfigError(f"out_dir {cfg.out_dir!r} cannot be used as a run folder: "
+                          f"{exc.strerror or exc}") from None
     return run_dir

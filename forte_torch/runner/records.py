@@ -11,6 +11,7 @@ A run folder holds::
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -26,6 +27,7 @@ __all__ = [
     "VIDEO_FILE",
     "StepLog",
     "jsonable",
+    "log_digest",
     "plot_episode",
     "read_steps",
     "write_json",
@@ -73,6 +75,8 @@ class StepLog:
         self._fh: IO[str] | None = None
         self.keep = keep
         self.records: list[dict[str, Any]] = []
+        self.lines = 0
+        self._digest = hashlib.sha256()
         if path is not None:
             self._fh = path.open("w", encoding="utf-8")
 
@@ -80,9 +84,17 @@ class StepLog:
         rec = jsonable(record)
         if self.keep:
             self.records.append(rec)
+        line = json.dumps(rec, separators=(",", ":")) + "\n"
+        self._digest.update(line.encode("utf-8"))
+        self.lines += 1
         if self._fh is not None:
-            self._fh.write(json.dumps(rec, separators=(",", ":")) + "\n")
+            self._fh.write(line)
             self._fh.flush()
+
+    @property
+    def digest(self) -> str:
+        """sha256 (hex) of every line written so far (what :func:`log_digest` reads back)."""
+        return self._digest.hexdigest()
 
     def close(self) -> None:
         if self._fh is not None:
@@ -94,6 +106,17 @@ class StepLog:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def log_digest(path: str | Path) -> tuple[int, str]:
+    """``(lines, sha256 hex)`` of a step log as it is on disk."""
+    h = hashlib.sha256()
+    n = 0
+    with Path(path).open("rb") as fh:
+        for line in fh:
+            h.update(line)
+            n += 1
+    return n, h.hexdigest()
 
 
 def read_steps(run_dir: str | Path) -> list[dict[str, Any]]:

@@ -30,7 +30,8 @@ class EpisodeSummary:
         name, scene, scene_params, seed, planner, estimator, keep_matrix, use_validator:
             what ran.
         status: ``success`` | ``budget`` (ran out of steps) | ``plan_error`` (no first
-            plan) | ``plant_error`` (the physics blew up; ``error`` says how).
+            plan) | ``plant_error`` (the physics blew up; ``error`` says how) | ``error``
+            (the run raised; a sweep records it and goes on).
         success: 20 (``success_consecutive``) consecutive in-band steps reached.
         steps: control steps applied. success_step: the step index of success (None).
         steps_in_band: in-band steps before the end; in_band_ratio = steps_in_band / steps.
@@ -47,7 +48,9 @@ class EpisodeSummary:
         sigma_press: final n^T Sigma_hat n [N/m]; sigma_press_rel_error: (sigma_press - k)/k.
         sigma_press_at_success, sigma_press_rel_error_at_success: the same at success.
         estimator_updates: contact steps that updated Sigma_hat.
-        error: the error message (plant_error / plan_error).
+        error: the error message (plant_error / plan_error / error).
+        log_lines, log_digest: the number of lines and the sha256 of ``steps.jsonl`` as
+            written; a sweep counts a run as finished only when the log on disk matches.
         run_dir: the run folder (None without ``out_dir``).
         timing: wall-clock numbers (not part of the deterministic summary).
     """
@@ -87,6 +90,8 @@ class EpisodeSummary:
     sigma_press_rel_error_at_success: float | None
     estimator_updates: int
     error: str | None = None
+    log_lines: int | None = None
+    log_digest: str | None = None
     run_dir: str | None = None
     timing: dict[str, float] = field(default_factory=dict)
 
@@ -99,6 +104,21 @@ class EpisodeSummary:
         d.pop("timing")
         d.pop("run_dir")
         return d
+
+    @classmethod
+    def failed(cls, cfg: Any, error: str) -> EpisodeSummary:
+        """The summary of a run that raised (``status="error"``): what ran, and why not."""
+        return cls(
+            name=cfg.run_name, scene=cfg.scene, scene_params=dict(cfg.scene_params), seed=cfg.seed,
+            planner=cfg.planner.name, estimator=cfg.estimator.label, keep_matrix=cfg.keep_matrix,
+            use_validator=cfg.use_validator, status="error", success=False, steps=0,
+            success_step=None, steps_in_band=0, in_band_ratio=0.0, max_consecutive_in_band=0,
+            max_force_n=0.0, max_force_n_true=0.0, first_contact_step=None, press_step=None,
+            band=None, target_force=None, k_true=None, revisions_model=0, revisions_rule=0,
+            planner_calls=0, planner_failures=0, events={}, sigma_hat=[], sigma_eig=[],
+            sigma_press=0.0, sigma_press_rel_error=None, sigma_press_at_success=None,
+            sigma_press_rel_error_at_success=None, estimator_updates=0, error=error,
+            run_dir=cfg.out_dir)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> EpisodeSummary:
@@ -148,15 +168,16 @@ class EpisodeStats:
     sigma_at_success: float | None = None
 
     def observe(self, t: int, f_n: float, in_contact: bool, phase_idx: int, in_band: bool,
-                success: Callable[[int], bool]) -> None:
-        """Count one step; ``success(streak)`` is the family's verdict on the in-band streak."""
+                success: Callable[[int], bool], *, valid: bool = True) -> None:
+        """Count one step; ``success(streak)`` is the family's verdict on the in-band streak.
+        A step without a valid reading (NaN) neither extends nor breaks the streak."""
         if f_n == f_n:  # a NaN reading never becomes the maximum
             self.max_force = max(self.max_force, f_n)
         if in_contact and self.first_contact is None:
             self.first_contact = t
         if phase_idx > 0 and self.press_step is None:
             self.press_step = t
-        if self.success_step is not None:
+        if self.success_step is not None or not valid:
             return
         self.consecutive = self.consecutive + 1 if in_band else 0
         self.in_band_steps += int(in_band)
@@ -206,8 +227,8 @@ def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
         sigma_press=round(sig_press, 6), sigma_press_rel_error=round_value(rel_error(sig_press, k_true)),
         sigma_press_at_success=round_value(stats.sigma_at_success),
         sigma_press_rel_error_at_success=round_value(rel_error(stats.sigma_at_success, k_true)),
-        estimator_updates=est_updates, error=error,
-        run_dir=str(run_dir) if run_dir is not None else None, timing=tdict,
+        estimator_updates=est_updates, error=error, log_lines=ep.log.lines,
+        log_digest=ep.log.digest, run_dir=str(run_dir) if run_dir is not None else None, timing=tdict,
     )
     if run_dir is not None:
         if cfg.plots and records:

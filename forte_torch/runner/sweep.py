@@ -25,9 +25,10 @@ import itertools
 import json
 import multiprocessing as mp
 import sys
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -36,7 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from forte_torch.exceptions import ConfigError
 from forte_torch.runner.config import EpisodeConfig, set_path
 from forte_torch.runner.episode import run_episode
-from forte_torch.runner.records import SUMMARY_FILE
+from forte_torch.runner.records import STEPS_FILE, SUMMARY_FILE, log_digest, write_json
 from forte_torch.runner.summary import EpisodeSummary
 
 __all__ = [
@@ -46,6 +47,7 @@ __all__ = [
     "load_sweep_config",
     "run_sweep",
     "summaries_in",
+    "verify_run",
 ]
 
 
@@ -123,21 +125,62 @@ class SweepResult:
     summaries: list[EpisodeSummary]
     ran: list[str]
     skipped: list[str]
+    damaged: list[str] = field(default_factory=list)
+
+    @property
+    def errors(self) -> list[EpisodeSummary]:
+        """Runs that raised (``status == "error"``)."""
+        return [s for s in self.summaries if s.status == "error"]
+
+
+def _run_safely(cfg: EpisodeConfig) -> EpisodeSummary:
+    """Run one episode; an exception becomes the run's ``error`` status (written to its
+    folder), so one bad run never aborts a sweep."""
+    try:
+        return run_episode(cfg)
+    except Exception as exc:  # recorded as the run's status, reported at the end
+        summary = EpisodeSummary.failed(cfg, f"{type(exc).__name__}: {exc}")
+        if cfg.out_dir is not None:
+            try:
+                Path(cfg.out_dir).mkdir(parents=True, exist_ok=True)
+                write_json(Path(cfg.out_dir) / SUMMARY_FILE, summary.to_dict())
+            except OSError:
+                pass  # the folder itself is the problem: the summary still reaches the caller
+        return summary
 
 
 def _worker(config_json: dict[str, Any]) -> dict[str, Any]:
-    return run_episode(EpisodeConfig.model_validate(config_json)).to_dict()
+    return _run_safely(EpisodeConfig.model_validate(config_json)).to_dict()
 
 
-def _done(cfg: EpisodeConfig) -> EpisodeSummary | None:
-    assert cfg.out_dir is not None
-    path = Path(cfg.out_dir) / SUMMARY_FILE
+def verify_run(run_dir: str | Path) -> tuple[EpisodeSummary | None, str]:
+    """Check a run folder: ``(summary, "finished")`` only when ``summary.json`` parses and
+    ``steps.jsonl`` has the line count and digest the summary recorded; else
+    ``(None, reason)`` with reason ``missing``, ``corrupt summary``, ``error run``,
+    ``no log digest``, ``missing log`` or ``log does not match``."""
+    run_dir = Path(run_dir)
+    path = run_dir / SUMMARY_FILE
     if not path.is_file():
-        return None
+        return None, "missing"
     try:
-        return EpisodeSummary.from_dict(json.loads(path.read_text(encoding="utf-8")))
+        summary = EpisodeSummary.from_dict(json.loads(path.read_text(encoding="utf-8")))
     except (ValueError, TypeError):
-        return None  # a corrupt or outdated summary: run again
+        return None, "corrupt summary"
+    if summary.status == "error":
+        return None, "error run"
+    if summary.log_digest is None or summary.log_lines is None:
+        return None, "no log digest"
+    log = run_dir / STEPS_FILE
+    if not log.is_file():
+        return None, "missing log"
+    if log_digest(log) != (summary.log_lines, summary.log_digest):
+        return None, "log does not match"
+    return summary, "finished"
+
+
+def _done(cfg: EpisodeConfig) -> tuple[EpisodeSummary | None, str]:
+    assert cfg.out_dir is not None
+    return verify_run(cfg.out_dir)
 
 
 def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: bool = True,
@@ -149,16 +192,24 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: b
     """
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
+    seen = Counter(c.run_name for c in configs)
+    dupes = sorted(name for name, n in seen.items() if n > 1)
+    if dupes:
+        raise ConfigError(f"run names must be unique within a sweep; repeated: {', '.join(dupes[:5])}"
+                          + (" ..." if len(dupes) > 5 else ""))
     summaries: dict[str, EpisodeSummary] = {}
     todo: list[EpisodeConfig] = []
     skipped: list[str] = []
+    damaged: list[str] = []
     for cfg in configs:
-        s = _done(cfg)
+        s, why = _done(cfg)
         if s is not None:
             summaries[cfg.run_name] = s
             skipped.append(cfg.run_name)
         else:
             todo.append(cfg)
+            if why not in ("missing", "error run"):
+                damaged.append(cfg.run_name)  # a half-written or edited run: rerun it
     bar = _progress(len(configs), len(skipped), progress)
     ran: list[str] = []
 
@@ -174,7 +225,7 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: b
     try:
         if workers == 1 or len(todo) <= 1:
             for cfg in todo:
-                record(cfg.run_name, run_episode(cfg))
+                record(cfg.run_name, _run_safely(cfg))
         else:
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
@@ -196,7 +247,7 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: b
         if bar is not None:
             bar.close()
     order = [c.run_name for c in configs]
-    return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped)
+    return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped, damaged)
 
 
 def _progress(total: int, done: int, enabled: bool) -> Any:
@@ -209,8 +260,13 @@ def _progress(total: int, done: int, enabled: bool) -> Any:
     return tqdm(total=total, initial=done, desc="sweep", unit="run", dynamic_ncols=True)
 
 
-def summaries_in(paths: Sequence[str | Path]) -> list[EpisodeSummary]:
-    """Every ``summary.json`` under the given run or sweep folders (sorted by path)."""
+def summaries_in(paths: Sequence[str | Path], *,
+                 skipped: list[tuple[str, str]] | None = None) -> list[EpisodeSummary]:
+    """Every readable ``summary.json`` under the given run or sweep folders (sorted by path).
+
+    A summary that does not parse is left out; with ``skipped`` given, ``(path, reason)``
+    is appended there for each one.
+    """
     found: list[Path] = []
     for p in paths:
         p = Path(p)
@@ -224,5 +280,9 @@ def summaries_in(paths: Sequence[str | Path]) -> list[EpisodeSummary]:
             raise ConfigError(f"{str(p)!r} is neither a run folder nor a sweep folder")
     out = []
     for f in found:
-        out.append(EpisodeSummary.from_dict(json.loads(f.read_text(encoding="utf-8"))))
+        try:
+            out.append(EpisodeSummary.from_dict(json.loads(f.read_text(encoding="utf-8"))))
+        except (ValueError, TypeError, UnicodeDecodeError) as exc:
+            if skipped is not None:
+                skipped.append((str(f), f"{type(exc).__name__}: {str(exc)[:120]}"))
     return out

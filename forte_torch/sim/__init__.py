@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 from forte_torch._lazy import lazy_exports
 
 _EXPORTS = {
+    "CorruptionKind": "forte_torch.sim.config",
+    "FaultConfig": "forte_torch.sim.config",
     "OSCBackend": "forte_torch.sim.config",
     "PlantConfig": "forte_torch.sim.config",
     "GroundTruth": "forte_torch.sim.plant",
@@ -30,6 +32,8 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
     "HOME_QPOS",
+    "CorruptionKind",
+    "FaultConfig",
     "GroundTruth",
     "OSCBackend",
     "Observation",
@@ -44,7 +48,7 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
-    from forte_torch.sim.config import OSCBackend, PlantConfig
+    from forte_torch.sim.config import CorruptionKind, FaultConfig, OSCBackend, PlantConfig
     from forte_torch.sim.plant import GroundTruth, Observation, Plant, estimator_inputs
     from forte_torch.sim.scenes import (
         HOME_QPOS,

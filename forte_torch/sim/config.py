@@ -12,7 +12,7 @@ from forte_torch.control.config import OSCConfig
 from forte_torch.exceptions import ConfigError
 from forte_torch.types import OptionEnum
 
-__all__ = ["OSCBackend", "PlantConfig"]
+__all__ = ["CorruptionKind", "FaultConfig", "OSCBackend", "PlantConfig"]
 
 
 class OSCBackend(OptionEnum):
@@ -30,6 +30,75 @@ class OSCBackend(OptionEnum):
         return "OSC backend"
 
 
+class CorruptionKind(OptionEnum):
+    """How ``corrupt_state_at_step`` breaks the state: a NaN joint position or an absurd velocity."""
+
+    NAN_QPOS = "nan_qpos"
+    HUGE_QVEL = "huge_qvel"
+
+    @classmethod
+    def option_name(cls) -> str:
+        return "corrupt_kind"
+
+
+@dataclass(frozen=True, kw_only=True)
+class FaultConfig:
+    """Sensing and physics faults for robustness studies (``plant.faults``); all off by default.
+
+    Every random draw comes from the plant's seeded generator (the episode's seed), so a
+    faulty run is as reproducible as a clean one; the resolved faults are in ``config.json``.
+
+    Attributes:
+        force_noise_std: std of Gaussian noise on the sensed EE wrench [N], in [0, 10].
+        nan_force_prob: probability that a control step's force reading is NaN, in [0, 1].
+        force_latency_steps: control steps of latency of the sensed force, in [0, 20].
+        pose_latency_steps: control steps of latency of the sensed object poses, in [0, 20].
+        pose_noise_m: std of Gaussian noise on sensed object positions [m], in [0, 0.05].
+        corrupt_state_at_step: at this control step the physics state is corrupted
+            (``corrupt_kind``: ``nan_qpos`` or ``huge_qvel``); None: never.
+        torque_spike_at_step: at this control step every arm joint gets an extra
+            ``torque_spike_Nm`` for the whole step (a collision-like disturbance); None: never.
+        torque_spike_Nm: size of the spike [N m], in [0, 1000].
+    """
+
+    __pydantic_config__: ClassVar[dict[str, Any]] = {"extra": "forbid"}
+
+    force_noise_std: float = 0.0
+    nan_force_prob: float = 0.0
+    force_latency_steps: int = 0
+    pose_latency_steps: int = 0
+    pose_noise_m: float = 0.0
+    corrupt_state_at_step: int | None = None
+    corrupt_kind: CorruptionKind | str = CorruptionKind.NAN_QPOS
+    torque_spike_at_step: int | None = None
+    torque_spike_Nm: float = 10.0
+
+    def __post_init__(self) -> None:
+        own = "plant.faults."
+        for name, top in (("force_noise_std", 10.0), ("nan_force_prob", 1.0), ("pose_noise_m", 0.05),
+                          ("torque_spike_Nm", 1000.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and 0 <= v <= top):
+                raise ConfigError(f"{own}{name} must lie in [0, {top:g}], got {v!r}")
+        for name in ("force_latency_steps", "pose_latency_steps"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and 0 <= v <= 20):
+                raise ConfigError(f"{own}{name} must be an int in [0, 20] (control steps), got {v!r}")
+        for name in ("corrupt_state_at_step", "torque_spike_at_step"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, int) and v >= 0):
+                raise ConfigError(f"{own}{name} must be a control step >= 0 or None, got {v!r}")
+        try:
+            object.__setattr__(self, "corrupt_kind", CorruptionKind.parse(self.corrupt_kind))
+        except ConfigError as exc:
+            raise ConfigError(f"{own}corrupt_kind: {exc}") from None
+
+    @property
+    def active(self) -> bool:
+        """Whether any fault is on."""
+        return self != FaultConfig()
+
+
 @dataclass(frozen=True, kw_only=True)
 class PlantConfig:
     """Plant settings.
@@ -40,10 +109,8 @@ class PlantConfig:
             integer (the number of substeps).
         osc: OSC gains and limits.
         backend: ``"numpy"`` (default, fast) or ``"torch"`` (reference) inner loop.
-        force_noise_std: std of Gaussian noise on the sensed EE force [N]; 0 = off.
-        force_latency: control steps of latency of the sensed force (0 or more; 0 = off).
-        pose_noise_std: std of Gaussian noise on sensed object positions [m]; 0 = off.
-        pose_latency: control steps of latency of the sensed object poses.
+        faults: sensing noise, NaN readings, latency, state corruption and torque spikes
+            (:class:`FaultConfig`; all off by default).
         seed: seed of the sensing-noise generator.
         max_qacc: |qacc| above this [rad/s^2 or m/s^2] counts as a blow-up.
 
@@ -56,10 +123,7 @@ class PlantConfig:
     control_hz: float = 20.0
     osc: OSCConfig = field(default_factory=OSCConfig)
     backend: OSCBackend | str = OSCBackend.NUMPY
-    force_noise_std: float = 0.0
-    force_latency: int = 0
-    pose_noise_std: float = 0.0
-    pose_latency: int = 0
+    faults: FaultConfig = field(default_factory=FaultConfig)
     seed: int = 0
     max_qacc: float = 1e6
 
@@ -75,17 +139,6 @@ class PlantConfig:
                 f"1 / (control_hz * timestep) must be a positive integer, got {n:.6g} "
                 f"(control_hz={self.control_hz}, timestep={self.timestep})"
             )
-        for name in ("force_noise_std", "pose_noise_std"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"PlantConfig.{name} must be >= 0, got {v!r}")
-        for name, top in (("force_noise_std", 10.0), ("pose_noise_std", 0.05)):
-            if getattr(self, name) > top:
-                raise ConfigError(f"PlantConfig.{name} must be <= {top:g}, got {getattr(self, name)!r}")
-        for name in ("force_latency", "pose_latency"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and 0 <= v <= 20):
-                raise ConfigError(f"PlantConfig.{name} must be an int in [0, 20] (control steps), got {v!r}")
         if not self.max_qacc > 0:
             raise ConfigError(f"PlantConfig.max_qacc must be > 0, got {self.max_qacc!r}")
 

@@ -52,7 +52,7 @@ from forte_torch.control.osc import osc_torque, osc_torque_numpy
 from forte_torch.exceptions import ConfigError, PlantError, ShapeError
 from forte_torch.kinematics.mjcf_chain import build_serial_chain
 from forte_torch.kinematics.panda import PANDA_JOINTS
-from forte_torch.sim.config import OSCBackend, PlantConfig
+from forte_torch.sim.config import CorruptionKind, OSCBackend, PlantConfig
 from forte_torch.sim.scenes import Scene, make_scene
 
 __all__ = [
@@ -204,7 +204,8 @@ class Plant:
         self._tau_ext = np.zeros(7)
         self._tau_meas = np.zeros(7)
         self._saturated = False
-        n_hist = max(self.config.force_latency, self.config.pose_latency) + 1
+        f = self.config.faults
+        n_hist = max(f.force_latency_steps, f.pose_latency_steps) + 1
         self._hist: collections.deque = collections.deque(maxlen=n_hist)
         self._push_sensing()
         return self.observe()
@@ -277,20 +278,53 @@ class Plant:
         names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(bad_warn)]
         why = ("MuJoCo warning(s) " + ", ".join(names)) if names else (
             "non-finite state" if not finite else f"|qacc| = {peak:.3g} > {self.config.max_qacc:g}")
+        # MuJoCo resets the data itself after a bad-qacc warning: report the time of the step
+        t = self._pre_time + self.model.opt.timestep
         raise PlantError(
-            f"physics blew up at physics step {self._physics_step} (t={d.time:.4f} s): {why}",
+            f"physics blew up at physics step {self._physics_step} (control step "
+            f"{self._control_step}, t={t:.4f} s): {why}",
             step=self._physics_step,
             state={"q": d.qpos.copy(), "dq": d.qvel.copy(), "qacc": d.qacc.copy(),
                    "q_before": self._pre_state[0], "dq_before": self._pre_state[1],
-                   "warnings": names, "time": float(d.time)},
+                   "warnings": names, "time": t, "control_step": self._control_step},
         )
+
+    def _check_state(self, t_before: float) -> None:
+        """Raise :class:`PlantError` (with the real time and step) on a non-finite state or a
+        MuJoCo warning after ``mj_step1``, before the OSC reads the state. MuJoCo resets the
+        data itself on a NaN position, so the time reported is the one before the step."""
+        d = self.data
+        counts = d.warning.number
+        new = counts > self._warn_counts
+        if np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all() and not new.any():
+            return
+        names = [mujoco.mjtWarning(i).name for i in np.flatnonzero(new)]
+        why = ("MuJoCo warning(s) " + ", ".join(names)) if names else "non-finite state"
+        raise PlantError(
+            f"{why} at physics step {self._physics_step} (control step "
+            f"{self._control_step}, t={t_before:.4f} s)",
+            step=self._physics_step,
+            state={"q": d.qpos.copy(), "dq": d.qvel.copy(), "time": t_before,
+                   "control_step": self._control_step, "warnings": names},
+        )
+
+    def _inject(self) -> bool:
+        """Apply this control step's physics faults; returns whether a torque spike is on."""
+        f = self.config.faults
+        k = self._control_step
+        if f.corrupt_state_at_step is not None and k == f.corrupt_state_at_step:
+            if f.corrupt_kind is CorruptionKind.NAN_QPOS:
+                self.data.qpos[self._qadr[0]] = np.nan
+            else:
+                self.data.qvel[self._dadr] = 1e6
+        return f.torque_spike_at_step is not None and k == f.torque_spike_at_step
 
     def _physics_step_with(self, tau: np.ndarray) -> None:
         """mj_step2 with ``tau`` after a fresh mj_step1 (the caller did step1)."""
         m, d = self.model, self.data
         d.ctrl[:] = tau
         self._pre_state = (d.qpos.copy(), d.qvel.copy())  # for the error report: MuJoCo
-        # resets the data itself after a bad-qacc warning
+        self._pre_time = float(d.time)  # resets the data itself after a bad-qacc warning
         dq0 = d.qvel[:7].copy()
         bias = d.qfrc_bias[:7].copy()
         mujoco.mj_step2(m, d)
@@ -316,7 +350,9 @@ class Plant:
                              state={"tau": tau.copy()})
         self._tau_ext_acc = np.zeros(7)
         for _ in range(n):
+            t_before = float(self.data.time)
             mujoco.mj_step1(self.model, self.data)
+            self._check_state(t_before)
             self._physics_step_with(tau)
         self._tau_ext = self._tau_ext_acc / n
         self._push_sensing()
@@ -391,15 +427,28 @@ class Plant:
         self._tau_ext_acc = np.zeros(7)
         sat_any = False
         n = self.config.substeps
+        spike = self._inject()
+        if spike:
+            d.qfrc_applied[self._dadr] = self.config.faults.torque_spike_Nm
         for _ in range(n):
+            t_before = float(d.time)
             mujoco.mj_step1(m, d)
-            if use_torch:
-                tau_t, sat = self._osc_torch(target)
-                tau = tau_t.numpy()
-            else:
-                tau, sat = self._osc_numpy(target)
+            self._check_state(t_before)
+            try:
+                if use_torch:
+                    tau_t, sat = self._osc_torch(target)
+                    tau = tau_t.numpy()
+                else:
+                    tau, sat = self._osc_numpy(target)
+            except (np.linalg.LinAlgError, FloatingPointError) as exc:
+                raise PlantError(f"the OSC failed at physics step {self._physics_step} (control "
+                                 f"step {self._control_step}, t={t_before:.4f} s): {exc}",
+                                 step=self._physics_step,
+                                 state={"time": t_before, "control_step": self._control_step}) from None
             sat_any |= sat
             self._physics_step_with(tau)
+        if spike:
+            d.qfrc_applied[self._dadr] = 0.0
         self._tau_ext = self._tau_ext_acc / n
         self._saturated = sat_any
         self._control_step += 1
@@ -422,13 +471,16 @@ class Plant:
         J = np.zeros((6, m.nv))
         mujoco.mj_jacSite(m, d, J[:3], J[3:], self._site)
         wrench = np.linalg.pinv(J[:, :7].T) @ self._tau_ext
-        if cfg.force_noise_std > 0:
-            wrench = wrench + self._rng.normal(0.0, cfg.force_noise_std, size=6)
+        f = cfg.faults
+        if f.force_noise_std > 0:
+            wrench = wrench + self._rng.normal(0.0, f.force_noise_std, size=6)
+        if f.nan_force_prob > 0 and self._rng.random() < f.nan_force_prob:
+            wrench = np.full(6, np.nan)
         poses = {}
         for label, bid in self._obj_ids.items():
             pos = d.xpos[bid].copy()
-            if cfg.pose_noise_std > 0:
-                pos = pos + self._rng.normal(0.0, cfg.pose_noise_std, size=3)
+            if f.pose_noise_m > 0:
+                pos = pos + self._rng.normal(0.0, f.pose_noise_m, size=3)
             poses[label] = (pos, d.xquat[bid].copy())
         self._hist.append((wrench, poses))
 
@@ -438,8 +490,8 @@ class Plant:
         self._refresh()
         J = np.zeros((6, m.nv))
         mujoco.mj_jacSite(m, d, J[:3], J[3:], self._site)
-        wrench = self._hist[max(0, len(self._hist) - 1 - cfg.force_latency)][0]
-        poses = self._hist[max(0, len(self._hist) - 1 - cfg.pose_latency)][1]
+        wrench = self._hist[max(0, len(self._hist) - 1 - cfg.faults.force_latency_steps)][0]
+        poses = self._hist[max(0, len(self._hist) - 1 - cfg.faults.pose_latency_steps)][1]
         w = _t(wrench)
         return Observation(
             time=float(d.time), step=self._control_step,

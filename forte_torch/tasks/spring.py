@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from forte_torch.exceptions import SceneError
-from forte_torch.planning.schema import PhasePlan
+from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
     PlanEditor,
     ValidationResult,
@@ -90,6 +90,16 @@ def _spring_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any
     if "tilt_deg" in p:
         p["tilt_deg"] = num_param("tilt_deg", p["tilt_deg"], lo=-80.0, hi=80.0, lo_open=False,
                              what=" [deg]")
+    # the task band [0.7 F*, 1.3 F*] must fit the plan schema's force bound
+    top = ValidatorConfig().band_hi_frac * p["k"] * p["d_target"]
+    if top > MAX_FORCE_N:
+        k_max = MAX_FORCE_N / (ValidatorConfig().band_hi_frac * p["d_target"])
+        raise SceneError(
+            f"k={p['k']:g} N/m at d_target={p['d_target']:g} m asks for F* = "
+            f"{p['k'] * p['d_target']:.4g} N, whose band top {top:.4g} N exceeds the plan "
+            f"schema's {MAX_FORCE_N:g} N force bound; use k <= {math.floor(k_max)} N/m (or a "
+            "smaller d_target)"
+        )
     # the gravity preload must stay inside the travel: springref = m g / k
     if p["cap_mass"] * GRAVITY / p["k"] > BUTTON_TRAVEL:
         raise SceneError(

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from forte_torch.sim import available_scenes, make_scene, scene_facts
+from forte_torch.sim.config import FaultConfig
 from forte_torch.sim.plant import Plant, PlantConfig
 from forte_torch.types import SceneFacts
 
@@ -20,7 +21,7 @@ def test_facts_are_typed_and_deterministic(name: str) -> None:
 
 @pytest.mark.parametrize("name", available_scenes())
 def test_plant_runs_finite_and_reproducible(name: str) -> None:
-    cfg = PlantConfig(force_noise_std=0.1, pose_noise_std=0.001, seed=3)
+    cfg = PlantConfig(faults=FaultConfig(force_noise_std=0.1, pose_noise_m=0.001), seed=3)
     traces = []
     for _ in range(2):
         plant = Plant(make_scene(name), cfg)

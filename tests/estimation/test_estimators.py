@@ -113,6 +113,22 @@ def test_persistent_excitation_converges(seed, cond):
     close(s, k_true, rtol=1e-6, atol=1e-6 * float(k_true.abs().max()))
 
 
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), cond=st.floats(1.0, 4.0))
+def test_paper_fixed_eta_converges_where_it_is_stable(seed, cond):
+    # eq. (2) with eta = 5e-3 moves log Sigma by eta Sigma^2 delta^2 (k/Sigma - 1): with
+    # eigenvalues in [50, 200] N/m and 2 cm presses that gain stays below 0.1, and 1000
+    # presses reach k (measured: worst 7.4e-4 of max|k| over 150 random seeds). Stiffer or
+    # worse-conditioned K is where it fails (11 of 100 seeds at cond <= 16, scale 200).
+    g = torch.Generator().manual_seed(seed)
+    k_true = random_spd(cond=cond, scale=100.0, generator=g)
+    f, d = _excitation(1000, k_true, g)
+    s = prior_matrix("MEDIUM", dtype=torch.float64)
+    for t in range(f.shape[0]):
+        s = riemannian_update(s, f[t], d[t], eta=5e-3).stiffness
+    close(s, k_true, rtol=0.0, atol=2e-3 * float(k_true.abs().max()))
+
+
 @pytest.mark.parametrize("kind", sorted(UPDATES))
 @pytest.mark.parametrize("shape", [(), (1,), (3, 4, 5)])
 def test_batched_equals_loop(kind, shape):

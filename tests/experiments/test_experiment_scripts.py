@@ -103,3 +103,13 @@ def test_cost_ablation_quick(tmp_path):
 def test_bench_import_runs(tmp_path):
     out = run_script("benchmarks/bench_import.py", "--runs", "1", cwd=tmp_path, timeout=120.0)
     assert "import torch (anchor)" in out and "target: estimator import" in out
+
+
+@pytest.mark.slow
+def test_robustness_sweep_tiny(tmp_path):
+    out = run_script("robustness_sweep.py", "--tiny", "--out", str(tmp_path / "rob"), cwd=tmp_path)
+    assert "| fault" in out and "crashes" in out
+    assert_files(tmp_path / "rob", "sweep.json", "robustness.md", "robustness.csv", "faults.md",
+                 "robustness_heatmap.png")
+    sweep = json.loads((tmp_path / "rob" / "sweep.json").read_text())
+    assert set(sweep["grid"]) == {"scene_params.k", "mppi.num_samples", "estimator.kind", "seed"}

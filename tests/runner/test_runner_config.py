@@ -20,7 +20,7 @@ from forte_torch.runner import EpisodeConfig, run_episode
         ({"mppi": {"horizon": 24, "bogus": 1}}, "bogus"),
         ({"estimator": {"kind": "kalman"}}, "kind"),
         ({"planner": {"name": "gpt"}}, "name"),
-        ({"plant": {"force_noise_std": -1.0}}, "force_noise_std"),
+        ({"plant": {"faults": {"force_noise_std": -1.0}}}, "force_noise_std"),
         ({"control": {"band_margin": 0.7}}, "band_margin"),
         ({"scene": "sprng_button"}, "scene"),
         ({"scene_params": {"k": -5.0}}, "k must lie in"),

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from forte_torch.exceptions import ConfigError, PlantError, ShapeError
+from forte_torch.sim.config import FaultConfig
 from forte_torch.sim.plant import Plant, PlantConfig, estimator_inputs
 from forte_torch.sim.scenes import make_scene
 from forte_torch.tasks.spring import CAP_TOP_HEIGHT
@@ -64,7 +65,7 @@ def test_free_motion_reads_no_external_force() -> None:
 
 
 def test_determinism_under_seed_with_noise() -> None:
-    cfg = PlantConfig(force_noise_std=0.3, pose_noise_std=0.002, seed=11)
+    cfg = PlantConfig(faults=FaultConfig(force_noise_std=0.3, pose_noise_m=0.002), seed=11)
 
     def run(seed: int | None):
         plant = Plant(make_scene("spring_button", k=200), cfg)
@@ -82,7 +83,7 @@ def test_determinism_under_seed_with_noise() -> None:
 
 def test_one_step_latency_delays_force_and_pose() -> None:
     fresh = Plant(make_scene("spring_button", k=800))
-    late = Plant(make_scene("spring_button", k=800), PlantConfig(force_latency=1, pose_latency=1))
+    late = Plant(make_scene("spring_button", k=800), PlantConfig(faults=FaultConfig(force_latency_steps=1, pose_latency_steps=1)))
     seen_fresh, seen_late = [], []
     for _ in range(30):
         u = torch.tensor([0.0, 0.0, -0.05])
@@ -130,8 +131,8 @@ def test_bad_plant_config() -> None:
         PlantConfig(timestep=0.003)
     with pytest.raises(ConfigError, match="backend"):
         PlantConfig(backend="jax")
-    with pytest.raises(ConfigError, match="force_latency"):
-        PlantConfig(force_latency=-1)
+    with pytest.raises(ConfigError, match="force_latency_steps"):
+        FaultConfig(force_latency_steps=-1)
     assert PlantConfig().substeps == 25
 
 
