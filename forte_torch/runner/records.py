@@ -139,18 +139,16 @@ def plot_episode(path: Path, records: Sequence[Mapping[str, Any]], *, k_true: fl
 
     Returns the PNG path, or None when matplotlib is not installed.
     """
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
+    try:  # a Figure object, not pyplot: no global backend switch (a notebook keeps inline)
+        from matplotlib.figure import Figure
     except ImportError:
         return None
     steps = [r["step"] for r in records]
     sig = [r["sigma_press"] for r in records]
     sig_max = [r["sigma_eig"][-1] for r in records]
     fn = [r["f_n"] for r in records]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    fig = Figure(figsize=(7, 5.5))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
     ax1.plot(steps, sig, label=r"$n^T\hat\Sigma n$ (press axis)")
     ax1.plot(steps, sig_max, ":", label=r"$\hat\Sigma_{max}$")
     if k_true is not None:
@@ -167,5 +165,4 @@ def plot_episode(path: Path, records: Sequence[Mapping[str, Any]], *, k_true: fl
     ax2.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -57,7 +57,7 @@ def group_table(summaries: Sequence[EpisodeSummary]) -> str:
     header = ("scene", "k", "estimator", "planner", "validator", "keep Σ̂", "success",
               "steps", "in-band ratio", "max F_n", "revisions", "|Σ̂ err| mean")
     rows = []
-    for key in sorted(groups, key=lambda k: tuple(str(x) for x in k)):
+    for key in sorted(groups, key=_sort_key):
         g = groups[key]
         errs = [abs(e) for e in (_err(s) for s in g) if e is not None]
         rows.append([
@@ -70,3 +70,9 @@ def group_table(summaries: Sequence[EpisodeSummary]) -> str:
             "-" if not errs else f"{100 * statistics.mean(errs):.1f}%",
         ])
     return _markdown(header, rows)
+
+
+def _sort_key(key: tuple) -> tuple:
+    """Numbers sort as numbers (k = 50, 200, 800), everything else as text."""
+    return tuple((0, float(x), "") if isinstance(x, int | float) and not isinstance(x, bool)
+                 else (1, 0.0, str(x)) for x in key)

@@ -82,3 +82,34 @@ def test_run_cli_writes_a_run_folder(tmp_path, capsys):
 def test_report_rejects_missing_folders(tmp_path):
     with pytest.raises(ConfigError):
         summaries_in([tmp_path / "nope"])
+
+
+def test_group_table_sorts_k_as_numbers():
+    from forte_torch.runner.report import group_table
+    from forte_torch.runner.summary import EpisodeSummary
+
+    rows = []
+    for k in (800.0, 50.0, 200.0):
+        s = EpisodeSummary.failed(type("C", (), {
+            "run_name": f"k={k}", "scene": "spring_button", "scene_params": {"k": k}, "seed": 0,
+            "planner": type("P", (), {"name": "scripted"})(),
+            "estimator": type("E", (), {"label": "riemannian"})(), "keep_matrix": True,
+            "use_validator": True, "out_dir": None})(), "x")
+        rows.append(EpisodeSummary.from_dict({**s.to_dict(), "k_true": k}))
+    lines = [ln for ln in group_table(rows).splitlines() if ln.startswith("| spring_button")]
+    assert [ln.split("|")[2].strip() for ln in lines] == ["50", "200", "800"]
+
+
+def test_plotting_a_run_leaves_the_matplotlib_backend_alone(tmp_path, monkeypatch):
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("library code switched the global matplotlib backend")
+
+    monkeypatch.setattr(matplotlib, "use", forbidden)
+    monkeypatch.setattr(plt, "switch_backend", forbidden)
+    from forte_torch.runner import run_episode
+
+    run_episode({**TINY, "plots": True, "out_dir": str(tmp_path / "r")})
+    assert (tmp_path / "r" / "sigma_force.png").stat().st_size > 0
