@@ -27,8 +27,12 @@ from forte_torch.planning.validators import (
 )
 from forte_torch.sim.scenes import (
     HAND_BODIES,
+    NOMINAL_FORCE_BUDGET,
+    SceneSpec,
     band_param,
+    floor_xml,
     fmt,
+    merge_robot_xml,
     num_param,
     resolve_params,
 )
@@ -39,7 +43,8 @@ if TYPE_CHECKING:
     from forte_torch.sim.plant import Observation
     from forte_torch.tasks.geometry import Face, FaceGeometry
 
-__all__ = ["BOX_HALF", "BOX_XY", "WALL_HALF", "BoxWallFamily", "BoxWallValidator"]
+__all__ = ["BOX_HALF", "BOX_XY", "WALL_HALF", "BoxWallFamily", "BoxWallValidator", "box_wall_facts",
+           "box_wall_spec"]
 
 #: Half edge [m] of the 16 cm box.
 BOX_HALF = 0.08
@@ -119,6 +124,29 @@ def box_wall_contact_xml(p: dict[str, Any]) -> str:
         f'friction="{fmt(mu, mu, 0.005, 0.0001, 0.0001)}"/></contact>'
     )
 
+
+
+def box_wall_facts(name: str, p: dict[str, Any], *, family: str, description: str,
+                   **declared: Any) -> SceneFacts:
+    """The facts every box-and-wall scene shares (the box's wall-side face is pressed along
+    +y), plus what a scene declares besides (``declared_stiffness``, ``force_band``)."""
+    return SceneFacts(
+        scene=name, task_family=family, objects=("box", "wall"), press_axis=(0.0, 1.0, 0.0),
+        contact_point=box_face_point(), force_budget=NOMINAL_FORCE_BUDGET,
+        object_mass=p["box_mass"], friction=p["mu"], description=description,
+        extra={"gap": p["gap"], "wall_normal": (0.0, -1.0, 0.0)}, **declared)
+
+
+def box_wall_spec(defaults: dict[str, Any], facts: Callable[[str, dict[str, Any]], SceneFacts], *,
+                  compliant: bool) -> SceneSpec:
+    """A box-and-wall scene: the floor, the box, a rigid or compliant wall and their pair."""
+    def xml(name: str, p: dict[str, Any]) -> str:
+        return merge_robot_xml(name, floor_xml() + box_xml(p) + wall_xml(p, compliant=compliant),
+                               box_wall_contact_xml(p))
+
+    return SceneSpec(defaults=defaults, validate=box_params, facts=facts, xml=xml,
+                     object_bodies=OBJECT_BODIES, contact_groups=CONTACT_GROUPS,
+                     contact_pairs=CONTACT_PAIRS)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -16,18 +16,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from forte_torch.sim.scenes import NOMINAL_FORCE_BUDGET, SceneSpec, floor_xml, merge_robot_xml
-from forte_torch.tasks._box import (
-    CONTACT_GROUPS,
-    CONTACT_PAIRS,
-    OBJECT_BODIES,
-    BoxWallFamily,
-    box_face_point,
-    box_params,
-    box_wall_contact_xml,
-    box_xml,
-    wall_xml,
-)
+from forte_torch.sim.scenes import SceneSpec
+from forte_torch.tasks._box import BoxWallFamily, box_wall_facts, box_wall_spec
 from forte_torch.types import SceneFacts
 
 __all__ = ["ForceHoldFamily"]
@@ -42,27 +32,8 @@ def _foam_facts(name: str, p: dict[str, Any]) -> SceneFacts:
         f"the wall and hold a wall-normal force between {p['force_band'][0]:g} and "
         f"{p['force_band'][1]:g} N."
     )
-    return SceneFacts(
-        scene=name,
-        task_family=FAMILY,
-        objects=("box", "wall"),
-        press_axis=(0.0, 1.0, 0.0),
-        contact_point=box_face_point(),
-        declared_stiffness=p["k_eff"],
-        force_band=p["force_band"],
-        force_budget=NOMINAL_FORCE_BUDGET,
-        object_mass=p["box_mass"],
-        friction=p["mu"],
-        description=desc,
-        extra={"gap": p["gap"], "wall_normal": (0.0, -1.0, 0.0)},
-    )
-
-
-
-
-def _foam_xml(name: str, p: dict[str, Any]) -> str:
-    return merge_robot_xml(name, floor_xml() + box_xml(p) + wall_xml(p, compliant=True),
-                           box_wall_contact_xml(p))
+    return box_wall_facts(name, p, family=FAMILY, description=desc,
+                          declared_stiffness=p["k_eff"], force_band=p["force_band"])
 
 
 class ForceHoldFamily(BoxWallFamily):
@@ -70,12 +41,9 @@ class ForceHoldFamily(BoxWallFamily):
 
     name = FAMILY
     scenes: ClassVar[Mapping[str, SceneSpec]] = {
-        "foam_wall": SceneSpec(
-            defaults={"k_eff": 200.0, "box_mass": 0.573, "gap": 0.155, "mu": 0.5,
-                      "force_band": (3.0, 8.0)},
-            validate=box_params, facts=_foam_facts, xml=_foam_xml,
-            object_bodies=OBJECT_BODIES, contact_groups=CONTACT_GROUPS, contact_pairs=CONTACT_PAIRS,
-        ),
+        "foam_wall": box_wall_spec(
+            {"k_eff": 200.0, "box_mass": 0.573, "gap": 0.155, "mu": 0.5, "force_band": (3.0, 8.0)},
+            _foam_facts, compliant=True),
     }
     task_prompt = (
         "Push the box against the wall and hold the wall-normal force inside the force band "

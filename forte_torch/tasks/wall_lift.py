@@ -16,18 +16,8 @@ from typing import Any, ClassVar
 
 from forte_torch.exceptions import ConfigError
 from forte_torch.planning.validators import GRAVITY, Feasibility
-from forte_torch.sim.scenes import NOMINAL_FORCE_BUDGET, SceneSpec, floor_xml, merge_robot_xml
-from forte_torch.tasks._box import (
-    CONTACT_GROUPS,
-    CONTACT_PAIRS,
-    OBJECT_BODIES,
-    BoxWallFamily,
-    box_face_point,
-    box_params,
-    box_wall_contact_xml,
-    box_xml,
-    wall_xml,
-)
+from forte_torch.sim.scenes import SceneSpec
+from forte_torch.tasks._box import BoxWallFamily, box_wall_facts, box_wall_spec
 from forte_torch.types import SceneFacts
 
 __all__ = ["WallLiftFamily"]
@@ -41,25 +31,7 @@ def _lift_facts(name: str, p: dict[str, Any]) -> SceneFacts:
         f"{p['gap'] * 100:g} cm beyond its far face (along +y) stands a rigid vertical wall. "
         "Push the box against the wall and slide it upwards along the wall using friction."
     )
-    return SceneFacts(
-        scene=name,
-        task_family=FAMILY,
-        objects=("box", "wall"),
-        press_axis=(0.0, 1.0, 0.0),
-        contact_point=box_face_point(),
-        force_budget=NOMINAL_FORCE_BUDGET,
-        object_mass=p["box_mass"],
-        friction=p["mu"],
-        description=desc,
-        extra={"gap": p["gap"], "wall_normal": (0.0, -1.0, 0.0)},
-    )
-
-
-
-
-def _lift_xml(name: str, p: dict[str, Any]) -> str:
-    return merge_robot_xml(name, floor_xml() + box_xml(p) + wall_xml(p, compliant=False),
-                           box_wall_contact_xml(p))
+    return box_wall_facts(name, p, family=FAMILY, description=desc)
 
 
 class WallLiftFamily(BoxWallFamily):
@@ -67,11 +39,7 @@ class WallLiftFamily(BoxWallFamily):
 
     name = FAMILY
     scenes: ClassVar[Mapping[str, SceneSpec]] = {
-        "wall_lift": SceneSpec(
-            defaults={"box_mass": 0.57, "mu": 0.5, "gap": 0.155},
-            validate=box_params, facts=_lift_facts, xml=_lift_xml,
-            object_bodies=OBJECT_BODIES, contact_groups=CONTACT_GROUPS, contact_pairs=CONTACT_PAIRS,
-        ),
+        "wall_lift": box_wall_spec({"box_mass": 0.57, "mu": 0.5, "gap": 0.155}, _lift_facts, compliant=False),
     }
     task_prompt = "Press the box against the wall and slide it upwards along the wall using friction."
     watchers = ("over_force", "contact_lost", "drop", "stall")
