@@ -12,12 +12,11 @@ Families defined outside the package register with
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import threading
 from typing import Any
 
-from forte_torch.exceptions import ConfigError, SceneError
+from forte_torch.exceptions import ConfigError, SceneError, did_you_mean
 
 __all__ = [
     "family_names",
@@ -47,11 +46,6 @@ def _ensure_builtins() -> None:
         _loaded = True  # set first: the modules below register while importing
         for module in BUILTIN_MODULES:
             importlib.import_module(module)
-
-
-def _suggest(name: str, choices: list[str]) -> str:
-    close = difflib.get_close_matches(str(name), choices, n=1)
-    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def register_family(family: Any, *, replace: bool = False) -> Any:
@@ -108,7 +102,7 @@ def get_family(name: str) -> Any:
         return _families[name]
     except (KeyError, TypeError):
         names = list(_families)
-        raise ConfigError(f"unknown task family {name!r}{_suggest(name, names)} "
+        raise ConfigError(f"unknown task family {name!r}{did_you_mean(name, names)}; "
                           f"registered: {', '.join(names)}") from None
 
 
@@ -123,8 +117,7 @@ def scene_entry(name: str) -> tuple[Any, Any]:
     _ensure_builtins()
     if not isinstance(name, str) or name not in _scenes:
         names = sorted(_scenes)
-        hint = difflib.get_close_matches(str(name), names, n=1)
-        raise SceneError(f"unknown scene {name!r}; available: {', '.join(names)}"
-                         + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+        raise SceneError(f"unknown scene {name!r}{did_you_mean(name, names)}; "
+                         f"available: {', '.join(names)}")
     fam, spec = _scenes[name]
     return _families[fam], spec

@@ -24,6 +24,15 @@ __all__ = [
 ]
 
 
+def did_you_mean(value: object, choices: list[str] | tuple[str, ...], *, prefix: str = "") -> str:
+    """`` (did you mean 'x'?)`` for the choice nearest to ``value`` (``prefix`` is put
+    before it, e.g. a section path), or ``""`` when none is close."""
+    import difflib
+
+    close = difflib.get_close_matches(str(value), list(choices), n=1)
+    return f" (did you mean {prefix + close[0]!r}?)" if close else ""
+
+
 class ForteError(Exception):
     """Base class of every error raised by forte_torch."""
 

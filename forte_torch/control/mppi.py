@@ -288,11 +288,7 @@ class EnergyAwareMPPI:
 
     def reset(self, plan: torch.Tensor | None = None, *, seed: int | None = None) -> None:
         """Forget the plan (or set it to ``plan`` ``(B, H, 3)``); optionally reseed."""
-        if plan is not None:
-            if plan.ndim != 3 or plan.shape[1:] != (self.config.horizon, 3):
-                raise ShapeError(f"plan must be (B, {self.config.horizon}, 3), got {tuple(plan.shape)}")
-            plan = plan.detach().clone()
-        self._plan = plan
+        self._plan = None if plan is None else self._checked_plan(plan)
         self._next_temperature = None
         if seed is not None:
             self.config = _replace_seed(self.config, seed)
@@ -303,9 +299,12 @@ class EnergyAwareMPPI:
     def warm_start(self, plan: torch.Tensor) -> None:
         """Replace the stored plan ``(B, H, 3)`` (the next step shifts it), keeping the
         generator and the adaptive temperature (e.g. after an override of the action)."""
+        self._plan = self._checked_plan(plan)
+
+    def _checked_plan(self, plan: torch.Tensor) -> torch.Tensor:
         if plan.ndim != 3 or plan.shape[1:] != (self.config.horizon, 3):
             raise ShapeError(f"plan must be (B, {self.config.horizon}, 3), got {tuple(plan.shape)}")
-        self._plan = plan.detach().clone()
+        return plan.detach().clone()
 
     def _generator(self, device: torch.device) -> torch.Generator:
         key = str(device)

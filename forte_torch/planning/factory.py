@@ -8,12 +8,11 @@ Names: ``scripted`` (the family templates), ``smollm2`` (the installed SmolLM2 w
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from forte_torch.exceptions import ConfigError
+from forte_torch.exceptions import ConfigError, did_you_mean
 from forte_torch.planning.calls import DEFAULT_TIMEOUT_S
 from forte_torch.planning.transformers_backend import DEFAULT_MAX_NEW_TOKENS, DEFAULT_TEMPERATURE
 
@@ -89,9 +88,7 @@ class PlannerConfig:
 
 
 def _unknown(name: str) -> str:
-    close = difflib.get_close_matches(str(name), list(PLANNERS), n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"unknown planner {name!r}{hint}; available: {', '.join(PLANNERS)}"
+    return f"unknown planner {name!r}{did_you_mean(name, list(PLANNERS))}; available: {', '.join(PLANNERS)}"
 
 
 def _from_config(cfg: PlannerConfig) -> Any:

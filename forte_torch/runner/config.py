@@ -23,7 +23,6 @@ Units: forces [N], lengths [m], stiffness [N/m], times [s].
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import typing
 from collections.abc import Mapping
 from typing import Annotated, Any, Literal
@@ -32,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from forte_torch.control.config import ControllerConfig, MPPIConfig
 from forte_torch.estimation.config import EstimatorConfig
-from forte_torch.exceptions import ConfigError, ForteError
+from forte_torch.exceptions import ConfigError, ForteError, did_you_mean
 from forte_torch.planning.factory import PlannerConfig
 from forte_torch.planning.monitor import MonitorConfig
 from forte_torch.sim.config import PlantConfig
@@ -125,13 +124,9 @@ class EpisodeConfig(BaseModel):
     @field_validator("scene")
     @classmethod
     def _known_scene(cls, v: str) -> str:
-        from forte_torch.sim.scenes import available_scenes
+        from forte_torch import _registry
 
-        names = available_scenes()
-        if v not in names:
-            close = difflib.get_close_matches(v, names, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ValueError(f"unknown scene {v!r}{hint}; available: {', '.join(names)}")
+        _registry.scene_entry(v)  # a SceneError (a ValueError) names the nearest scene
         return v
 
     @model_validator(mode="after")
@@ -224,9 +219,8 @@ def explain_validation_error(exc: ValidationError, model: type) -> str:
             key = str(loc[-1])
             fields = _fields_of(_container(tp)) or {}
             accepted = sorted(k for k in fields if not k.startswith("_"))
-            close = difflib.get_close_matches(key, accepted, n=1)
             where = ".".join([*parent, key])
-            hint = f" (did you mean {'.'.join([*parent, close[0]])!r}?)" if close else ""
+            hint = did_you_mean(key, accepted, prefix="".join(f"{p}." for p in parent))
             lines.append(f"unknown key {where!r}{hint}; accepted in "
                          f"{'.'.join(parent) or 'the episode config'}: {', '.join(accepted)}")
             continue

@@ -91,9 +91,10 @@ def _spring_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any
         p["tilt_deg"] = num_param("tilt_deg", p["tilt_deg"], lo=-80.0, hi=80.0, lo_open=False,
                              what=" [deg]")
     # the task band [0.7 F*, 1.3 F*] must fit the plan schema's force bound
-    top = ValidatorConfig().band_hi_frac * p["k"] * p["d_target"]
+    hi_frac = ValidatorConfig().band_hi_frac
+    top = hi_frac * p["k"] * p["d_target"]
     if top > MAX_FORCE_N:
-        k_max = MAX_FORCE_N / (ValidatorConfig().band_hi_frac * p["d_target"])
+        k_max = MAX_FORCE_N / (hi_frac * p["d_target"])
         raise SceneError(
             f"k={p['k']:g} N/m at d_target={p['d_target']:g} m asks for F* = "
             f"{p['k'] * p['d_target']:.4g} N, whose band top {top:.4g} N exceeds the plan "
