@@ -515,6 +515,14 @@ class Plant:
 
         return task_stiffness(self.ee_jacobian(), self.mass_matrix(), self.config.osc.kp)
 
+    def hand_support(self, direction) -> float:
+        """How far the hand's collision geometry reaches past the EE site along
+        ``direction`` at the current pose [m] (:func:`forte_torch.sim.reach.hand_support`)."""
+        from forte_torch.sim.reach import hand_support
+
+        self._refresh()
+        return hand_support(self.model, self.data, self.scene.ee_site, direction)
+
     # ------------------------------------------------------------------ ground truth
 
     def ground_truth(self) -> GroundTruth:

@@ -165,7 +165,12 @@ _SCENE_ASSETS = (
 
 
 def merge_robot_xml(name: str, world: str, extra_sections: str = "") -> str:
-    """The shipped Panda MJCF with ``world`` appended to its worldbody."""
+    """The shipped Panda MJCF with ``world`` appended to its worldbody.
+
+    ``extra_sections`` holds top-level MJCF elements: ``<asset>`` and ``<contact>`` children
+    join the robot file's, an ``<option>`` sets attributes of the robot file's option, and
+    anything else is appended.
+    """
     root = ET.parse(models_path("panda", "panda.xml")).getroot()
     root.set("model", f"forte_{name}")
     worldbody = root.find("worldbody")
@@ -177,6 +182,10 @@ def merge_robot_xml(name: str, world: str, extra_sections: str = "") -> str:
         existing = root.find(el.tag)
         if existing is not None and el.tag in ("asset", "contact"):
             existing.extend(list(el))
+        elif existing is not None and el.tag == "option":
+            # a scene's solver settings refine the robot file's <option> (one per model)
+            for key, value in el.attrib.items():
+                existing.set(key, value)
         else:
             root.append(el)
     return ET.tostring(root, encoding="unicode")
@@ -197,6 +206,7 @@ class SceneSpec:
         object_bodies: label -> MuJoCo body name of each object whose pose is sensed.
         contact_groups: label -> body names, for ground-truth contact forces.
         contact_pairs: group pairs whose contact force is logged as ground truth.
+        home_qpos: (7,) arm configuration [rad] the plant resets to.
     """
 
     defaults: dict[str, Any]
@@ -206,6 +216,7 @@ class SceneSpec:
     object_bodies: dict[str, str] = field(default_factory=dict)
     contact_groups: dict[str, tuple[str, ...]] = field(default_factory=dict)
     contact_pairs: tuple[tuple[str, str], ...] = ()
+    home_qpos: tuple[float, ...] = HOME_QPOS
 
 
 def available_scenes() -> list[str]:
@@ -237,4 +248,5 @@ def make_scene(name: str, **params: Any) -> Scene:
         object_bodies=dict(spec.object_bodies),
         contact_groups=dict(spec.contact_groups),
         contact_pairs=spec.contact_pairs,
+        home_qpos=tuple(spec.home_qpos),
     )
