@@ -80,6 +80,10 @@ class ForceController:
         self._band = (0.0, 0.0)
         self._past_surface = False
         self._latched = False
+        self._last_f = 0.0
+        self._pushing = False
+        self._backoff_steps = 0
+        self._backoff_target = 0.0
 
     # ---- sense and estimate
     def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor) -> ContactReading:
@@ -121,6 +125,9 @@ class ForceController:
         if self.backing_off and reading.f_n <= hi:
             self.backing_off = False
         engaged = not self.backing_off and self._over >= self.config.safety_steps
+        self._last_f = reading.f_n
+        if not self.backing_off:
+            self._backoff_steps = 0
         if engaged:
             self.backing_off = True
             self.backoffs += 1
@@ -147,43 +154,77 @@ class ForceController:
 
     def _backoff_action(self, normal: torch.Tensor) -> torch.Tensor:
         """Command the middle of the phase band along n through K_c (a retreat from an
-        over-force): u = n F_mid / (n^T K_c n)."""
+        over-force): u = n F_mid / (n^T K_c n). While the force stays above F_max after the
+        first back-off step (the contact does not give: friction, a stuck body), the
+        commanded force is lowered by the excess each step, down to zero."""
         assert self._kc is not None
         lo, hi = self._band
         k_n = float(normal @ self._kc @ normal)
-        return normal * (0.5 * (lo + hi) / max(k_n, 1e-6))
+        mid = 0.5 * (lo + hi)
+        if self._backoff_steps > 0 and self._last_f == self._last_f and self._last_f > hi:
+            self._backoff_target = max(0.0, self._backoff_target - (self._last_f - hi))
+        else:
+            self._backoff_target = mid
+        self._backoff_steps += 1
+        return normal * (self._backoff_target / max(k_n, 1e-6))
 
     # ---- act
+    def push_map(self, normal: torch.Tensor) -> torch.Tensor:
+        """``M = k_n K_c^-1`` (3, 3), ``k_n = n^T K_c n``: the offset ``u = M v`` commands the
+        quasi-static force ``K_c u = k_n v``, along the push ``v``.
+
+        The OSC's force at rest is ``K_c u`` with ``K_c = Lambda Kp``; where the arm's
+        task-space inertia is coupled, an offset along n commands a force that leans off n
+        (at the box scenes' contact pose a +x offset pushes 39 degrees downward and an
+        upward offset pulls the hand off the face). Sampling pushes instead of offsets
+        decouples the normal force from the push along the face.
+        """
+        assert self._kc is not None
+        kc = self._kc.to(torch.float64)
+        n = normal.to(torch.float64)
+        return float(n @ kc @ n) * torch.linalg.inv(kc)
+
     def act(self, x_ee: torch.Tensor, x_contact: torch.Tensor, params: CostParams,
             prior: torch.Tensor, *, jacobian: Callable[[], torch.Tensor],
-            mass_matrix: Callable[[], torch.Tensor]) -> tuple[torch.Tensor, dict[str, Any]]:
+            mass_matrix: Callable[[], torch.Tensor], push: bool = False,
+            ) -> tuple[torch.Tensor, dict[str, Any]]:
         """One MPPI step with Sigma_hat; returns the action (3,) [m] and its log record.
 
-        While the safety layer backs off, the MPPI still runs (its warm start is set to the
-        back-off, so it resumes from there) but the back-off is the action.
-        ``jacobian`` and ``mass_matrix`` are called only when K_c is due (every
-        ``kc_every`` calls).
+        With ``push`` the plan, the prior and the samples are pushes (:meth:`push_map`),
+        for a hand the contact holds in place. While the safety layer backs off, the MPPI
+        still runs (its warm start is set to the back-off, so it resumes from there) but
+        the back-off is the action. ``jacobian`` and ``mass_matrix`` are called only when
+        K_c is due (every ``kc_every`` calls).
         """
         if self._kc is None or self._step % self.config.kc_every == 0:
             self._kc = task_stiffness(jacobian(), mass_matrix(), self.osc.kp)
         self._step += 1
         state = ContactState.create(x_ee=x_ee, x_contact=x_contact, sigma_hat=self.sigma,
                                     k_c=self._kc, alpha=self.alpha, dtype=self.dtype)
-        result = self.mppi.step(state, params, prior.to(self.dtype))
+        normal0 = params.normal.reshape(-1, 3)[0].to(torch.float64)
+        amap = self.push_map(normal0) if push else None
+        if push != self._pushing:  # the stored plan changes meaning: restart from the prior
+            self.mppi.warm_start(prior.to(self.dtype).reshape(1, 1, 3).expand(
+                1, self.mppi.config.horizon, 3))
+            self._pushing = push
+        result = self.mppi.step(state, params, prior.to(self.dtype),
+                                action_map=None if amap is None else amap.to(self.dtype).unsqueeze(0))
         w = result.weights[0]
         log = {
             "cost_terms": {name: _scalar((w * term[0]).sum())
-                           for name, term in result.cost_terms._asdict().items()},
+                           for name, term in result.cost_terms.named().items()},
             "expected_cost": _scalar(result.expected_cost[0]),
             "ess": _scalar(result.ess[0]), "valid": bool(result.valid[0]),
             "temperature": float(result.temperature[0]) if result.temperature is not None
             else self.mppi.config.temperature,
+            **({"push": True} if push else {}),
         }
         normal = params.normal.reshape(-1, 3)[0].to(torch.float64)
         if self.backing_off:
             action = self._backoff_action(normal)
             h = self.mppi.config.horizon
-            self.mppi.warm_start(action.to(self.dtype).reshape(1, 1, 3).expand(1, h, 3))
+            plan0 = action if amap is None else torch.linalg.solve(amap, action)
+            self.mppi.warm_start(plan0.to(self.dtype).reshape(1, 1, 3).expand(1, h, 3))
             log["safety_backoff"] = True
             return action, log
         action, capped = self._cap(result.action[0].to(torch.float64), normal)

@@ -48,30 +48,46 @@ __all__ = [
     "CostTerms",
     "cost_terms",
     "horizon_cost_terms",
+    "outside_rectangle",
     "penetration",
     "predicted_force",
+    "push_cone_cost",
+    "set_horizon_cost_terms",
 ]
 
 
 class CostTerms(NamedTuple):
-    """The four terms of eq. (3), each of the same shape (e.g. ``(B, N, H)`` or ``(B, N)``).
+    """The four terms of eq. (3), each of the same shape (e.g. ``(B, N, H)`` or ``(B, N)``),
+    and the contact set's push-cone term (zeros without a contact set; None only in a
+    ``CostTerms`` built by hand from four terms, which ``total`` reads as zero).
 
-    Units: tracking [Q * m^2], energy [lambda_E * J*2], the force terms [rho or gamma * N^2].
+    Units: tracking [Q * m^2], energy [lambda_E * J*2], the force terms [rho or gamma * N^2],
+    push_cone [rho * N^2].
     """
 
     tracking: torch.Tensor
     energy: torch.Tensor
     force_upper: torch.Tensor
     contact: torch.Tensor
+    push_cone: torch.Tensor | None = None
 
     @property
     def total(self) -> torch.Tensor:
         """The summed cost, same shape as each term."""
-        return self.tracking + self.energy + self.force_upper + self.contact
+        total = self.tracking + self.energy + self.force_upper + self.contact
+        return total if self.push_cone is None else total + self.push_cone
 
     def sum_horizon(self) -> CostTerms:
         """Sum every ``(..., H)`` term over its last (horizon) dimension."""
-        return CostTerms(*(t.sum(dim=-1) for t in self))
+        return CostTerms(*(None if t is None else t.sum(dim=-1) for t in self))
+
+    def named(self) -> dict[str, torch.Tensor]:
+        """The terms present, by name."""
+        return {k: v for k, v in self._asdict().items() if v is not None}
+
+
+#: The optional contact-set fields of :class:`CostParams`.
+_SET_FIELDS = ("face_axes", "range_lo", "range_hi", "cone_tan", "cone_weight")
 
 
 def _as_batched(value, trailing: tuple[int, ...], name: str,
@@ -108,7 +124,15 @@ class CostParams:
         f_min: ``(B,)`` lower end of the force band [N], >= 0.
         f_max: ``(B,)`` upper end of the force band [N], >= f_min.
         normal: ``(B, 3)`` unit contact normal pointing INTO the surface (task frame).
-        goal: ``(B, 3)`` goal position x_goal [m] (task frame).
+        goal: ``(B, 3)`` goal position x_goal [m] (task frame): the point target, or the
+            centre of reference of the contact set's rectangle.
+        face_axes: ``(B, 2, 3)`` the contact set's in-plane unit axes t_u, t_v (None: a point
+            target; the tracking term is then ``||x - x_goal||^2_Q``).
+        range_lo, range_hi: ``(B, 2)`` the rectangle's extent [m] along t_u, t_v relative to
+            ``goal``: the tracking term penalises only the part of ``x - x_goal`` outside
+            it (``lo == hi == 0`` is exactly the point target).
+        cone_tan: ``(B,)`` tangent of the push cone's half-angle; cone_weight ``(B,)`` its
+            weight [1/N^2] (0: no cone term). See :func:`push_cone_cost`.
     """
 
     q: torch.Tensor
@@ -119,11 +143,22 @@ class CostParams:
     f_max: torch.Tensor
     normal: torch.Tensor
     goal: torch.Tensor
+    face_axes: torch.Tensor | None = None
+    range_lo: torch.Tensor | None = None
+    range_hi: torch.Tensor | None = None
+    cone_tan: torch.Tensor | None = None
+    cone_weight: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         b = self.q.shape[0]
+        set_fields = [getattr(self, n) is None for n in _SET_FIELDS]
+        if any(set_fields) and not all(set_fields):
+            raise ConfigError(f"CostParams: the contact-set fields {', '.join(_SET_FIELDS)} "
+                              "are given together or not at all")
         for f in fields(self):
             t = getattr(self, f.name)
+            if t is None and f.name in _SET_FIELDS:
+                continue
             if not isinstance(t, torch.Tensor):
                 raise ConfigError(f"CostParams.{f.name} must be a tensor; use CostParams.create(...)")
             if t.shape[0] != b:
@@ -140,6 +175,17 @@ class CostParams:
             norm = self.normal.norm(dim=-1)
             if bool(((norm - 1).abs() > 1e-4).any()):
                 raise ConfigError(f"CostParams.normal must be unit vectors, got norms {norm.tolist()}")
+            if self.face_axes is not None:
+                if bool((self.range_hi < self.range_lo).any()):
+                    raise ConfigError("CostParams.range_hi must be >= range_lo, got "
+                                      f"lo={self.range_lo.tolist()}, hi={self.range_hi.tolist()}")
+                if bool((self.cone_weight < 0).any()) or bool((self.cone_tan < 0).any()):
+                    raise ConfigError("CostParams.cone_tan and cone_weight must be >= 0")
+
+    @property
+    def has_set(self) -> bool:
+        """Whether the contact-set terms are present (a rectangle or a cone)."""
+        return self.face_axes is not None
 
     @classmethod
     def create(
@@ -153,6 +199,11 @@ class CostParams:
         f_max,
         normal,
         goal,
+        face_axes=None,
+        range_lo=None,
+        range_hi=None,
+        cone_tan=None,
+        cone_weight=None,
         dtype: torch.dtype | None = None,
         device: torch.device | str | None = None,
     ) -> CostParams:
@@ -160,6 +211,9 @@ class CostParams:
 
         ``q`` may be a scalar (same weight on each axis), ``(3,)`` or ``(B, 3)``; ``normal``
         and ``goal`` are ``(3,)`` or ``(B, 3)``; the scalar weights are scalars or ``(B,)``.
+        The contact set (optional): ``face_axes`` ``(2, 3)`` or ``(B, 2, 3)``, ``range_lo``
+        and ``range_hi`` ``(2,)`` or ``(B, 2)``, ``cone_tan`` and ``cone_weight`` scalars or
+        ``(B,)`` (the last two default to 0).
         Any field of batch 1 broadcasts to the largest B. ``dtype``/``device`` default to
         those of the first tensor argument, else float32 / CPU.
         """
@@ -180,6 +234,18 @@ class CostParams:
         }
         for name in ("lambda_e", "rho", "gamma", "f_min", "f_max"):
             out[name] = _as_batched(args[name], (), name, dtype, device)
+        if face_axes is not None:
+            out["face_axes"] = _as_batched(face_axes, (2, 3), "face_axes", dtype, device)
+            out["range_lo"] = _as_batched(range_lo if range_lo is not None else (0.0, 0.0), (2,),
+                                          "range_lo", dtype, device)
+            out["range_hi"] = _as_batched(range_hi if range_hi is not None else (0.0, 0.0), (2,),
+                                          "range_hi", dtype, device)
+            out["cone_tan"] = _as_batched(0.0 if cone_tan is None else cone_tan, (), "cone_tan", dtype, device)
+            out["cone_weight"] = _as_batched(0.0 if cone_weight is None else cone_weight, (),
+                                             "cone_weight", dtype, device)
+        elif any(v is not None for v in (range_lo, range_hi, cone_tan, cone_weight)):
+            raise ConfigError("CostParams.create: range_lo, range_hi, cone_tan and cone_weight "
+                              "need face_axes (the contact set's in-plane axes)")
         b = max(t.shape[0] for t in out.values())
         for name, t in out.items():
             if t.shape[0] not in (1, b):
@@ -195,16 +261,35 @@ class CostParams:
     def index(self, i: int | slice) -> CostParams:
         """The problems ``i`` of the batch (keeps the batch dim)."""
         sl = slice(i, i + 1) if isinstance(i, int) else i
-        return CostParams(**{f.name: getattr(self, f.name)[sl] for f in fields(self)})
+        return CostParams(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[sl]
+                             for f in fields(self)})
+
+    def with_set(self) -> CostParams:
+        """The same problems with the contact-set fields present (a zero-size point set
+        with no cone where they were absent), e.g. to stack with problems that have a set."""
+        if self.has_set:
+            return self
+        b, dt, dev = self.batch_size, self.q.dtype, self.q.device
+        axes = torch.zeros(b, 2, 3, dtype=dt, device=dev)
+        zeros2 = torch.zeros(b, 2, dtype=dt, device=dev)
+        zeros = torch.zeros(b, dtype=dt, device=dev)
+        return CostParams(**{f.name: getattr(self, f.name) for f in fields(self) if f.name not in _SET_FIELDS},
+                          face_axes=axes, range_lo=zeros2, range_hi=zeros2.clone(), cone_tan=zeros,
+                          cone_weight=zeros.clone())
 
     @staticmethod
     def stack(items: list[CostParams]) -> CostParams:
-        """Concatenate several parameter sets along the batch dim."""
-        return CostParams(**{f.name: torch.cat([getattr(p, f.name) for p in items], 0)
+        """Concatenate several parameter sets along the batch dim (a point target stacked
+        with contact sets becomes a zero-size set)."""
+        if any(p.has_set for p in items) and not all(p.has_set for p in items):
+            items = [p.with_set() for p in items]
+        return CostParams(**{f.name: None if getattr(items[0], f.name) is None
+                             else torch.cat([getattr(p, f.name) for p in items], 0)
                              for f in fields(CostParams)})
 
     def to(self, dtype: torch.dtype | None = None, device=None) -> CostParams:
-        return CostParams(**{f.name: getattr(self, f.name).to(dtype=dtype, device=device)
+        return CostParams(**{f.name: None if getattr(self, f.name) is None
+                             else getattr(self, f.name).to(dtype=dtype, device=device)
                              for f in fields(self)})
 
 
@@ -285,13 +370,73 @@ def cost_terms(
     normal = params.normal.expand(b, 3)
     delta = penetration(positions, xc, normal)                       # (B, N, H, 3)
     err = positions - per(params.goal)
+    if params.has_set:
+        err = outside_rectangle(err, params)
     tracking = (err * err * per(params.q)).sum(-1)
     sd = torch.einsum("bij,b...j->b...i", sigma, delta)                # Sigma delta, (B, N, H, 3)
     energy = per(params.lambda_e) * (delta * sd).sum(-1)
     force = (sd * normal.reshape((*bshape, 3))).sum(-1).abs()        # |n^T Sigma delta|
     upper = per(params.rho) * torch.relu(force - per(params.f_max)).square()
     lower = per(params.gamma) * torch.relu(per(params.f_min) - force).square()
-    return CostTerms(tracking, energy, upper, lower)
+    # the push cone needs the actions (see push_cone_cost); per position it is not defined
+    return CostTerms(tracking, energy, upper, lower, torch.zeros_like(tracking))
+
+
+def outside_rectangle(err: torch.Tensor, params: CostParams) -> torch.Tensor:
+    """The part of ``err = x - x_goal`` ``(B, ..., 3)`` outside the contact set's rectangle.
+
+    With ``a_k = t_k . err`` the coordinates along the in-plane axes, the nearest point of
+    the rectangle is ``x_goal + sum_k clamp(a_k, lo_k, hi_k) t_k``; what is returned is
+    ``err - sum_k clamp(a_k, lo_k, hi_k) t_k`` (zero inside the rectangle's plane region,
+    exactly ``err`` for a zero-size range).
+    """
+    b = err.shape[0]
+    extra = err.ndim - 2
+    axes = params.face_axes.expand(b, 2, 3)
+    shape2 = (b,) + (1,) * extra + (2,)
+    a = torch.einsum("b...i,bki->b...k", err, axes)                              # (B, ..., 2)
+    lo = params.range_lo.expand(b, 2).reshape(shape2)
+    hi = params.range_hi.expand(b, 2).reshape(shape2)
+    inside = torch.minimum(torch.maximum(a, lo), hi)
+    return err - torch.einsum("b...k,bki->b...i", inside, axes)
+
+
+def push_cone_cost(actions: torch.Tensor, rel: torch.Tensor, params: CostParams,
+                   k_c: torch.Tensor) -> torch.Tensor:
+    """The push-cone term of the contact set, per sample ``(B, N)``.
+
+    The push of an action ``u`` is the force the controller commands with it at rest,
+    ``f = K_c u``; with ``f_n = n . f`` and ``f_t = |f - f_n n|`` the term is::
+
+        cone_weight * sum_h [n . e_h > 0] * ReLU(f_t - tan(theta) f_n)^2
+
+    over the predicted in-contact steps (``rel`` = predicted ``e = x - x_c``, horizon-major
+    ``(B, H, N, 3)``; ``actions`` ``(B, N, H, 3)``). A push along the normal costs nothing;
+    one leaning past the cone (e.g. beyond the hand's friction cone, where the pad slips)
+    costs as much as a force above F_max by the same amount.
+    """
+    b = actions.shape[0]
+    nrm = params.normal.expand(b, 3)
+    f = torch.einsum("bij,bnhj->bhni", k_c.expand(b, 3, 3).to(actions.dtype), actions)  # (B, H, N, 3)
+    fn = torch.einsum("bhni,bi->bhn", f, nrm)
+    ft = (f - fn.unsqueeze(-1) * nrm.reshape(b, 1, 1, 3)).norm(dim=-1)
+    viol = torch.relu(ft - params.cone_tan.expand(b).reshape(b, 1, 1) * fn)
+    inside = (torch.einsum("bhni,bi->bhn", rel, nrm) > 0).to(actions.dtype)
+    return params.cone_weight.expand(b).reshape(b, 1) * (inside * viol.square()).sum(1)
+
+
+def set_horizon_cost_terms(rel: torch.Tensor, actions: torch.Tensor, params: CostParams,
+                           state_x_contact: torch.Tensor, sigma_hat: torch.Tensor,
+                           k_c: torch.Tensor) -> CostTerms:
+    """:func:`horizon_cost_terms` with the contact set: the tracking term measured to the
+    rectangle (:func:`outside_rectangle`) and the push-cone term added."""
+    terms = horizon_cost_terms(rel, params, state_x_contact, sigma_hat)
+    b = rel.shape[0]
+    off = (state_x_contact.reshape(-1, 3).expand(b, 3) - params.goal.expand(b, 3)).reshape(b, 1, 1, 3)
+    err = outside_rectangle(rel + off, params)                                  # (B, H, N, 3)
+    tracking = (err * err * params.q.expand(b, 3).reshape(b, 1, 1, 3)).sum(-1).sum(1)
+    cone = push_cone_cost(actions, rel, params, k_c)
+    return CostTerms(tracking, terms.energy, terms.force_upper, terms.contact, cone)
 
 
 def horizon_cost_terms(
@@ -345,4 +490,4 @@ def horizon_cost_terms(
     upper = col(params.rho) * (force - col(params.f_max)).clamp_min(0.0).square()
     lower = col(params.gamma) * (col(params.f_min) - force).clamp_min(0.0).square()
     sums = torch.stack([tracking, energy, upper, lower]).reshape(4, b, h, n).sum(2)  # (4, B, N)
-    return CostTerms(sums[0], sums[1], sums[2], sums[3])
+    return CostTerms(sums[0], sums[1], sums[2], sums[3], torch.zeros_like(sums[0]))

@@ -33,7 +33,13 @@ from typing import NamedTuple
 import torch
 
 from forte_torch.control.config import MPPIConfig, TemperatureMode
-from forte_torch.control.cost import CostParams, CostTerms, cost_terms, horizon_cost_terms
+from forte_torch.control.cost import (
+    CostParams,
+    CostTerms,
+    cost_terms,
+    horizon_cost_terms,
+    set_horizon_cost_terms,
+)
 from forte_torch.control.rollout import ContactState, rollout_positions, rollout_relative
 from forte_torch.exceptions import ConfigError, ShapeError
 
@@ -102,8 +108,28 @@ class MPPIResult(NamedTuple):
 
 def sample_cost(state: ContactState, params: CostParams, actions: torch.Tensor) -> CostTerms:
     """Roll ``actions`` ``(B, N, H, 3)`` out and return eq. (3) per sample, ``(B, N)`` per term."""
+    if params.has_set:
+        state = face_state(state, params)
+        rel = rollout_relative(state, params.normal.expand(state.batch_size, 3), actions)
+        return set_horizon_cost_terms(rel, actions, params, state.x_contact, state.sigma_hat, state.k_c)
     rel = rollout_relative(state, params.normal.expand(state.batch_size, 3), actions)
     return horizon_cost_terms(rel, params, state.x_contact, state.sigma_hat)
+
+
+def face_state(state: ContactState, params: CostParams) -> ContactState:
+    """The state a contact set's face sees: where the set has an extent (a face, not a
+    point), the environment pushes back along the face normal only, with the stiffness
+    ``n^T Sigma_hat n`` (Sigma_hat -> (n^T Sigma_hat n) n n^T), so sliding along the face
+    neither predicts force nor stores energy. A zero-size set keeps the full Sigma_hat (a
+    point target's)."""
+    b = state.batch_size
+    n = params.normal.expand(b, 3).to(state.sigma_hat.dtype)
+    k_n = torch.einsum("bi,bij,bj->b", n, state.sigma_hat, n)
+    along = k_n.reshape(b, 1, 1) * n.unsqueeze(-1) * n.unsqueeze(-2)
+    extent = (params.range_hi - params.range_lo).expand(b, 2).abs().sum(-1) > 0
+    sigma = torch.where(extent.reshape(b, 1, 1), along, state.sigma_hat)
+    return ContactState(x_ee=state.x_ee, x_contact=state.x_contact, sigma_hat=sigma,
+                        k_c=state.k_c, alpha=state.alpha)
 
 
 def shift_plan(plan: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
@@ -126,6 +152,7 @@ def mppi_step(
     generator: torch.Generator | None = None,
     cost_fn: Callable[[ContactState, CostParams, torch.Tensor], CostTerms] = sample_cost,
     noise: torch.Tensor | None = None,
+    action_map: torch.Tensor | None = None,
 ) -> MPPIResult:
     """One MPPI update (pure function; the caller shifts the plan beforehand).
 
@@ -143,6 +170,10 @@ def mppi_step(
         cost_fn: ``(state, params, actions (B, N, H, 3)) -> CostTerms (B, N)``.
         noise: optional ``(B, N, H, 3)`` standard-normal draws to use instead of sampling
             (then ``generator`` is unused); they are scaled by ``noise_l`` here.
+        action_map: optional ``(B, 3, 3)`` M: the plan and the prior live in a space v and
+            the actions rolled out are ``u = M v`` (clipped); the noise is still an offset
+            noise (``L eps`` in u). With ``M = k_n K_c^-1`` v is the push the hand makes
+            (``K_c u = k_n v``); None: u = v.
     """
     b, h, _ = plan.shape
     dt, dev = plan.dtype, plan.device
@@ -154,6 +185,9 @@ def mppi_step(
         eps = noise.to(dtype=dt, device=dev)
     # (B, N, H, 3), a fresh tensor; one flat mm (a broadcast matmul would batch 3x3 products)
     eps = torch.mm(eps.reshape(-1, 3), noise_l.to(dtype=dt, device=dev).T).reshape(b, num_samples, h, 3)
+    if action_map is not None:  # the noise stays an offset noise: v-noise = M^-1 (L eps)
+        inv = torch.linalg.inv(action_map.to(dtype=dt, device=dev))
+        eps = torch.einsum("bij,bnhj->bnhi", inv, eps)
     nw = num_warm
     if include_nominal:
         eps[:, 0] = 0.0
@@ -162,7 +196,13 @@ def mppi_step(
     eps[:, :nw] += plan.unsqueeze(1)
     eps[:, nw:] += action_prior.reshape(b, 1, 1, 3)
     bound = max_offset.to(dtype=dt, device=dev)
-    samples = torch.clamp(eps, -bound, bound)                                  # (B, N, H, 3)
+    if action_map is None:
+        samples = torch.clamp(eps, -bound, bound)                              # (B, N, H, 3)
+        pushes = samples
+    else:
+        pushes = eps
+        mapped = torch.einsum("bij,bnhj->bnhi", action_map.to(dtype=dt, device=dev), eps)
+        samples = torch.clamp(mapped, -bound, bound)
     terms = cost_fn(state, params, samples)
     if isinstance(temperature, torch.Tensor):
         lam = temperature.to(dtype=dt, device=dev).reshape(-1)
@@ -174,13 +214,17 @@ def mppi_step(
     # softmax(-S/lambda) == exp(-(S - min S)/lambda) / sum; an all-inf row gives NaN -> 0
     weights = torch.nan_to_num(torch.softmax(costs / -temperature, dim=-1), nan=0.0)
     valid = weights.sum(-1) > 0.5                                              # (B,)
-    new_plan = torch.einsum("bn,bnhd->bhd", weights, samples)
+    new_plan = torch.einsum("bn,bnhd->bhd", weights, pushes)
     fallback = torch.nan_to_num(plan, nan=0.0, posinf=0.0, neginf=0.0)
     new_plan = torch.where(valid.reshape(b, 1, 1) & torch.isfinite(new_plan), new_plan, fallback)
     expected = (weights * torch.nan_to_num(costs, posinf=0.0)).sum(-1)
     ess = torch.where(valid, weights.square().sum(-1).reciprocal(), 0.0)
+    first = new_plan[:, 0]
+    if action_map is not None:
+        first = torch.clamp(torch.einsum("bij,bj->bi", action_map.to(dtype=dt, device=dev), first),
+                            -bound, bound)
     return MPPIResult(
-        action=new_plan[:, 0],
+        action=first,
         plan=new_plan,
         weights=weights,
         costs=costs,
@@ -322,6 +366,7 @@ class EnergyAwareMPPI:
         action_prior: torch.Tensor | None = None,
         *,
         nominal: torch.Tensor | None = None,
+        action_map: torch.Tensor | None = None,
     ) -> MPPIResult:
         """One control step for B problems.
 
@@ -332,6 +377,8 @@ class EnergyAwareMPPI:
                 default zeros.
             nominal: optional ``(B, H, 3)`` plan to use instead of the stored one shifted
                 (it may require grad: the result is then differentiable in it).
+            action_map: optional ``(B, 3, 3)`` map from the plan's space to the actions
+                (see :func:`mppi_step`); the prior and the stored plan are in the plan's space.
         """
         cfg = self.config
         b = state.batch_size
@@ -362,11 +409,11 @@ class EnergyAwareMPPI:
                 noise_l=self._noise_l, max_offset=bound,
                 num_samples=cfg.num_samples, num_warm=cfg.num_warm,
                 temperature=temperature, include_nominal=cfg.include_nominal,
-                generator=gen, cost_fn=self._cost_fn,
+                generator=gen, cost_fn=self._cost_fn, action_map=action_map,
             )
             plan = result.plan
         assert result is not None
-        if cfg.refine_steps > 0:
+        if cfg.refine_steps > 0 and action_map is None:
             refined = refine_plan(result.plan, state, params, steps=cfg.refine_steps,
                                   step_size=cfg.refine_step_size, max_offset=bound)
             result = result._replace(plan=refined, action=refined[:, 0])
@@ -402,7 +449,7 @@ class EnergyAwareMPPI:
             raise ShapeError("no plan yet: call step() first or pass plan=")
         pos = rollout_positions(state, params.normal.expand(state.batch_size, 3), plan.unsqueeze(1))
         terms = cost_terms(pos, params, state.x_contact, state.sigma_hat)
-        return pos[:, 0], CostTerms(*(t[:, 0] for t in terms))
+        return pos[:, 0], CostTerms(*(None if t is None else t[:, 0] for t in terms))
 
 
 def _replace_seed(config: MPPIConfig, seed: int) -> MPPIConfig:
