@@ -14,7 +14,7 @@ from forte_torch.exceptions import MissingDependencyError
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.results import Planner, propose
 from forte_torch.planning.schema import PhasePlan
-from forte_torch.planning.validators import Repair
+from forte_torch.planning.validators import Feasibility, InfeasibleTaskError, Repair
 
 __all__ = ["DEFAULT_TIMEOUT_S", "PlanCall", "call_planner"]
 
@@ -33,6 +33,7 @@ class PlanCall:
         failure: why the call failed (None if ok).
         elapsed_s: wall time of the call [s].
         model_id: who wrote the plan.
+        feasibility: the verdict when the validator rejected the plan as infeasible.
     """
 
     ok: bool
@@ -41,15 +42,16 @@ class PlanCall:
     failure: str | None
     elapsed_s: float
     model_id: str
+    feasibility: Feasibility | None = None
 
 
 def call_planner(planner: Planner, context: PlanContext, *, validate: bool | str,
-                 timeout_s: float) -> PlanCall:
+                 timeout_s: float, check_feasibility: bool = True) -> PlanCall:
     """Call ``planner`` once through parse -> schema -> validator; never raises for a
     failed call (see the module docstring)."""
     t0 = time.perf_counter()
     try:
-        proposal = propose(planner, context, validate=validate)
+        proposal = propose(planner, context, validate=validate, check_feasibility=check_feasibility)
     except MissingDependencyError:
         raise
     except Exception as exc:  # a planner that raises is a recorded failure, never a crash
@@ -61,5 +63,7 @@ def call_planner(planner: Planner, context: PlanContext, *, validate: bool | str
         return PlanCall(False, None, (), f"PlannerTimeoutError: the call took {elapsed:.2f} s > "
                         f"timeout {timeout_s:g} s; its plan is discarded", elapsed, model_id)
     if not proposal.ok:
-        return PlanCall(False, None, (), proposal.failure or "no plan", elapsed, model_id)
+        err = proposal.outcome.error if proposal.outcome is not None else None
+        feas = err.feasibility if isinstance(err, InfeasibleTaskError) else None
+        return PlanCall(False, None, (), proposal.failure or "no plan", elapsed, model_id, feas)
     return PlanCall(True, proposal.plan, proposal.repairs, None, elapsed, model_id)

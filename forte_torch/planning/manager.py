@@ -48,16 +48,19 @@ class PlanManager:
         n_phases: phases asked of the model.
         revision_mode: ``monitor`` (model, then rule edits), ``rule_only`` or ``off``.
         monitor: the monitor's thresholds, watchers and revision budget.
+        check_feasibility: reject plans whose contact mode the robot cannot supply (False:
+            forced runs).
     """
 
     def __init__(self, planner: Planner, facts: SceneFacts, *, validate: bool | str = "full",
                  timeout_s: float = DEFAULT_TIMEOUT_S, n_phases: int = 3, revision_mode: str = "monitor",
-                 monitor: MonitorConfig | None = None) -> None:
+                 monitor: MonitorConfig | None = None, check_feasibility: bool = True) -> None:
         if revision_mode not in ("monitor", "rule_only", "off"):
             raise ConfigError(f"revision_mode must be monitor, rule_only or off, got {revision_mode!r}")
         self.planner = planner
         self.facts = facts
         self.validate = validate
+        self.check_feasibility = check_feasibility
         self.timeout_s = timeout_s
         self.n_phases = n_phases
         self.revision_mode = revision_mode
@@ -90,7 +93,8 @@ class PlanManager:
 
     def _call(self, context: PlanContext) -> PlanCall:
         t0 = time.perf_counter()
-        call = call_planner(self.planner, context, validate=self.validate, timeout_s=self.timeout_s)
+        call = call_planner(self.planner, context, validate=self.validate, timeout_s=self.timeout_s,
+                            check_feasibility=self.check_feasibility)
         self.planner_s += time.perf_counter() - t0
         self.planner_calls += 1
         if not call.ok:
@@ -154,7 +158,8 @@ class PlanManager:
                 repairs = mon.apply_rule_edit(result, metrics.force_n)
                 if repairs and self.validate:
                     rules = "full" if self.validate is True else str(self.validate)
-                    mon.plan = validate_plan(mon.plan, self.facts, rules).plan
+                    mon.plan = validate_plan(mon.plan, self.facts, rules,
+                                             check_feasibility=self.check_feasibility).plan
             except (ForteError, ValueError) as exc:  # a rule edit never ends the episode
                 mon.plan, mon.state = before
                 record.update(outcome="rule_edit_failed", failure=f"{type(exc).__name__}: {exc}")

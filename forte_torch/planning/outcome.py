@@ -99,11 +99,13 @@ def parse_plan_text(text: str) -> PhasePlan:
         raise PlanError("plan nests too deeply for the schema") from exc
 
 
-def process_raw_text(text: str, facts: SceneFacts, *, validate: bool | str = True) -> PlanOutcome:
+def process_raw_text(text: str, facts: SceneFacts, *, validate: bool | str = True,
+                     check_feasibility: bool = True) -> PlanOutcome:
     """Raw text -> parse -> schema -> (validator). Never raises a :class:`PlanError`.
 
     ``validate``: True (or ``"full"``) runs the full validator, ``"paper"`` the paper's
-    rules only, False stops after the schema.
+    rules only, False stops after the schema. ``check_feasibility=False`` lets a plan whose
+    contact mode the robot cannot supply through (forced runs).
     """
     rules = "full" if validate is True else validate
     try:
@@ -115,7 +117,7 @@ def process_raw_text(text: str, facts: SceneFacts, *, validate: bool | str = Tru
     if not validate:
         return PlanOutcome(OutcomeStage.OK, schema_plan, schema_plan, (), None, False)
     try:
-        result = validate_plan(schema_plan, facts, rules)
+        result = validate_plan(schema_plan, facts, rules, check_feasibility=check_feasibility)
     except PlanError as exc:
         return PlanOutcome(OutcomeStage.VALIDATE, None, schema_plan, (), exc, True)
     return PlanOutcome(OutcomeStage.OK, result.plan, schema_plan, result.repairs, None, True)

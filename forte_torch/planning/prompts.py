@@ -50,6 +50,15 @@ _FIELDS = """Fields:
     of the named object.
 - recovery_hints: short advice for recovering from failures."""
 
+_SET_FIELD = """
+- contact.contact_set: where on the face the hand may push. body: the object; range_u and
+  range_v: intervals [lo, hi] along the face's two in-plane axes (the object's other axes
+  in x, y, z order), as fractions of its half-size from -1 to 1 ([-1, -0.5] on z is the
+  lower quarter of a vertical face; lo = hi is a single point); cone_deg: how far the push
+  may lean from the face normal (0 to 80); mode: press (push along the normal), squeeze
+  (press the object against a wall and carry it by the hand's friction) or edge_push
+  (push the lower edge with an upward component)."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class PlanContext:
@@ -149,12 +158,14 @@ def _revision_text(ctx: PlanContext) -> str:
 
 def build_messages(ctx: PlanContext) -> list[dict[str, str]]:
     """Chat messages (system + user) for one plan or revision request."""
+    with_set = _registry.get_family(ctx.facts.task_family).plans_contact_set(ctx.facts)
     system = (
         "You are the phase planner of a robot arm with a force-aware controller. "
         "Reply with one JSON object that follows the schema below, and nothing else.\n"
         + _FIELDS.replace("{families}", ", ".join(_registry.family_names()))
+        + (_SET_FIELD if with_set else "")
         + f"\nUse exactly {ctx.n_phases} phases.\nJSON schema:\n"
-        + plan_json_schema_text(ctx.n_phases)
+        + plan_json_schema_text(ctx.n_phases, contact_set=with_set)
     )
     user = describe_scene(ctx.facts)
     if ctx.is_revision:

@@ -123,11 +123,13 @@ class TextPlanner:
         return self._checked(context)
 
 
-def propose(planner: Planner, context: PlanContext, *, validate: bool | str = True) -> Proposal:
+def propose(planner: Planner, context: PlanContext, *, validate: bool | str = True,
+            check_feasibility: bool = True) -> Proposal:
     """One planner call, parsed, schema-checked and (unless ``validate=False``) validated;
     ``validate="paper"`` applies the paper's rule set only."""
     out = planner.generate(context)
     if out.error is not None or out.raw_text is None:
         return Proposal(output=out, outcome=None)
     return Proposal(output=out, outcome=process_raw_text(out.raw_text, context.facts,
-                                                          validate=validate))
+                                                          validate=validate,
+                                                          check_feasibility=check_feasibility))

@@ -28,6 +28,7 @@ __all__ = [
     "MAX_PHASES",
     "NAME_PATTERN",
     "TEXT_PATTERN",
+    "ContactSet",
     "ContactStrategy",
     "ForceThresholdTrigger",
     "InitialTrigger",
@@ -96,12 +97,49 @@ Trigger = Annotated[
 ]
 
 
+Fraction = Annotated[float, Field(ge=-1.0, le=1.0)]
+#: Contact modes a contact set may declare (what the force-budget check assumes).
+CONTACT_MODES = ("press", "squeeze", "edge_push")
+
+
+class ContactSet(BaseModel):
+    """Where on the face the hand may push, and in which directions (beyond the paper).
+
+    The face is the contact strategy's (``face_axis``, ``sign``) of the body ``body``. Its two
+    in-plane axes are the body's other two axes in x, y, z order (for an x face: y then z);
+    ``range_u`` and ``range_v`` are intervals along them as fractions of the body's
+    half-extents, from -1 to 1 (``[-1, -0.5]`` on the z axis is the lower quarter of a
+    vertical face). A zero-size range (``lo == hi``) is a point target. The set moves with
+    the body's sensed pose.
+
+    ``cone_deg`` is the half-angle of the cone around the inward normal that the push
+    (the force the controller commands) should stay in; 0 means no cone term.
+    ``mode`` is how the push moves the body: ``press`` (push along the normal), ``squeeze``
+    (press it against a wall and carry it by the hand's friction) or ``edge_push`` (push the
+    lower edge with an upward component inside the cone). The force-budget check of the
+    family reads it.
+    """
+
+    model_config = _STRICT
+    body: Name
+    range_u: Annotated[list[Fraction], Field(min_length=2, max_length=2)]
+    range_v: Annotated[list[Fraction], Field(min_length=2, max_length=2)]
+    cone_deg: Annotated[float, Field(ge=0.0, le=80.0)]
+    mode: Literal["press", "squeeze", "edge_push"]
+
+    @property
+    def is_point(self) -> bool:
+        """Both ranges have zero size."""
+        return self.range_u[0] == self.range_u[1] and self.range_v[0] == self.range_v[1]
+
+
 class ContactStrategy(BaseModel):
     """Where and how the hand meets the manipulated body.
 
     ``face_axis`` and ``sign`` name the body face whose outward normal is ``sign * axis``
     (``z``, ``+`` is the top face). ``standoff_m`` is the approach distance off that face,
-    ``vertical_offset_m`` shifts the contact point along world z.
+    ``vertical_offset_m`` shifts the contact point along world z. ``contact_set`` (optional;
+    None: the paper's point target) is the permissible region of that face.
     """
 
     model_config = _STRICT
@@ -110,6 +148,7 @@ class ContactStrategy(BaseModel):
     standoff_m: Annotated[float, Field(ge=0.0, le=0.2)]
     vertical_offset_m: Annotated[float, Field(ge=-0.2, le=0.2)]
     gripper: Literal["open", "closed"]
+    contact_set: ContactSet | None = None
 
 
 class Phase(BaseModel):
@@ -205,19 +244,31 @@ class PhasePlan(BaseModel):
             "standoff_m": float(p.contact.standoff_m),
             "vertical_offset_m": float(p.contact.vertical_offset_m),
             "gripper": p.contact.gripper,
+            "contact_set": (p.contact.contact_set.model_dump()
+                            if p.contact.contact_set is not None else None),
             "action_prior": [float(v) for v in p.action_prior],
             "stiffness_prior": [lvl.value for lvl in self.stiffness_prior],
         }
 
 
-def plan_json_schema(n_phases: int | None = None) -> dict[str, Any]:
+def plan_json_schema(n_phases: int | None = None, *, contact_set: bool = False) -> dict[str, Any]:
     """JSON schema of :class:`PhasePlan`, as constrained decoding uses it.
 
     Args:
         n_phases: if given, fix the number of phases (min = max = n). Left free, small models
             tend to stop after one phase.
+        contact_set: whether the phases' contact carries a :class:`ContactSet` (required
+            then); without it the schema has no such field, so the prompts of families that
+            use point targets are the ones they always were.
     """
     schema = copy.deepcopy(PhasePlan.model_json_schema())
+    defs = schema.get("$defs", {})
+    props = defs["ContactStrategy"]["properties"]
+    if contact_set:
+        props["contact_set"] = {"$ref": "#/$defs/ContactSet"}
+    else:
+        props.pop("contact_set", None)
+        defs.pop("ContactSet", None)
     # The family is one of the registered ones (registration order), for decoding too.
     schema["properties"]["task_family"] = {"enum": list(_registry.family_names()), "type": "string"}
     if n_phases is not None:
@@ -254,6 +305,6 @@ def _tighten(node: Any) -> None:
             _tighten(item)
 
 
-def plan_json_schema_text(n_phases: int | None = None) -> str:
+def plan_json_schema_text(n_phases: int | None = None, *, contact_set: bool = False) -> str:
     """:func:`plan_json_schema` as compact JSON text."""
-    return json.dumps(plan_json_schema(n_phases), separators=(",", ":"))
+    return json.dumps(plan_json_schema(n_phases, contact_set=contact_set), separators=(",", ":"))

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from forte_torch import _registry
 from forte_torch.exceptions import (
     ConfigError,
     ForteError,
@@ -289,7 +290,7 @@ class TransformersPlanner(TextPlanner):
                  loaded: LoadedModel | None = None):
         self.config = config or TransformersPlannerConfig()
         self._loaded = loaded
-        self._grammars: dict[int, Any] = {}
+        self._grammars: dict[tuple[int, bool], Any] = {}
 
     def with_config(self, **changes: Any) -> TransformersPlanner:
         """A planner with some settings changed (e.g. ``seed``) sharing the loaded model."""
@@ -313,15 +314,16 @@ class TransformersPlanner(TextPlanner):
             return self.config.model_id
         return SMOLLM2_MODEL_ID if self.config.model == "smollm2" else Path(self.config.model).name
 
-    def _grammar(self, n_phases: int) -> Any:
-        if n_phases not in self._grammars:
+    def _grammar(self, n_phases: int, contact_set: bool = False) -> Any:
+        key = (n_phases, contact_set)
+        if key not in self._grammars:
             xgr = _require_xgrammar()
             lm = self.loaded
             info = xgr.TokenizerInfo.from_huggingface(lm.tokenizer, vocab_size=_vocab_size(lm.model))
             compiler = xgr.GrammarCompiler(info)
-            self._grammars[n_phases] = compiler.compile_json_schema(
-                json.dumps(plan_json_schema(n_phases)), any_whitespace=False)
-        return self._grammars[n_phases]
+            self._grammars[key] = compiler.compile_json_schema(
+                json.dumps(plan_json_schema(n_phases, contact_set=contact_set)), any_whitespace=False)
+        return self._grammars[key]
 
     def _inputs(self, lm: LoadedModel, messages: list[dict[str, str]], image: Any) -> Any:
         if lm.is_vision:
@@ -377,7 +379,8 @@ class TransformersPlanner(TextPlanner):
             if cfg.constrained:
                 xgr = _require_xgrammar()
                 kwargs["logits_processor"] = [xgr.contrib.hf.LogitsProcessor(
-                    self._grammar(context.n_phases))]
+                    self._grammar(context.n_phases, _registry.get_family(
+                        context.facts.task_family).plans_contact_set(context.facts)))]
             tok = lm.tokenizer
             pad = tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id
             n_in = int(inputs["input_ids"].shape[1])

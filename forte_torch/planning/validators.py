@@ -15,8 +15,9 @@ dispatches on the scene's family through the registry.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from forte_torch import _registry
@@ -85,12 +86,30 @@ class ValidationResult:
 
 @dataclass(frozen=True)
 class Feasibility:
-    """Force-budget check: ``required_N`` is the least normal force the task needs."""
+    """Force-budget check: the least force the task needs against what the robot has.
+
+    Attributes:
+        feasible: ``required_N <= budget_N``.
+        required_N: the least force the chosen contact mode needs [N] (its magnitude;
+            ``inf`` when no force suffices).
+        budget_N: the force available along that direction [N] (the robot's capacity at
+            the contact pose where a family computes one, else the nominal budget).
+        message: both numbers and the verdict, in words.
+        mode: the contact mode judged (``press``, ``squeeze``, ``edge_push``; None: the
+            family's only mode).
+        details: the numbers behind the verdict (components, the paper's rule), for logs.
+    """
 
     feasible: bool
     required_N: float
     budget_N: float
     message: str
+    mode: str | None = None
+    details: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def available_N(self) -> float:
+        return self.budget_N
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,6 +133,8 @@ class ValidatorConfig:
             has no component across the press axis and none pulling away from it.
             ``False`` gives the paper's rule set.
         q_floor: least tracking weight per axis under ``contact_target``.
+        check_feasibility: raise :class:`InfeasibleTaskError` for a plan whose contact mode
+            the robot cannot supply (False: the forced runs that test the check).
     """
 
     press_trigger_N: float = 0.5
@@ -128,6 +149,7 @@ class ValidatorConfig:
     proximity_distance_m: float = 0.02
     contact_target: bool = True
     q_floor: float = 50.0
+    check_feasibility: bool = True
 
     def __post_init__(self) -> None:
         if not 0 < self.band_lo_frac < self.band_hi_frac:
@@ -241,18 +263,25 @@ VALIDATOR_RULES: Mapping[str, ValidatorConfig] = {
 }
 
 
-def get_validator(family: str, rules: str = "full") -> Callable[[PhasePlan, SceneFacts], ValidationResult]:
-    """The validator of a registered task family, with the rule set ``full`` or ``paper``."""
+def get_validator(family: str, rules: str = "full", *, check_feasibility: bool = True,
+                  ) -> Callable[[PhasePlan, SceneFacts], ValidationResult]:
+    """The validator of a registered task family, with the rule set ``full`` or ``paper``
+    (``check_feasibility=False``: an infeasible contact mode is not rejected)."""
     if rules not in VALIDATOR_RULES:
         raise ConfigError(f"unknown validator rules {rules!r}; available: {', '.join(VALIDATOR_RULES)}")
-    return _registry.get_family(family).validator(VALIDATOR_RULES[rules])
+    config = VALIDATOR_RULES[rules]
+    if not check_feasibility:
+        config = dataclasses.replace(config, check_feasibility=False)
+    return _registry.get_family(family).validator(config)
 
 
-def check_feasibility(facts: SceneFacts) -> Feasibility:
-    """The scene family's force-budget feasibility check."""
-    return _registry.get_family(facts.task_family).feasibility(facts)
+def check_feasibility(facts: SceneFacts, plan: PhasePlan | None = None) -> Feasibility:
+    """The scene family's force-budget feasibility check (of ``plan``'s contact mode where
+    the family reads one)."""
+    return _registry.get_family(facts.task_family).feasibility(facts, plan)
 
 
-def validate_plan(plan: PhasePlan, facts: SceneFacts, rules: str = "full") -> ValidationResult:
+def validate_plan(plan: PhasePlan, facts: SceneFacts, rules: str = "full", *,
+                  check_feasibility: bool = True) -> ValidationResult:
     """Run the scene family's validator (the scene decides, not the plan)."""
-    return get_validator(facts.task_family, rules)(plan, facts)
+    return get_validator(facts.task_family, rules, check_feasibility=check_feasibility)(plan, facts)

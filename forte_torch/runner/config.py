@@ -65,6 +65,9 @@ class EpisodeConfig(BaseModel):
         keep_matrix: on a plan revision keep Sigma_hat and change only the prior topology
             (True, ours); False re-initialises it to the new prior (the paper's code).
         use_validator: run the typed validator on every plan (False: Table II ablation).
+        check_feasibility: end the episode with ``status: "infeasible"`` when the first
+            plan's contact mode needs more force than the robot can exert at the contact
+            pose (False: run anyway; the forced runs that test the check).
         validator_rules: ``full`` (ours: the paper's rules plus the contact-target contract)
             or ``paper`` (the paper's rules only).
         seed: seeds the MPPI noise and the sensing noise.
@@ -91,6 +94,7 @@ class EpisodeConfig(BaseModel):
     keep_matrix: bool = True
     use_validator: bool = True
     validator_rules: Literal["full", "paper"] = "full"
+    check_feasibility: bool = True
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     steps: Annotated[int, Field(ge=1, le=5000)] = 200
     success_consecutive: Annotated[int, Field(ge=1, le=1000)] = 20

@@ -76,8 +76,10 @@ class Episode:
         self.cfg = cfg
         self.run_dir = _prepare_run_dir(cfg)
         scene = make_scene(cfg.scene, **cfg.scene_params)
-        self.facts = scene.facts
         self.family = family_of_scene(cfg.scene)
+        self.plant = Plant(scene, dataclasses.replace(cfg.plant, seed=cfg.seed))
+        # the declared facts, completed by the robot model (e.g. the force it can exert)
+        self.facts = self.family.robot_facts(scene.facts, self.plant.config.osc)
         monitor = cfg.monitor
         if monitor.watchers is None:
             monitor = dataclasses.replace(monitor, watchers=self.family.watchers)
@@ -85,8 +87,8 @@ class Episode:
             planner if planner is not None else make_planner(cfg.planner), self.facts,
             validate=cfg.validator_rules if cfg.use_validator else False,
             timeout_s=cfg.planner.timeout_s, n_phases=cfg.planner.n_phases,
-            revision_mode=cfg.planner.revision_mode, monitor=monitor)
-        self.plant = Plant(scene, dataclasses.replace(cfg.plant, seed=cfg.seed))
+            revision_mode=cfg.planner.revision_mode, monitor=monitor,
+            check_feasibility=cfg.check_feasibility)
         self.mppi_config = dataclasses.replace(
             cfg.mppi, dt=1.0 / self.plant.config.control_hz,
             max_offset=self.plant.config.osc.max_offset, seed=cfg.seed)
@@ -97,6 +99,8 @@ class Episode:
         self.counts: Counter[str] = Counter()
         self.timing: Counter[str] = Counter()
         self.recent: deque[dict[str, Any]] = deque(maxlen=5)
+        self.task_steps: list[dict[str, float]] = []
+        self.feasibility: Any = None
 
     def _prior(self, topology: Any) -> torch.Tensor:
         return prior_matrix(topology, self.cfg.estimator.levels, dtype=torch.float64)
@@ -107,18 +111,26 @@ class Episode:
         self.obs = self.plant.observe()
         sigma0 = self._prior(self.cfg.estimator.topology)
         if not first.ok:
-            self.log.write({"step": 0, "kind": "plan_error", "error": first.failure})
             self.controller = None
+            if first.feasibility is not None:  # the plan's contact mode needs more than the robot has
+                self.feasibility = first.feasibility
+                self.log.write({"step": 0, "kind": "infeasible", "error": first.failure})
+                return self._finish("infeasible", first.failure, 0, sigma0)
+            self.log.write({"step": 0, "kind": "plan_error", "error": first.failure})
             return self._finish("plan_error", first.failure, 0, sigma0)
         assert first.plan is not None
+        self.feasibility = _feasibility(self.family, self.facts, first.plan)
         if self.cfg.estimator.prior is None:
             sigma0 = self._prior(first.plan.stiffness_prior)
         self.topology = tuple(lvl.value for lvl in first.plan.stiffness_prior)
         self.controller = ForceController(
             estimator=self.cfg.estimator, mppi=self.mppi_config, control=self.cfg.control,
             osc=self.plant.config.osc, sigma0=sigma0)
+        tool = (self.plant.hand_support(self.facts.press_axis)
+                if self.family.uses_hand_support else 0.0)
         self.geometry = self.family.contact_geometry(self.facts, self.obs,
-                                                     contact_set=self.cfg.control.contact_set)
+                                                     contact_set=self.cfg.control.contact_set,
+                                                     tool_offset=tool)
         self.first_repairs = [r.to_dict() for r in first.repairs]
         status, error, last_step = "budget", None, 0
         for t in range(self.cfg.steps + 1):
@@ -147,8 +159,9 @@ class Episode:
         ts = time.perf_counter()
         ctl, plans, obs = self.controller, self.plans, self.obs
         assert ctl is not None
-        # ---- sense
+        # ---- sense (contact sets follow the object's sensed pose)
         phase_idx, plan = plans.phase_index, plans.plan
+        self.geometry.update(*self.family.sensed_pose(self.facts, obs))
         face = self.geometry.of(plans.phase)
         x_ee, force = obs.ee_pos, obs.force
         delta = x_ee - self.geometry.contact_point(face, x_ee)                # (3,) [m]
@@ -162,9 +175,16 @@ class Episode:
         est_updated = ctl.estimate(force, delta, reading)
         if reading.gate:
             self.timing["estimator_s"] += time.perf_counter() - te
+        # ---- ground truth (logged and judged, never fed back)
+        gt = self.plant.ground_truth()
+        task_gt = self.family.ground_truth_metrics(gt, self.facts)
+        if task_gt:
+            self.task_steps.append(task_gt)
         # ---- monitor
         step_reading = StepReading(step=t, x_ee=x_ee, f_n=reading.f_n, depth=reading.depth,
-                                   in_contact=reading.in_contact)
+                                   in_contact=reading.in_contact,
+                                   eval_force=self.family.evaluation_force(task_gt, reading.f_n),
+                                   task=task_gt)
         task = self.family.metrics(step_reading, obs, self.geometry, face, plan, phase_idx)
         mres = plans.observe(task.monitor) if valid else plans.hold(t)
         for e in mres.events:
@@ -179,11 +199,11 @@ class Episode:
         in_band = valid and self.family.in_band(step_reading, phase_idx, band,
                                                 self.plans.monitor_config.in_band_min_force_N)
         self.stats.observe(t, reading.f_n, reading.in_contact, phase_idx, in_band,
-                           lambda streak: self.family.success(streak, self.cfg.success_consecutive),
+                           lambda streak: self.family.success(streak, self.cfg.success_consecutive,
+                                                              step_reading, self.facts),
                            valid=valid)
         if self.stats.success_step == t:
             self.stats.sigma_at_success = ctl.press_stiffness(face.normal)
-        gt = self.plant.ground_truth()
         f_true_n = self.family.true_normal_force(gt.contact_forces, face.normal)
         self.stats.max_force_true = max(self.stats.max_force_true, f_true_n)
         done = (self.stats.success_step is not None and self.cfg.stop_on_success) or t == self.cfg.steps
@@ -195,11 +215,14 @@ class Episode:
             tm = time.perf_counter()
             params = phase_cost_params(phase, face, self.cfg.control.band_margin, ctl.dtype)
             prior = torch.tensor([float(v) for v in phase.action_prior], dtype=ctl.dtype)
+            # held by the contact (or carrying the body): plan in pushes (ForceController.push_map)
+            push = bool(self.family.push_prior and face.is_set
+                        and (reading.in_contact or face.mode != "press"))
             self.action, mppi_log = ctl.act(x_ee, x_c, params, prior, jacobian=self.plant.ee_jacobian,
-                                            mass_matrix=self.plant.mass_matrix)
+                                            mass_matrix=self.plant.mass_matrix, push=push)
             self.timing["mppi_s"] += time.perf_counter() - tm
         self._record(t, mres, revision, reading, delta, est_updated, in_band, x_c, face, gt,
-                     f_true_n, mppi_log, task.extra)
+                     f_true_n, mppi_log, task.extra, task_gt)
         self.timing["loop_s"] += time.perf_counter() - ts
         return done
 
@@ -218,7 +241,8 @@ class Episode:
 
     def _record(self, t: int, mres: Any, revision: Any, reading: Any, delta: torch.Tensor,
                 est_updated: bool, in_band: bool, x_c: torch.Tensor, face: Any, gt: Any,
-                f_true_n: float, mppi_log: dict[str, Any], extra: Mapping[str, float]) -> None:
+                f_true_n: float, mppi_log: dict[str, Any], extra: Mapping[str, float],
+                task_gt: Mapping[str, float]) -> None:
         """Write the step's record to the log and remember it for revision prompts."""
         ctl, obs, phase = self.controller, self.obs, self.plans.phase
         assert ctl is not None
@@ -235,7 +259,8 @@ class Episode:
             "x_contact": x_c, "topology": list(self.topology), "band_phase": [phase.f_min, phase.f_max],
             "action": self.action, "ee_pos": obs.ee_pos, "ee_rot": obs.ee_rot,
             "gt": {"ee_pos": gt.ee_pos, "contact_forces": {k: v.tolist() for k, v in gt.contact_forces.items()},
-                   "joint_qpos": gt.joint_qpos, "f_n": f_true_n},
+                   "joint_qpos": gt.joint_qpos, "f_n": f_true_n,
+                   **({"task": dict(task_gt)} if task_gt else {})},
             **({"task": dict(extra)} if extra else {}),
             **mppi_log,
         }
@@ -249,6 +274,14 @@ class Episode:
         self.counts.update(self.plans.counts())
         self.timing["planner_s"] += self.plans.planner_s
         return finish_episode(self, status=status, error=error, steps=steps, sigma=sigma)
+
+
+def _feasibility(family: Any, facts: Any, plan: Any) -> Any:
+    """The family's force-budget verdict on the plan in force (None if it cannot judge)."""
+    try:
+        return family.feasibility(facts, plan)
+    except (ConfigError, ValueError):
+        return None
 
 
 def _prepare_run_dir(cfg: EpisodeConfig) -> Path | None:

@@ -30,7 +30,8 @@ class EpisodeSummary:
         name, scene, scene_params, seed, planner, estimator, keep_matrix, use_validator:
             what ran.
         status: ``success`` | ``budget`` (ran out of steps) | ``plan_error`` (no first
-            plan) | ``plant_error`` (the physics blew up; ``error`` says how) | ``error``
+            plan) | ``infeasible`` (the first plan's contact mode needs more force than the
+            robot can exert) | ``plant_error`` (the physics blew up; ``error`` says how) | ``error``
             (the run raised; a sweep records it and goes on).
         success: 20 (``success_consecutive``) consecutive in-band steps reached.
         steps: control steps applied. success_step: the step index of success (None).
@@ -49,6 +50,15 @@ class EpisodeSummary:
         sigma_press_at_success, sigma_press_rel_error_at_success: the same at success.
         estimator_updates: contact steps that updated Sigma_hat.
         error: the error message (plant_error / plan_error / error).
+        required_force_n, available_force_n: the family's force-budget check of the first
+            plan: the least force its contact mode needs and what the robot can exert in
+            that direction at the contact pose [N] (None where the family does not judge);
+            feasibility: that verdict in words. ``status: "infeasible"`` when the check
+            rejected the plan (``check_feasibility``).
+        lift_m, final_lift_m, max_tilt_deg, max_wall_force_n, final_wall_gap_m: the box
+            families' ground truth over the episode (the largest and the final
+            centre-of-mass rise [m], the largest tilt [deg], the largest wall-normal force
+            [N], the final wall gap [m]); None for other families.
         log_lines, log_digest: the number of lines and the sha256 of ``steps.jsonl`` as
             written; a sweep counts a run as finished only when the log on disk matches.
         run_dir: the run folder (None without ``out_dir``).
@@ -90,6 +100,14 @@ class EpisodeSummary:
     sigma_press_rel_error_at_success: float | None
     estimator_updates: int
     error: str | None = None
+    required_force_n: float | None = None
+    available_force_n: float | None = None
+    feasibility: str | None = None
+    lift_m: float | None = None
+    final_lift_m: float | None = None
+    max_tilt_deg: float | None = None
+    max_wall_force_n: float | None = None
+    final_wall_gap_m: float | None = None
     log_lines: int | None = None
     log_digest: str | None = None
     run_dir: str | None = None
@@ -209,6 +227,8 @@ def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
     tdict["wall_s"] = round(wall, 4)
     tdict["steps_per_s"] = round(steps / wall, 2) if wall > 0 else 0.0
     est_updates = sum(1 for r in records if r.get("est_updated"))
+    feas = ep.feasibility
+    task_fields = ep.family.summary_fields(ep.task_steps, facts)
     summary = EpisodeSummary(
         name=cfg.run_name, scene=cfg.scene, scene_params=dict(cfg.scene_params), seed=cfg.seed,
         planner=cfg.planner.name, estimator=cfg.estimator.label,
@@ -227,7 +247,11 @@ def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
         sigma_press=round(sig_press, 6), sigma_press_rel_error=round_value(rel_error(sig_press, k_true)),
         sigma_press_at_success=round_value(stats.sigma_at_success),
         sigma_press_rel_error_at_success=round_value(rel_error(stats.sigma_at_success, k_true)),
-        estimator_updates=est_updates, error=error, log_lines=ep.log.lines,
+        estimator_updates=est_updates, error=error,
+        required_force_n=round_value(float(feas.required_N)) if feas is not None else None,
+        available_force_n=round_value(float(feas.budget_N)) if feas is not None else None,
+        feasibility=feas.message if feas is not None else None, **task_fields,
+        log_lines=ep.log.lines,
         log_digest=ep.log.digest, run_dir=str(run_dir) if run_dir is not None else None, timing=tdict,
     )
     if run_dir is not None:

@@ -8,6 +8,8 @@ default pair is excluded), instead of MuJoCo's max-of-geoms rule that gave the a
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -16,13 +18,13 @@ from typing import TYPE_CHECKING, Any
 from forte_torch.planning.monitor import Metrics
 from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import (
+    GRAVITY,
     Feasibility,
     InfeasibleTaskError,
     PlanEditor,
     ValidationResult,
     ValidatorConfig,
     common_rules,
-    face_for,
     round6,
 )
 from forte_torch.sim.scenes import (
@@ -43,35 +45,65 @@ if TYPE_CHECKING:
     from forte_torch.sim.plant import Observation
     from forte_torch.tasks.geometry import Face, FaceGeometry
 
-__all__ = ["BOX_HALF", "BOX_XY", "WALL_HALF", "BoxWallFamily", "BoxWallValidator", "box_wall_facts",
-           "box_wall_spec"]
+__all__ = ["BOX_HALF", "BOX_HOME_QPOS", "BOX_XY", "WALL_HALF", "BoxWallFamily", "BoxWallValidator",
+           "box_wall_facts", "box_wall_spec", "capacity_along", "lift_requirement", "robot_capacity",
+           "set_trims", "tilt_deg"]
 
 #: Half edge [m] of the 16 cm box.
 BOX_HALF = 0.08
-#: Box centre (x, y) [m] in the box scenes; the wall lies beyond its +y face.
-BOX_XY: tuple[float, float] = (0.5, -0.1)
-WALL_HALF: tuple[float, float, float] = (0.45, 0.02, 0.5)
+#: Box centre (x, y) [m] at the start; the wall stands beyond its +x face (away from the
+#: robot), so the hand pushes along +x.
+BOX_XY: tuple[float, float] = (0.58, 0.0)
+#: Half-extents [m] of the wall plate (thin along the push axis x).
+WALL_HALF: tuple[float, float, float] = (0.02, 0.45, 0.5)
+#: Arm configuration [rad] the box scenes start from: the fingertips at (0.42, 0, 0.20) m,
+#: the gripper pitched 30 degrees from the home pose about world y so that the fingertips,
+#: not the palm, lead a push along +x (the palm would meet a 16 cm face above its centre).
+#: ``tests/sim/test_box_physics.py`` checks this pose by forward kinematics.
+BOX_HOME_QPOS: tuple[float, ...] = (0.0, -0.233498, 0.0, -2.93066, 0.0, 3.163961, 0.785398)
+#: MuJoCo solver settings of the box scenes: elliptic friction cones with a high impratio
+#: and noslip iterations, so that a box held by friction does not creep (the soft-contact
+#: default lets it slide slowly under any static load).
+BOX_OPTION = {"cone": "elliptic", "impratio": "20", "noslip_iterations": "8", "tolerance": "1e-10"}
 
 OBJECT_BODIES = {"box": "box", "wall": "wall"}
-CONTACT_GROUPS = {"hand": HAND_BODIES, "box": ("box",), "wall": ("wall",)}
-CONTACT_PAIRS = (("hand", "box"), ("box", "wall"))
+CONTACT_GROUPS = {"hand": HAND_BODIES, "box": ("box",), "wall": ("wall",), "floor": ("world",)}
+CONTACT_PAIRS = (("hand", "box"), ("box", "wall"), ("box", "floor"))
+#: Contact softness of the hand-box pairs (MuJoCo solref: time constant [s], damping
+#: ratio): a compliant finger pad, a few millimetres deep at the task's forces, so that the
+#: contact gate (1 mm) sees it and the force loop does not chatter on a rigid contact.
+PAD_SOLREF = "0.05 1"
+#: The hand's collision geoms (models/panda/panda.xml), paired with the box explicitly.
+HAND_GEOMS = ("hand_geom", "hand_flange_geom", "left_finger_geom", "right_finger_geom")
 
 
 def box_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
     p = resolve_params(name, defaults, params)
     p["box_mass"] = num_param("box_mass", p["box_mass"], lo=0.0, hi=20.0, what=" [kg]")
-    p["mu"] = num_param("mu", p["mu"], lo=0.0, hi=5.0, what=" (friction coefficient)")
-    p["gap"] = num_param("gap", p["gap"], lo=0.0, lo_open=False, hi=0.4, what=" [m]")
+    p["mu"] = num_param("mu", p["mu"], lo=0.0, hi=5.0, what=" (box-wall friction coefficient)")
+    p["mu_hand"] = num_param("mu_hand", p["mu_hand"], lo=0.0, hi=5.0,
+                             what=" (hand-box pad friction coefficient)")
+    p["mu_floor"] = num_param("mu_floor", p["mu_floor"], lo=0.0, lo_open=False, hi=5.0,
+                              what=" (box-floor friction coefficient)")
+    p["gap"] = num_param("gap", p["gap"], lo=0.0, lo_open=False, hi=0.25, what=" [m]")
     if "k_eff" in p:
         p["k_eff"] = num_param("k_eff", p["k_eff"], lo=0.0, what=" [N/m]")
     if "force_band" in p:
         p["force_band"] = band_param("force_band", p["force_band"])
+    if "lift_target" in p:
+        p["lift_target"] = num_param("lift_target", p["lift_target"], lo=0.0, hi=0.5, what=" [m]")
     return p
 
 
+def wall_x(p: Mapping[str, Any]) -> float:
+    """x [m] of the wall's near face at rest (the face the box meets)."""
+    return BOX_XY[0] + BOX_HALF + p["gap"]
 
-def box_face_point() -> tuple[float, float, float]:
-    return (BOX_XY[0], BOX_XY[1] - BOX_HALF, BOX_HALF)
+
+def reaction_point(p: Mapping[str, Any]) -> tuple[float, float, float]:
+    """Where the box's near face is when its far face touches the wall at rest [m]: the
+    surface whose compliance the hand feels through the box (the declared contact point)."""
+    return (wall_x(p) - 2 * BOX_HALF, BOX_XY[1], BOX_HALF)
 
 
 def box_xml(p: dict[str, Any]) -> str:
@@ -82,71 +114,236 @@ def box_xml(p: dict[str, Any]) -> str:
         '<freejoint name="box_free"/>'
         f'<inertial pos="0 0 0" mass="{m:.9g}" diaginertia="{fmt(i, i, i)}"/>'
         f'<geom name="box_geom" type="box" size="{fmt(BOX_HALF, BOX_HALF, BOX_HALF)}" mass="0" '
-        'rgba="0.8 0.6 0.3 1" contype="2" conaffinity="3" friction="0.5 0.005 0.0001"/>'
+        'rgba="0.8 0.6 0.3 1" contype="2" conaffinity="3"/>'
         "</body>"
     )
 
 
-def wall_y(p: dict[str, Any]) -> float:
-    """Centre y [m] of the wall plate at rest."""
-    return BOX_XY[1] + BOX_HALF + p["gap"] + WALL_HALF[1]
-
-
 def wall_xml(p: dict[str, Any], *, compliant: bool) -> str:
-    y = wall_y(p)
+    x = wall_x(p) + WALL_HALF[0]
     size = fmt(*WALL_HALF)
     z = WALL_HALF[2] + 0.001  # 1 mm off the floor: no floor contact under the plate
     if not compliant:
         return (
-            f'<body name="wall" pos="{fmt(BOX_XY[0], y, z)}">'
+            f'<body name="wall" pos="{fmt(x, BOX_XY[1], z)}">'
             f'<geom name="wall_geom" type="box" size="{size}" rgba="0.55 0.6 0.7 1" '
-            'contype="0" conaffinity="3" friction="0.5 0.005 0.0001"/></body>'
+            'contype="0" conaffinity="3"/></body>'
         )
-    back_y = y + WALL_HALF[1] + 0.06
+    back_x = x + WALL_HALF[0] + 0.06
+    k = p["k_eff"]
     return (
-        f'<body name="wall_back" pos="{fmt(BOX_XY[0], back_y, z)}">'
+        f'<body name="wall_back" pos="{fmt(back_x, BOX_XY[1], z)}">'
         f'<geom name="wall_back_geom" type="box" size="{size}" rgba="0.5 0.5 0.55 1" '
         'contype="0" conaffinity="0"/></body>'
-        f'<body name="wall" pos="{fmt(BOX_XY[0], y, z)}">'
+        f'<body name="wall" pos="{fmt(x, BOX_XY[1], z)}">'
         '<inertial pos="0 0 0" mass="0.5" diaginertia="0.05 0.05 0.05"/>'
-        f'<joint name="wall_slide" type="slide" axis="0 1 0" range="0 0.05" limited="true" '
-        f'stiffness="{p["k_eff"]:.9g}" damping="{2.0 * math.sqrt(p["k_eff"] * 0.5):.9g}"/>'
+        f'<joint name="wall_slide" type="slide" axis="1 0 0" range="0 0.05" limited="true" '
+        f'stiffness="{k:.9g}" damping="{2.0 * math.sqrt(k * 0.5):.9g}"/>'
         f'<geom name="wall_geom" type="box" size="{size}" mass="0" rgba="0.35 0.7 0.45 1" '
-        'contype="0" conaffinity="3" friction="0.5 0.005 0.0001"/></body>'
+        'contype="0" conaffinity="3"/></body>'
     )
 
 
-def box_wall_contact_xml(p: dict[str, Any]) -> str:
-    mu = p["mu"]
+def _friction(mu: float) -> str:
+    return fmt(mu, mu, 0.005, 0.0001, 0.0001)
+
+
+def box_contact_xml(p: dict[str, Any]) -> str:
+    """Every contact of the box as an explicit pair with its declared friction (so the
+    declared mu is the mu in effect; MuJoCo's default takes the larger geom's value)."""
+    hand_pairs = "".join(
+        f'<pair geom1="{g}" geom2="box_geom" condim="3" friction="{_friction(p["mu_hand"])}" '
+        f'solref="{PAD_SOLREF}"/>'
+        for g in HAND_GEOMS)
+    excludes = "".join(f'<exclude body1="{b}" body2="box"/>' for b in (*HAND_BODIES, "wall", "world"))
     return (
-        '<contact><exclude body1="box" body2="wall"/>'
+        f"<contact>{excludes}"
         f'<pair name="box_wall" geom1="box_geom" geom2="wall_geom" condim="3" '
-        f'friction="{fmt(mu, mu, 0.005, 0.0001, 0.0001)}"/></contact>'
+        f'friction="{_friction(p["mu"])}"/>'
+        f'<pair name="box_floor" geom1="box_geom" geom2="floor" condim="3" '
+        f'friction="{_friction(p["mu_floor"])}"/>'
+        f"{hand_pairs}</contact>"
+        "<option " + " ".join(f'{k}="{v}"' for k, v in BOX_OPTION.items()) + "/>"
     )
-
 
 
 def box_wall_facts(name: str, p: dict[str, Any], *, family: str, description: str,
                    **declared: Any) -> SceneFacts:
-    """The facts every box-and-wall scene shares (the box's wall-side face is pressed along
-    +y), plus what a scene declares besides (``declared_stiffness``, ``force_band``)."""
+    """The facts every box-and-wall scene shares (the box's near face is pressed along +x
+    towards the wall), plus what a scene declares besides (``declared_stiffness``,
+    ``force_band``). The contact point is :func:`reaction_point`."""
     return SceneFacts(
-        scene=name, task_family=family, objects=("box", "wall"), press_axis=(0.0, 1.0, 0.0),
-        contact_point=box_face_point(), force_budget=NOMINAL_FORCE_BUDGET,
+        scene=name, task_family=family, objects=("box", "wall"), press_axis=(1.0, 0.0, 0.0),
+        contact_point=reaction_point(p), force_budget=NOMINAL_FORCE_BUDGET,
         object_mass=p["box_mass"], friction=p["mu"], description=description,
-        extra={"gap": p["gap"], "wall_normal": (0.0, -1.0, 0.0)}, **declared)
+        extra={"gap": p["gap"], "wall_normal": (-1.0, 0.0, 0.0), "wall_x": wall_x(p),
+               "mu_hand": p["mu_hand"], "mu_floor": p["mu_floor"],
+               "half_extents": {"box": (BOX_HALF, BOX_HALF, BOX_HALF)},
+               "box_start": (BOX_XY[0], BOX_XY[1], BOX_HALF)},
+        **declared)
 
 
 def box_wall_spec(defaults: dict[str, Any], facts: Callable[[str, dict[str, Any]], SceneFacts], *,
                   compliant: bool) -> SceneSpec:
-    """A box-and-wall scene: the floor, the box, a rigid or compliant wall and their pair."""
+    """A box-and-wall scene: the floor, the box, a rigid or compliant wall and their pairs."""
     def xml(name: str, p: dict[str, Any]) -> str:
         return merge_robot_xml(name, floor_xml() + box_xml(p) + wall_xml(p, compliant=compliant),
-                               box_wall_contact_xml(p))
+                               box_contact_xml(p))
 
     return SceneSpec(defaults=defaults, validate=box_params, facts=facts, xml=xml,
                      object_bodies=OBJECT_BODIES, contact_groups=CONTACT_GROUPS,
-                     contact_pairs=CONTACT_PAIRS)
+                     contact_pairs=CONTACT_PAIRS, home_qpos=BOX_HOME_QPOS)
+
+
+# --------------------------------------------------------------------------- robot capacity
+
+
+@functools.lru_cache(maxsize=8)
+def _robot_model() -> Any:
+    import mujoco
+
+    return mujoco.MjModel.from_xml_string(merge_robot_xml("robot_only", floor_xml()))
+
+
+@functools.lru_cache(maxsize=64)
+def robot_capacity(contact: tuple[float, float, float], rise: float, kp: float,
+                   max_offset: float) -> dict[str, Any]:
+    """The robot's data for force capacity at the box's contact pose and ``rise`` m above it.
+
+    The pose: the fingertip site 1 cm before ``contact`` along +x (its leading point is about
+    that far ahead of it) with the box scenes' start orientation, by IK on the robot model
+    alone (no object). Returns, per pose, the controller stiffness K_c = Lambda Kp (3, 3),
+    J_p^T (7, 3), the gravity torques g (7,), the motor limits (7,) and ``max_offset``, as
+    lists (JSON-ready); :func:`capacity_along` reads them.
+    """
+    import mujoco
+    import numpy as np
+
+    from forte_torch.sim.reach import solve_ik
+
+    m = _robot_model()
+    d = mujoco.MjData(m)
+    d.qpos[:7] = BOX_HOME_QPOS
+    mujoco.mj_kinematics(m, d)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee_site")
+    rot = d.site_xmat[sid].reshape(3, 3).copy()
+    poses = []
+    q = np.asarray(BOX_HOME_QPOS, dtype=np.float64)
+    for dz in (0.0, rise):
+        target = (contact[0] - 0.01, contact[1], contact[2] + dz)
+        q, res = solve_ik(m, "ee_site", target, rot, q)
+        d.qpos[:7] = q
+        mujoco.mj_forward(m, d)
+        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jp, jr, sid)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, full)
+        lam = np.linalg.inv(jp[:, :7] @ np.linalg.inv(full[:7, :7]) @ jp[:, :7].T)
+        poses.append({"ee_target": [float(v) for v in target], "ik_residual": float(res),
+                      "k_c": (kp * lam).tolist(), "jt": jp[:, :7].T.tolist(),
+                      "g": d.qfrc_bias[:7].tolist(),
+                      "tau_max": np.abs(m.actuator_ctrlrange[:7, 1]).tolist()})
+    return {"kp": kp, "max_offset": max_offset, "poses": poses}
+
+
+def capacity_along(robot: Mapping[str, Any], direction) -> dict[str, float]:
+    """The force [N] the controller can exert along ``direction`` (see
+    :mod:`forte_torch.sim.reach`): the least over the poses of min(offset-limited,
+    torque-limited)."""
+    import numpy as np
+
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    best = {"available_n": np.inf, "osc_n": np.inf, "torque_n": np.inf}
+    for pose in robot["poses"]:
+        k_c = np.asarray(pose["k_c"])
+        s_osc = robot["max_offset"] / float(np.abs(np.linalg.solve(k_c, d)).max())
+        jt_d = np.asarray(pose["jt"]) @ d
+        g, tau = np.asarray(pose["g"]), np.asarray(pose["tau_max"])
+        s_tau = min((max(tau[i] - np.sign(jt_d[i]) * g[i], 0.0) / abs(jt_d[i])
+                     for i in range(7) if abs(jt_d[i]) > 1e-12), default=np.inf)
+        if min(s_osc, s_tau) < best["available_n"]:
+            best = {"available_n": float(min(s_osc, s_tau)), "osc_n": float(s_osc), "torque_n": float(s_tau)}
+    return best
+
+
+def lift_requirement(mode: str, *, mass: float, mu_wall: float, mu_hand: float,
+                     cone_deg: float) -> tuple[float, float, str]:
+    """The least hand force that slides the box up the wall in ``mode``, as (normal N [N],
+    upward T [N], how) (``inf`` where no force suffices).
+
+    * ``squeeze``: the hand's friction carries the box: T <= mu_hand N and
+      T >= m g + mu_wall N, so N >= m g / (mu_hand - mu_wall); impossible when
+      mu_hand <= mu_wall.
+    * ``edge_push``: a push at angle theta (the cone) from the normal at the lower edge:
+      F sin(theta) >= m g + mu_wall F cos(theta), so F >= m g / (sin theta - mu_wall cos theta);
+      impossible when tan(theta) <= mu_wall.
+    """
+    w = mass * GRAVITY
+    if mode == "edge_push":
+        th = math.radians(cone_deg)
+        den = math.sin(th) - mu_wall * math.cos(th)
+        if den <= 0:
+            return math.inf, math.inf, (f"edge push at {cone_deg:g} deg: tan(theta) <= mu_wall "
+                                        f"({mu_wall:g}), no force lifts the box")
+        f = w / den
+        return f * math.cos(th), f * math.sin(th), (
+            f"edge push at {cone_deg:g} deg: F >= m g / (sin - mu_wall cos) = {f:.2f} N")
+    den = mu_hand - mu_wall
+    if den <= 0:
+        return math.inf, math.inf, (f"friction squeeze: mu_hand {mu_hand:g} <= mu_wall {mu_wall:g}, "
+                                    "the hand slips on the box at any normal force")
+    n = w / den
+    return n, w + mu_wall * n, (f"friction squeeze: N >= m g / (mu_hand - mu_wall) = {mass:.3f} * "
+                                f"{GRAVITY} / ({mu_hand:g} - {mu_wall:g}) = {n:.2f} N, with an upward "
+                                f"push T = m g + mu_wall N = {w + mu_wall * n:.2f} N")
+
+
+#: Least height [m] of a contact above the floor: the fingertips' lowest corner is about
+#: 5 mm below the site at the box scenes' pitch, and they must not scrape the floor.
+FLOOR_CLEARANCE_M = 0.02
+#: Half-width [m] of the two fingers across the push direction (models/panda/panda.xml).
+HAND_HALF_WIDTH_M = 0.0345
+
+
+def set_trims(cs: Mapping[str, Any], *, facts: SceneFacts, band_lo: float, lifting: bool,
+              ) -> list[tuple[str, Any, str]]:
+    """The contact-set repairs of one phase as (key, new value, reason): the body, the order
+    of the ranges, the reachable part of the face (the fingertips above the floor, the
+    fingers' width inside the face), the push cone inside the hand's friction cone, and,
+    for a friction-squeeze lift, a contact low enough that the wall can balance the moment
+    (else the box pivots: the paper's tilt)."""
+    out: list[tuple[str, Any, str]] = []
+    half = BOX_HALF
+    if cs["body"] != "box":
+        out.append(("body", "box", f"{cs['body']!r} is not the manipulated body (box)"))
+    ru, rv = [sorted(cs["range_u"]), sorted(cs["range_v"])]
+    # the face pressed along +x: u is y, v is z (the box's other axes in x, y, z order)
+    u_max = round6(1.0 - HAND_HALF_WIDTH_M / half)
+    v_min = round6((FLOOR_CLEARANCE_M - half) / half)
+    why_v = [f"the fingertips stay {FLOOR_CLEARANCE_M * 100:g} cm above the floor (v >= {v_min:g})"]
+    v_max = 1.0
+    mu_h = float(facts.extra.get("mu_hand", 1.0))
+    mu_w = float(facts.friction or 0.0)
+    if lifting and cs["mode"] == "squeeze" and facts.object_mass is not None and band_lo > 0:
+        # moments about the box centre, sliding up: N (z_w - z_h) = h (T + mu_w N), T = m g + mu_w N;
+        # the wall's reaction can act at most at the top edge (z_w <= h)
+        need = facts.object_mass * GRAVITY / band_lo + 2.0 * mu_w
+        v_max = round6(max(v_min, 1.0 - need))
+        why_v.append(f"the contact is low enough for the wall to balance the moment at "
+                     f"{band_lo:g} N (v <= {v_max:g})")
+    new_u = [round6(min(max(x, -u_max), u_max)) for x in ru]
+    new_v = [round6(min(max(x, v_min), v_max)) for x in rv]
+    if new_u != list(cs["range_u"]):
+        out.append(("range_u", new_u, f"range_u {list(cs['range_u'])} trimmed to the fingers' "
+                    f"width inside the face (|u| <= {u_max:g})"))
+    if new_v != list(cs["range_v"]):
+        out.append(("range_v", new_v, f"range_v {list(cs['range_v'])} trimmed: " + "; ".join(why_v)))
+    cone_max = round6(math.degrees(math.atan(mu_h)))
+    if cs["cone_deg"] > cone_max:
+        out.append(("cone_deg", cone_max, f"cone {cs['cone_deg']:g} deg wider than the hand's "
+                    f"friction cone atan({mu_h:g}) = {cone_max:g} deg (the pad would slip)"))
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -155,31 +352,34 @@ class BoxWallValidator:
 
     Proximity triggers naming an object absent from the scene are replaced by a proximity
     to the manipulated object; only the first phase may be ``initial``; bands are capped by
-    the force budget (and the declared band where there is one). An infeasible task
-    (``feasibility``) raises :class:`InfeasibleTaskError` with the numbers. With
-    ``band_floor_from_feasibility`` (lifting by friction) no band may fall below the
-    normal force the task needs.
+    the force budget (and the declared band where there is one); contact sets are trimmed
+    (:func:`set_trims`). A plan whose contact mode the robot cannot supply (``feasibility``)
+    raises :class:`InfeasibleTaskError` with both forces, unless the config's
+    ``check_feasibility`` is off. With ``band_floor_from_feasibility`` (lifting) no band
+    after the approach may fall below the normal force the lift needs.
     """
 
     family: str
-    feasibility: Callable[[SceneFacts], Feasibility]
+    feasibility: Callable[[SceneFacts, PhasePlan | None], Feasibility]
+    budget: Callable[[SceneFacts], float]
     config: ValidatorConfig = field(default_factory=ValidatorConfig)
     manipulated: str = "box"
     band_floor_from_feasibility: bool = False
 
     def __call__(self, plan: PhasePlan, facts: SceneFacts) -> ValidationResult:
         cfg = self.config
-        feas = self.feasibility(facts)
-        if not feas.feasible:
+        feas = self.feasibility(facts, plan)
+        if not feas.feasible and cfg.check_feasibility:
             raise InfeasibleTaskError(feas.message, feasibility=feas)
         ed = PlanEditor(plan)
         common_rules(ed, facts)
-        hi_b = facts.force_budget
+        hi_b = self.budget(facts)
         lo_b = 0.0
         if facts.force_band is not None:
             lo_b, hi_b = float(facts.force_band[0]), min(float(facts.force_band[1]), hi_b)
         target_obj = self.manipulated if self.manipulated in facts.objects else (
             facts.objects[0] if facts.objects else self.manipulated)
+        need_n = float(feas.details.get("normal_n", feas.required_N))
         for i, ph in enumerate(ed.data["phases"]):
             trig = ph["trigger"]
             if i > 0 and trig["kind"] == "initial":
@@ -194,57 +394,164 @@ class BoxWallValidator:
             elif trig["kind"] == "force_threshold" and trig["target_N"] > hi_b:
                 ed.set(f"phases.{i}.trigger.target_N", round6(hi_b),
                        f"threshold {trig['target_N']:g} N above the force budget {hi_b:g} N")
-            if i == 0:
-                continue
-            floor = max(lo_b, round6(feas.required_N)) if self.band_floor_from_feasibility else lo_b
-            lo, hi = ed.data["phases"][i]["force_band"]
-            new_lo, new_hi = round6(max(lo, floor)), round6(min(hi, hi_b))
-            if new_lo > new_hi:
-                new_lo, new_hi = round6(floor), round6(hi_b)
-            if [new_lo, new_hi] != [lo, hi]:
-                ed.set(f"phases.{i}.force_band", [new_lo, new_hi],
-                       f"band [{lo:g}, {hi:g}] N outside the achievable [{floor:g}, {hi_b:g}] N")
+            if i > 0:
+                lifting = self.band_floor_from_feasibility and _lifts(ph)
+                floor = lo_b
+                if lifting and math.isfinite(need_n):
+                    floor = max(lo_b, round6(need_n))
+                lo, hi = ed.data["phases"][i]["force_band"]
+                new_lo, new_hi = round6(max(lo, floor)), round6(min(hi, hi_b))
+                if new_lo > new_hi:
+                    new_lo, new_hi = round6(min(floor, hi_b)), round6(hi_b)
+                if [new_lo, new_hi] != [lo, hi]:
+                    ed.set(f"phases.{i}.force_band", [new_lo, new_hi],
+                           f"band [{lo:g}, {hi:g}] N outside the achievable [{floor:g}, {hi_b:g}] N")
+            cs = ed.data["phases"][i]["contact"].get("contact_set")
+            if cs is not None:
+                band_lo = float(ed.data["phases"][i]["force_band"][0])
+                for key, value, why in set_trims(cs, facts=facts, band_lo=band_lo,
+                                                 lifting=self.band_floor_from_feasibility and _lifts(ph)):
+                    ed.set(f"phases.{i}.contact.contact_set.{key}", value, why)
+        phases = ed.data["phases"]
+        for i in range(len(phases) - 1):  # after the triggers are repaired
+            nxt, standoff = phases[i + 1]["trigger"], phases[i]["contact"]["standoff_m"]
+            if nxt["kind"] == "proximity" and standoff >= nxt["distance_m"]:
+                ed.set(f"phases.{i}.contact.standoff_m", round6(0.5 * nxt["distance_m"]),
+                       f"standoff {standoff:g} m never lets the next phase's proximity trigger "
+                       f"({nxt['distance_m']:g} m) fire")
         return ed.result()
 
 
+def _lifts(phase: Mapping[str, Any]) -> bool:
+    """A phase lifts when its action prior moves up or its contact set's mode is a lift."""
+    cs = phase["contact"].get("contact_set")
+    return float(phase["action_prior"][2]) > 0 or (cs is not None and cs["mode"] != "press")
+
+
+def plan_lift_mode(plan: PhasePlan | None) -> tuple[str, float]:
+    """(mode, cone_deg) of the plan's lifting phase: the first phase after the approach whose
+    contact set says ``squeeze`` or ``edge_push``, else the friction squeeze (the family's
+    way to slide a box up a wall) with no cone."""
+    if plan is not None:
+        for ph in plan.phases[1:]:
+            cs = ph.contact.contact_set
+            if cs is not None and cs.mode in ("squeeze", "edge_push"):
+                return cs.mode, float(cs.cone_deg)
+    return "squeeze", 0.0
+
+
+def set_dict(v: tuple[float, float], *, u: tuple[float, float] = (-0.25, 0.25), cone: float = 0.0,
+             mode: str = "press") -> dict[str, Any]:
+    """A contact set on the box's pushed face, as the JSON a model would write."""
+    return {"body": "box", "range_u": [u[0], u[1]], "range_v": [v[0], v[1]], "cone_deg": cone,
+            "mode": mode}
 
 
 class BoxWallFamily(TaskFamily):
     """Base of the families that push the box against the wall.
 
-    Metrics: besides the EE distance and F_n, ``height_m`` (the box centre's rise above its
-    start [m]; only with ``lift`` set, which arms the stall and height-drop watchers),
-    ``wall_gap_m`` (the gap between the box's far face and the wall's near face along the
-    press axis [m]) and, logged, ``tilt_deg`` (the box's tilt from upright).
+    Sensed metrics (the monitor's): the EE distance to the contact set's rectangle, F_n,
+    ``height_m`` (the box centre's rise above its start [m]; only with ``lift`` set, which
+    arms the stall and height-drop watchers) and ``wall_gap_m`` (the gap between the box's
+    far face and the wall's near face [m]), all from the sensed box pose.
+
+    Ground truth (logged under ``gt.task``, never fed back): ``lift_m`` (the box centre of
+    mass height change [m]), ``tilt_deg`` (the angle between the box's z axis and world z,
+    0-180 deg), ``wall_gap_m`` and ``wall_force_n`` (the sum of the box-wall contact-pair
+    forces along the wall normal [N]). The force-hold is judged on ``wall_force_n``.
     """
 
     manipulated = "box"
     lift = False
     hold_phase = "hold"
     lift_prior = (0.0, 0.0, 0.0)
+    uses_hand_support = True
+    push_prior = True
 
     def validator(self, config: ValidatorConfig) -> BoxWallValidator:
-        return BoxWallValidator(family=self.name, feasibility=self.feasibility, config=config,
+        return BoxWallValidator(family=self.name, feasibility=self.feasibility,
+                                budget=self.force_budget, config=config,
                                 band_floor_from_feasibility=self.lift)
 
+    def force_budget(self, facts: SceneFacts) -> float:
+        """The robot's capacity along the press axis at the contact pose [N] (the facts'
+        own when :meth:`robot_facts` completed them)."""
+        if "robot" in facts.extra:
+            return float(facts.force_budget)
+        return round(capacity_along(self._robot(facts), facts.press_axis)["available_n"], 3)
+
+    def plans_contact_set(self, facts: SceneFacts) -> bool:
+        return True
+
+    # ---- the robot's force capacity
+    def robot_facts(self, facts: SceneFacts, osc: Any) -> SceneFacts:
+        """The facts with the robot's capacity at the contact pose: ``force_budget`` is the
+        force along the press axis, ``extra["robot"]`` the data for any direction."""
+        robot = robot_capacity(tuple(facts.contact_point), 0.1 if self.lift else 0.0,
+                               float(osc.kp), float(osc.max_offset))
+        cap = capacity_along(robot, facts.press_axis)
+        extra = dict(facts.extra)
+        extra["robot"] = robot
+        return dataclasses.replace(facts, force_budget=round(cap["available_n"], 3), extra=extra)
+
+    def _robot(self, facts: SceneFacts) -> Mapping[str, Any]:
+        robot = facts.extra.get("robot")
+        if robot is None:  # facts without the plant's numbers: the default OSC gains
+            from forte_torch.control.config import OSCConfig
+
+            robot = self.robot_facts(facts, OSCConfig()).extra["robot"]
+        return robot
+
+    def required_force(self, facts: SceneFacts, plan: PhasePlan | None) -> dict[str, Any]:
+        """The least force the task needs and its direction (a hold presses the band's lower
+        edge along the press axis)."""
+        lo = float(self.evaluation_band(facts)[0]) if self.evaluation_band(facts) else 0.0
+        return {"mode": "press", "normal_n": lo, "up_n": 0.0, "how": f"hold {lo:g} N against the wall"}
+
+    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None) -> Feasibility:
+        """The required force (:meth:`required_force`) against the robot's capacity along
+        its direction at the contact pose (:func:`capacity_along`)."""
+        req = self.required_force(facts, plan)
+        n, up = float(req["normal_n"]), float(req["up_n"])
+        press = [float(c) for c in facts.press_axis]
+        if not (math.isfinite(n) and math.isfinite(up)):
+            need, avail = math.inf, capacity_along(self._robot(facts), press)
+        else:
+            need = math.hypot(n, up)
+            direction = [n * p + (up if k == 2 else 0.0) for k, p in enumerate(press)]
+            avail = capacity_along(self._robot(facts), direction if need > 0 else press)
+        ok = need <= avail["available_n"]
+        details = {"normal_n": n, "up_n": up, "osc_n": avail["osc_n"], "torque_n": avail["torque_n"],
+                   "how": req["how"]}
+        if facts.object_mass is not None and facts.friction:
+            details["paper_rule_n"] = facts.object_mass * GRAVITY / facts.friction
+        msg = (f"{facts.task_family} ({req['mode']}): {req['how']}; needs {need:.2f} N, the robot "
+               f"can exert {avail['available_n']:.2f} N in that direction at the contact pose "
+               f"(offset limit {avail['osc_n']:.2f} N, torque limit {avail['torque_n']:.2f} N): "
+               + ("feasible" if ok else "infeasible"))
+        return Feasibility(feasible=ok, required_N=need, budget_N=avail["available_n"],
+                           message=msg, mode=req["mode"], details=details)
+
+    # ---- the plan
     def template(self, facts: SceneFacts, level: StiffnessLevel) -> dict[str, Any]:
-        axis, sign = face_for(facts.press_axis)
-        push = [round(0.005 * c, 6) for c in facts.press_axis]
-        obj = "box" if "box" in facts.objects else (facts.objects[0] if facts.objects else "box")
         lo, hi = facts.force_band if facts.force_band is not None else (3.0, 7.0)
-        lo, hi = float(lo), float(min(hi, facts.force_budget))
+        lo, hi = float(lo), float(min(hi, self.force_budget(facts)))
+        face_v = (-0.6, -0.3)
         phases = [
-            plan_phase("approach", [400.0, 400.0, 400.0], 0.0, 0.0, 0.0, [0.0, 1.0], axis, sign,
-                       0.03, [round(0.01 * c, 6) for c in facts.press_axis], {"kind": "initial"}),
-            plan_phase("push", [200.0, 200.0, 200.0], 1.0, 20.0, 20.0, [lo, hi], axis, sign, 0.0,
-                       push, {"kind": "proximity", "distance_m": 0.02, "target": obj}),
-            plan_phase(self.hold_phase, [200.0, 200.0, 400.0], 1.0, 50.0, 50.0, [lo, hi], axis,
-                       sign, 0.0, [round(a + b, 6) for a, b in zip(push, self.lift_prior, strict=True)],
-                       {"kind": "force_threshold", "target_N": round(lo, 6)}),
+            plan_phase("approach", [400.0, 400.0, 400.0], 0.0, 0.0, 0.0, [0.0, 1.0], "x", "-",
+                       0.015, [0.0, 0.0, 0.0], {"kind": "initial"},
+                       contact_set=set_dict(face_v)),
+            plan_phase("push", [0.0, 1000.0, 1000.0], 0.0, 20.0, 0.0, [lo, hi], "x", "-", 0.0,
+                       [0.012, 0.0, 0.0], {"kind": "proximity", "distance_m": 0.025, "target": "box"},
+                       contact_set=set_dict(face_v)),
+            plan_phase(self.hold_phase, [100.0, 1000.0, 1000.0], 1.0, 50.0, 50.0, [lo, hi], "x", "-",
+                       0.0, [0.001, 0.0, 0.0], {"kind": "force_threshold", "target_N": round(lo, 6)},
+                       contact_set=set_dict(face_v)),
         ]
         return plan_dict(self.name, [level, level, level], phases,
-                         ["if the box tilts, lower the contact point", "keep pressing the wall"])
+                         ["if the box tilts, push lower on the face", "keep pressing the wall"])
 
+    # ---- metrics and evaluation
     def metrics(self, reading: StepReading, obs: Observation, geometry: FaceGeometry, face: Face,
                 plan: PhasePlan, phase_index: int) -> TaskMetrics:
         base = super().metrics(reading, obs, geometry, face, plan, phase_index).monitor
@@ -257,16 +564,57 @@ class BoxWallFamily(TaskFamily):
             extra["box_rise_m"] = rise
             q = obs.object_quat.get("box")
             if q is not None:
-                _, x, y, _ = (float(v) for v in q)
-                n = math.sqrt(sum(float(v) ** 2 for v in q)) or 1.0
-                cos_tilt = 1.0 - 2.0 * ((x / n) ** 2 + (y / n) ** 2)  # R[2, 2]
-                extra["tilt_deg"] = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
+                extra["tilt_deg"] = tilt_deg(q)
             wall = obs.object_pos.get("wall")
             if wall is not None:
-                press = [float(c) for c in geometry.press]
-                along = sum(p * (float(w_) - float(b)) for p, w_, b in zip(press, wall, box, strict=True))
-                gap = along - BOX_HALF - WALL_HALF[1]
+                gap = float(wall[0]) - WALL_HALF[0] - float(box[0]) - BOX_HALF
                 extra["wall_gap_m"] = gap
         m = Metrics(step=base.step, ee_to_contact_m=base.ee_to_contact_m, force_n=base.force_n,
                     in_contact=base.in_contact, wall_gap_m=gap, height_m=height)
         return TaskMetrics(m, extra)
+
+    def ground_truth_metrics(self, gt: Any, facts: SceneFacts) -> dict[str, float]:
+        """Lift, tilt, wall gap and wall-normal force from the simulator (logged; see the
+        class docstring)."""
+        box = gt.object_pos["box"]
+        start = facts.extra.get("box_start", (BOX_XY[0], BOX_XY[1], BOX_HALF))
+        wall = gt.object_pos.get("wall")
+        gap = (float(wall[0]) - WALL_HALF[0] - float(box[0]) - BOX_HALF) if wall is not None else math.nan
+        f_wall = gt.contact_forces.get("box->wall")
+        press = facts.press_axis
+        wall_force = sum(float(a) * float(b) for a, b in zip(f_wall, press, strict=True)) if f_wall is not None else 0.0
+        return {"lift_m": float(box[2]) - float(start[2]), "tilt_deg": tilt_deg(gt.object_quat["box"]),
+                "wall_gap_m": gap, "wall_force_n": max(wall_force, 0.0)}
+
+    def evaluation_force(self, task: Mapping[str, float], f_n: float) -> float | None:
+        return float(task["wall_force_n"]) if "wall_force_n" in task else None
+
+    def summary_fields(self, steps: list[Mapping[str, float]], facts: SceneFacts) -> dict[str, Any]:
+        """``lift_m`` (the largest centre-of-mass rise [m]), ``final_lift_m``,
+        ``max_tilt_deg``, ``max_wall_force_n`` and ``final_wall_gap_m`` over the episode."""
+        if not steps:
+            return {}
+        finite = [s for s in steps if all(v == v for v in s.values())]
+        if not finite:
+            return {}
+        return {"lift_m": round(max(s["lift_m"] for s in finite), 6),
+                "final_lift_m": round(finite[-1]["lift_m"], 6),
+                "max_tilt_deg": round(max(s["tilt_deg"] for s in finite), 4),
+                "max_wall_force_n": round(max(s["wall_force_n"] for s in finite), 6),
+                "final_wall_gap_m": round(finite[-1]["wall_gap_m"], 6)}
+
+    def in_band(self, reading: StepReading, phase_index: int, band: tuple[float, float],
+                min_force: float) -> bool:
+        """The force-hold's in-band step: after the approach, the wall-normal force
+        (ground truth, ``reading.eval_force``) inside the band and at least ``min_force``
+        (wall contact)."""
+        f = reading.eval_force if reading.eval_force is not None else reading.f_n
+        return bool(phase_index > 0 and band[0] <= f <= band[1] and f >= min_force)
+
+
+def tilt_deg(q: Any) -> float:
+    """Angle [deg] between a body's z axis and world z from its quaternion (w, x, y, z), 0-180."""
+    _, x, y, _ = (float(v) for v in q)
+    n = math.sqrt(sum(float(v) ** 2 for v in q)) or 1.0
+    cos_tilt = 1.0 - 2.0 * ((x / n) ** 2 + (y / n) ** 2)  # R[2, 2]
+    return math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))

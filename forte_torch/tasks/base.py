@@ -43,6 +43,9 @@ class StepReading:
         f_n: sensed normal force along the face normal [N] (raw: may be negative or NaN).
         depth: penetration along the face normal [m].
         in_contact: past the contact gate (depth and force).
+        eval_force: the force the task is judged by when it is not ``f_n`` (the box
+            families: the ground-truth wall-normal force) [N]; None: ``f_n``.
+        task: the family's ground-truth metrics of the step (:meth:`TaskFamily.ground_truth_metrics`).
     """
 
     step: int
@@ -50,6 +53,8 @@ class StepReading:
     f_n: float
     depth: float
     in_contact: bool
+    eval_force: float | None = None
+    task: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -85,9 +90,10 @@ class TaskFamily:
         """The family's validator with the rule numbers ``config`` (full or paper set)."""
         raise NotImplementedError(f"task family {self.name!r} defines no validator")
 
-    def feasibility(self, facts: SceneFacts) -> Feasibility:
+    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None) -> Feasibility:
         """Force-budget check: by default the task needs the lower edge of its evaluation
-        band, which must fit the budget."""
+        band, which must fit the budget (``plan``: the plan whose contact modes are judged,
+        for families that read them)."""
         band = self.evaluation_band(facts)
         need = float(band[0]) if band is not None else 0.0
         ok = need <= facts.force_budget
@@ -99,6 +105,17 @@ class TaskFamily:
         """The scripted plan (JSON-ready) for ``facts`` with the stiffness level ``level``
         chosen from the estimate (the scripted planner's revisions)."""
         raise NotImplementedError(f"task family {self.name!r} defines no scripted template")
+
+    def robot_facts(self, facts: SceneFacts, osc: Any) -> SceneFacts:
+        """``facts`` completed with what the robot model says (e.g. the force it can exert
+        at the contact pose); ``osc`` is the plant's :class:`~forte_torch.control.OSCConfig`.
+        By default the facts as declared (the nominal budget)."""
+        return facts
+
+    def plans_contact_set(self, facts: SceneFacts) -> bool:
+        """Whether plans for this scene carry a contact set (the prompt and the decoding
+        schema then describe it); by default a point target."""
+        return False
 
     # ---- evaluation
     def evaluation_band(self, facts: SceneFacts) -> tuple[float, float] | None:
@@ -115,9 +132,24 @@ class TaskFamily:
         return bool(phase_index > 0 and reading.in_contact and band[0] <= reading.f_n <= band[1]
                     and reading.f_n >= min_force)
 
-    def success(self, consecutive_in_band: int, need: int) -> bool:
-        """Success: ``need`` consecutive in-band steps (the paper's 20)."""
+    def success(self, consecutive_in_band: int, need: int, reading: StepReading | None = None,
+                facts: SceneFacts | None = None) -> bool:
+        """Success: ``need`` consecutive in-band steps (the paper's 20); ``reading`` and
+        ``facts`` are for families judged otherwise (a lift height)."""
         return consecutive_in_band >= need
+
+    def ground_truth_metrics(self, gt: Any, facts: SceneFacts) -> dict[str, float]:
+        """The family's simulator-truth metrics of a step (logged under ``gt.task``, never fed
+        back); none by default."""
+        return {}
+
+    def evaluation_force(self, task: Mapping[str, float], f_n: float) -> float | None:
+        """The force the task is judged by this step (None: the sensed ``f_n``)."""
+        return None
+
+    def summary_fields(self, steps: list[Mapping[str, float]], facts: SceneFacts) -> dict[str, Any]:
+        """Family fields of ``summary.json`` from the per-step ground-truth metrics."""
+        return {}
 
     # ---- sensing and geometry
     def manipulated_label(self, facts: SceneFacts) -> str | None:
@@ -125,14 +157,33 @@ class TaskFamily:
             return self.manipulated
         return facts.objects[0] if facts.objects else None
 
-    def contact_geometry(self, facts: SceneFacts, obs: Observation, *, contact_set: bool) -> FaceGeometry:
-        """The faces the cost uses, placed by the manipulated object's pose at the start."""
-        from forte_torch.tasks.geometry import FaceGeometry, quat_to_rot
+    def contact_geometry(self, facts: SceneFacts, obs: Observation, *, contact_set: bool,
+                         tool_offset: float = 0.0) -> FaceGeometry:
+        """The faces the cost uses, placed by the manipulated object's pose at the start
+        (contact sets follow it: :meth:`sense_pose`)."""
+        from forte_torch.tasks.geometry import FaceGeometry
+
+        label = self.manipulated_label(facts)
+        pos, rot = self.sensed_pose(facts, obs)
+        return FaceGeometry(facts, pos, rot, contact_set=contact_set, tool_offset=tool_offset,
+                            label=label)
+
+    def sensed_pose(self, facts: SceneFacts, obs: Observation) -> tuple[Any, Any]:
+        """The manipulated object's sensed position (3,) and rotation (3, 3), or Nones."""
+        from forte_torch.tasks.geometry import quat_to_rot
 
         label = self.manipulated_label(facts)
         pos = obs.object_pos.get(label) if label else None
         rot = quat_to_rot(obs.object_quat[label]) if label and label in obs.object_quat else None
-        return FaceGeometry(facts, pos, rot, contact_set=contact_set)
+        return pos, rot
+
+    #: Whether the goal and the surface are moved back by the hand's support along the
+    #: press axis (the hand's leading point, not the fingertip site, meets the face).
+    uses_hand_support: ClassVar[bool] = False
+    #: Whether, in contact on a contact set, the plan's action prior is read as the push it
+    #: names (:meth:`~forte_torch.control.ForceController.push_prior`) rather than as a raw
+    #: target offset.
+    push_prior: ClassVar[bool] = False
 
     def metrics(self, reading: StepReading, obs: Observation, geometry: FaceGeometry, face: Face,
                 plan: PhasePlan, phase_index: int) -> TaskMetrics:
@@ -158,14 +209,16 @@ class TaskFamily:
 
 def plan_phase(name: str, q: list[float], lam: float, rho: float, gamma: float,
                band: list[float], axis: str, sign: str, standoff: float, prior: list[float],
-               trigger: dict[str, Any], offset: float = 0.0) -> dict[str, Any]:
+               trigger: dict[str, Any], offset: float = 0.0,
+               contact_set: dict[str, Any] | None = None) -> dict[str, Any]:
     """One phase of a scripted plan, as the JSON a model would write."""
+    contact = {"face_axis": axis, "sign": sign, "standoff_m": standoff,
+               "vertical_offset_m": offset, "gripper": "open"}
+    if contact_set is not None:
+        contact["contact_set"] = contact_set
     return {
         "name": name, "Q": q, "lambda_E": lam, "rho": rho, "gamma": gamma,
-        "force_band": band,
-        "contact": {"face_axis": axis, "sign": sign, "standoff_m": standoff,
-                    "vertical_offset_m": offset, "gripper": "open"},
-        "action_prior": prior, "trigger": trigger,
+        "force_band": band, "contact": contact, "action_prior": prior, "trigger": trigger,
     }
 
 

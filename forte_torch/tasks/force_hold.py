@@ -1,11 +1,13 @@
 """The force-hold family: push the box against a compliant wall and hold the wall-normal
 force inside the declared band for 20 consecutive steps (the paper's compliant RQ3 task).
 
-Scene ``foam_wall(k_eff=200, box_mass=0.573, gap=0.155, mu=0.5, force_band=(3, 8))``: a
-16 cm cube box on the floor and, ``gap`` m beyond its +y face, a compliant wall (plate
-half-extents (0.45, 0.02, 0.5)). The foam is the plate riding a slide joint along the wall
-normal with stiffness ``k_eff`` (not through solref, so the declared stiffness is the one the
-box feels).
+Scene ``foam_wall(k_eff=200, box_mass=0.573, gap=0.155, mu=0.5, mu_hand=1.0, mu_floor=0.1,
+force_band=(3, 8))``: a 16 cm cube box on the floor in front of the robot and, ``gap`` m
+beyond its far (+x) face, a compliant wall (plate half-extents (0.02, 0.45, 0.5)). The foam
+is the plate riding a slide joint along the wall normal with stiffness ``k_eff`` (not
+through solref, so the declared stiffness is the one the box feels; measured in
+``tests/sim/test_box_physics.py``). Every friction of the box is an explicit pair: box-wall
+``mu``, hand-box ``mu_hand``, box-floor ``mu_floor``.
 
 Evaluation: the declared band; the validator caps every band by the force budget and the
 declared band, and the task is infeasible when the band's lower edge exceeds the budget.
@@ -28,7 +30,7 @@ FAMILY = "force_hold"
 def _foam_facts(name: str, p: dict[str, Any]) -> SceneFacts:
     desc = (
         f"A 16 cm cube box rests on the floor in front of the robot; {p['gap'] * 100:g} cm beyond "
-        "its far face (along +y) stands a wall padded with compliant foam. Push the box against "
+        "its far face (along +x) stands a wall padded with compliant foam. Push the box against "
         f"the wall and hold a wall-normal force between {p['force_band'][0]:g} and "
         f"{p['force_band'][1]:g} N."
     )
@@ -42,7 +44,8 @@ class ForceHoldFamily(BoxWallFamily):
     name = FAMILY
     scenes: ClassVar[Mapping[str, SceneSpec]] = {
         "foam_wall": box_wall_spec(
-            {"k_eff": 200.0, "box_mass": 0.573, "gap": 0.155, "mu": 0.5, "force_band": (3.0, 8.0)},
+            {"k_eff": 200.0, "box_mass": 0.573, "gap": 0.155, "mu": 0.5, "mu_hand": 1.0,
+             "mu_floor": 0.1, "force_band": (3.0, 8.0)},
             _foam_facts, compliant=True),
     }
     task_prompt = (

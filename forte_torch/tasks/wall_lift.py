@@ -1,8 +1,9 @@
 """The wall-lift family: press the box against a rigid wall and slide it upwards by friction
 (the paper's RQ3 lift).
 
-Scene ``wall_lift(box_mass=0.57, mu=0.5, gap=0.155)``: the 16 cm box and a rigid wall; the
-box-wall friction is exactly ``mu``.
+Scene ``wall_lift(box_mass=0.573, mu=0.5, mu_hand=1.0, mu_floor=0.1, gap=0.155)``: the
+16 cm box and, ``gap`` m beyond its far (+x) face, a rigid wall; every friction of the box is
+an explicit pair (box-wall ``mu``, hand-box ``mu_hand``, box-floor ``mu_floor``).
 
 Feasibility: holding the box by friction needs a normal force N >= m g / mu; the validator
 raises :class:`~forte_torch.planning.InfeasibleTaskError` when that exceeds the force budget,
@@ -14,51 +15,86 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from forte_torch.exceptions import ConfigError
-from forte_torch.planning.validators import GRAVITY, Feasibility
+from forte_torch.planning.schema import PhasePlan
 from forte_torch.sim.scenes import SceneSpec
-from forte_torch.tasks._box import BoxWallFamily, box_wall_facts, box_wall_spec
-from forte_torch.types import SceneFacts
+from forte_torch.tasks._box import (
+    BoxWallFamily,
+    box_wall_facts,
+    box_wall_spec,
+    lift_requirement,
+    plan_lift_mode,
+    set_dict,
+)
+from forte_torch.tasks.base import StepReading, plan_dict, plan_phase
+from forte_torch.types import SceneFacts, StiffnessLevel
 
 __all__ = ["WallLiftFamily"]
 
 FAMILY = "wall_lift"
+#: The box counts as on the wall while its gap to the wall is at most this [m] (the authors').
+ON_WALL_M = 0.005
 
 
 def _lift_facts(name: str, p: dict[str, Any]) -> SceneFacts:
     desc = (
         f"A 16 cm cube box of {p['box_mass'] * 1000:g} g rests on the floor in front of the robot; "
-        f"{p['gap'] * 100:g} cm beyond its far face (along +y) stands a rigid vertical wall. "
-        "Push the box against the wall and slide it upwards along the wall using friction."
+        f"{p['gap'] * 100:g} cm beyond its far face (along +x) stands a rigid vertical wall. "
+        "Push the box against the wall and slide it upwards along the wall, "
+        f"at least {p['lift_target'] * 100:g} cm."
     )
-    return box_wall_facts(name, p, family=FAMILY, description=desc)
+    facts = box_wall_facts(name, p, family=FAMILY, description=desc)
+    facts.extra["lift_target"] = p["lift_target"]
+    return facts
 
 
 class WallLiftFamily(BoxWallFamily):
-    """Slide the box up the wall, held by friction."""
+    """Slide the box up the wall: push it to the wall, press, and carry it up."""
 
     name = FAMILY
     scenes: ClassVar[Mapping[str, SceneSpec]] = {
-        "wall_lift": box_wall_spec({"box_mass": 0.57, "mu": 0.5, "gap": 0.155}, _lift_facts, compliant=False),
+        "wall_lift": box_wall_spec({"box_mass": 0.573, "mu": 0.5, "mu_hand": 1.0, "mu_floor": 0.1,
+                                    "gap": 0.155, "lift_target": 0.10}, _lift_facts, compliant=False),
     }
-    task_prompt = "Press the box against the wall and slide it upwards along the wall using friction."
+    task_prompt = "Press the box against the wall and slide it upwards along the wall."
     watchers = ("over_force", "contact_lost", "drop", "stall")
     lift = True
     hold_phase = "lift"
-    lift_prior = (0.0, 0.0, 0.004)
 
-    def feasibility(self, facts: SceneFacts) -> Feasibility:
-        """N >= m g / mu must fit the force budget."""
-        if facts.object_mass is None or not facts.friction:
-            raise ConfigError(
-                f"{FAMILY} feasibility needs SceneFacts.object_mass and a friction > 0; "
-                f"got mass={facts.object_mass}, friction={facts.friction}"
-            )
-        need = facts.object_mass * GRAVITY / facts.friction
-        ok = need <= facts.force_budget
-        msg = (
-            f"{FAMILY} needs N >= m g / mu = {facts.object_mass:.3f} * {GRAVITY} / "
-            f"{facts.friction:.2f} = {need:.2f} N; force budget {facts.force_budget:.2f} N: "
-            + ("feasible" if ok else "infeasible")
-        )
-        return Feasibility(feasible=ok, required_N=need, budget_N=facts.force_budget, message=msg)
+    def required_force(self, facts: SceneFacts, plan: PhasePlan | None) -> dict[str, Any]:
+        """The least hand force of the plan's lifting mode (:func:`lift_requirement`)."""
+        mode, cone = plan_lift_mode(plan)
+        n, up, how = lift_requirement(mode, mass=float(facts.object_mass or 0.0),
+                                      mu_wall=float(facts.friction or 0.0),
+                                      mu_hand=float(facts.extra.get("mu_hand", 1.0)), cone_deg=cone)
+        return {"mode": mode, "normal_n": n, "up_n": up, "how": how}
+
+    def success(self, consecutive_in_band: int, need: int, reading: StepReading | None = None,
+                facts: SceneFacts | None = None) -> bool:
+        """The centre of mass ``lift_target`` above its start with the box on the wall."""
+        if reading is None or not reading.task:
+            return False
+        target = float((facts.extra if facts is not None else {}).get("lift_target", 0.10))
+        return bool(reading.task["lift_m"] >= target and reading.task["wall_gap_m"] <= ON_WALL_M)
+
+    def template(self, facts: SceneFacts, level: StiffnessLevel) -> dict[str, Any]:
+        """Approach the lower part of the near face, push the box to the wall, then press
+        and carry it up by the hand's friction (a squeeze), low on the face."""
+        feas = self.feasibility(facts, None)
+        need = float(feas.details.get("normal_n", 2.0))
+        budget = self.force_budget(facts)
+        lo = round(min(max(1.3 * need, 2.0), 0.8 * budget), 3) if need == need and need != float("inf") \
+            else round(0.5 * budget, 3)
+        hi = round(budget, 3)
+        low = (-0.7, -0.5)
+        phases = [
+            plan_phase("approach", [400.0, 400.0, 400.0], 0.0, 0.0, 0.0, [0.0, 1.0], "x", "-",
+                       0.015, [0.0, 0.0, 0.0], {"kind": "initial"}, contact_set=set_dict(low)),
+            plan_phase("push", [0.0, 1000.0, 1000.0], 0.0, 20.0, 0.0, [lo, hi], "x", "-", 0.0,
+                       [0.012, 0.0, 0.0], {"kind": "proximity", "distance_m": 0.025, "target": "box"},
+                       contact_set=set_dict(low)),
+            plan_phase("lift", [100.0, 1000.0, 0.0], 1.0, 50.0, 50.0, [lo, hi], "x", "-", 0.0,
+                       [0.006, 0.0, 0.0054], {"kind": "force_threshold", "target_N": lo},
+                       contact_set=set_dict(low, cone=0.0, mode="squeeze")),
+        ]
+        return plan_dict(self.name, [level, level, level], phases,
+                         ["if the box tilts, push lower on the face", "keep pressing the wall"])

@@ -28,11 +28,12 @@ SCENES = [(fam, scene) for fam, family in FAMILIES.items() for scene in sorted(f
 
 
 def _feasible_params(family, scene):
-    """Parameters at which the scene's task is feasible (wall_lift needs mu >= m g / budget)."""
+    """Parameters at which the scene's task is feasible (the 573 g wall lift is not: the
+    friction squeeze needs more force than the robot has at the contact pose)."""
     facts = scene_facts(scene)
     if family.feasibility(facts).feasible:
         return {}
-    return {"mu": 1.0}
+    return {"box_mass": 0.09}
 
 
 @pytest.mark.parametrize("name", list(FAMILIES))

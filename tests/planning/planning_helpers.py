@@ -20,14 +20,10 @@ def spring_facts(k: float = 200.0) -> SceneFacts:
 
 
 def wall_facts(family: str = "force_hold", mass: float = 0.573) -> SceneFacts:
-    return SceneFacts(
-        scene="foam_wall" if family == "force_hold" else "wall_lift", task_family=family,
-        objects=("box", "wall"), press_axis=(0.0, 1.0, 0.0), contact_point=(0.5, -0.18, 0.08),
-        declared_stiffness=200.0 if family == "force_hold" else None,
-        force_band=(3.0, 8.0) if family == "force_hold" else None,
-        object_mass=mass, friction=0.5,
-        description="A box rests on the floor in front of a wall.",
-    )
+    """The declared facts of the box scene of ``family`` with the box's mass ``mass``."""
+    from forte_torch.sim.scenes import scene_facts
+
+    return scene_facts("foam_wall" if family == "force_hold" else "wall_lift", box_mass=mass)
 
 
 

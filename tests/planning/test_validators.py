@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -18,6 +19,7 @@ from forte_torch.planning.validators import (
     get_validator,
     validate_plan,
 )
+from forte_torch.sim.scenes import scene_facts
 from forte_torch.tasks.spring import spring_band
 
 
@@ -83,23 +85,41 @@ def test_box_wall_absent_object_and_axis():
     res = validate_plan(PhasePlan.model_validate(data), facts)
     rep = _repairs_by_field(res)
     assert rep["phases.1.trigger.target"].new == "box"
-    assert rep["phases.2.contact.face_axis"].new == "y"
+    assert rep["phases.2.contact.face_axis"].new == "x"
     assert res.plan.phases[2].contact.sign == "-"
-    assert rep["phases.2.force_band"].new == [3.0, 7.5]  # task band capped by the budget
+    # the task band, capped by the robot's capacity along +x at the contact pose (> 8 N)
+    assert rep["phases.2.force_band"].new == [3.0, 8.0]
 
 
 def test_wall_lift_infeasible_reports_the_numbers():
-    facts = wall_facts("wall_lift", mass=0.57)
+    """573 g at mu = 0.5 by a friction squeeze (mu_hand = 1): N >= m g / (1 - 0.5) = 11.24 N
+    with an upward push m g + 0.5 N = 11.24 N, 15.9 N in all, against the robot's capacity
+    along that direction at the contact pose."""
+    facts = wall_facts("wall_lift", mass=0.573)
     feas = check_feasibility(facts)
-    assert not feas.feasible
-    assert feas.required_N == pytest.approx(0.57 * 9.81 / 0.5)
-    assert "11.18" in feas.message and "7.50" in feas.message
+    assert not feas.feasible and feas.mode == "squeeze"
+    w = 0.573 * 9.81
+    assert feas.details["normal_n"] == pytest.approx(w / 0.5)
+    assert feas.details["up_n"] == pytest.approx(w + 0.5 * w / 0.5)
+    assert feas.required_N == pytest.approx(math.hypot(w / 0.5, 2 * w))
+    assert 7.5 < feas.budget_N < feas.required_N
+    assert f"{feas.required_N:.2f}" in feas.message and f"{feas.budget_N:.2f}" in feas.message
     plan = PhasePlan.model_validate(scripted_plan_dict(wall_facts("wall_lift", mass=0.09)))
     with pytest.raises(InfeasibleTaskError) as info:
         validate_plan(plan, facts)
-    assert info.value.feasibility.required_N == pytest.approx(11.1834)
+    assert info.value.feasibility.required_N == pytest.approx(feas.required_N)
     out = process_raw_text(plan.to_json(), facts)
     assert out.stage.value == "validate" and isinstance(out.error, InfeasibleTaskError)
+    # the forced runs: the check off, the plan passes (and its band is still floored)
+    forced = validate_plan(plan, facts, check_feasibility=False)
+    assert forced.plan.phases[2].f_min >= w / 0.5 - 1e-6
+
+
+def test_squeeze_is_impossible_when_the_hand_slips_first():
+    facts = scene_facts("wall_lift", box_mass=0.09, mu=1.0, mu_hand=0.8)
+    feas = check_feasibility(facts)
+    assert not feas.feasible and math.isinf(feas.required_N)
+    assert "slips" in feas.message
 
 
 def test_wall_lift_feasible_band_floor():

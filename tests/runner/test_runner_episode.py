@@ -50,7 +50,7 @@ def test_run_folder_layout(k200_run):
     for key in ("phase", "events", "f_n", "delta", "sigma_hat", "sigma_eig", "ee_pos", "gt",
                 "in_band", "repairs"):
         assert key in last, key
-    assert set(steps[-2]["cost_terms"]) == {"tracking", "energy", "force_upper", "contact"}
+    assert set(steps[-2]["cost_terms"]) == {"tracking", "energy", "force_upper", "contact", "push_cone"}
     assert "hand->button" in last["gt"]["contact_forces"]
     assert sum(r["in_band"] for r in steps) == s.steps_in_band
 

@@ -136,35 +136,41 @@ def test_bad_plant_config() -> None:
     assert PlantConfig().substeps == 25
 
 
-def test_foam_wall_k_eff_within_20_percent() -> None:
-    """Push the box into the foam wall with known forces; k_eff = dF_wall / dy_box."""
+def test_foam_wall_k_eff_through_the_box() -> None:
+    """Push the box into the foam wall with known forces; k_eff = dF_wall / d(foam travel)
+    (the box's own centre also moves with its contact penetration and a small tilt)."""
     k_eff = 200.0
     plant = Plant(make_scene("foam_wall", k_eff=k_eff))
     box = plant.model.body("box").id
     forces, ys = [], []
-    for f in (5.0, 7.0, 9.0, 11.0):
-        plant.data.xfrc_applied[box, :3] = [0.0, f, 0.0]
+    for f in (3.0, 4.5, 6.0, 7.5):  # within the foam's 5 cm travel (10 N at k = 200)
+        plant.data.xfrc_applied[box, :3] = [f, 0.0, 0.0]
         for _ in range(40):
             plant.control_step(np.zeros(3))
         gt = plant.ground_truth()
-        forces.append(gt.contact_forces["box->wall"][1])
-        ys.append(gt.object_pos["box"][1])
+        forces.append(gt.contact_forces["box->wall"][0])
+        ys.append(gt.joint_qpos["wall_slide"])
     slope = np.polyfit(np.array(ys), np.array(forces), 1)[0]
-    assert abs(slope - k_eff) <= 0.2 * k_eff, slope
+    assert abs(slope - k_eff) <= 0.05 * k_eff, slope
 
 
 def test_wall_lift_pair_friction_is_explicit() -> None:
     plant = Plant(make_scene("wall_lift", mu=0.5))
     m = plant.model
-    assert m.npair == 1
-    np.testing.assert_allclose(m.pair_friction[0, :2], [0.5, 0.5])
+    names = [m.pair(i).name for i in range(m.npair)]
+    wall = names.index("box_wall")
+    np.testing.assert_allclose(m.pair_friction[wall, :2], [0.5, 0.5])
+    np.testing.assert_allclose(m.pair_friction[names.index("box_floor"), :2], [0.1, 0.1])
+    hand = [i for i, n in enumerate(names) if n not in ("box_wall", "box_floor")]
+    assert len(hand) == 4
+    np.testing.assert_allclose(m.pair_friction[hand, :2], 1.0)
 
 
 def test_wall_lift_box_wall_contacts_use_the_pair_friction() -> None:
     plant = Plant(make_scene("wall_lift", mu=0.5))
     m, d = plant.model, plant.data
     box = m.body("box").id
-    d.xfrc_applied[box, :3] = [0.0, 6.0, 0.0]
+    d.xfrc_applied[box, :3] = [6.0, 0.0, 0.0]
     for _ in range(30):
         plant.control_step(np.zeros(3))
     plant.ground_truth()  # runs mj_forward: contacts of the current state
