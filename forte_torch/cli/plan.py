@@ -79,7 +79,12 @@ def run(args: argparse.Namespace) -> int:
     params = dict(args.param)
     if args.k is not None:
         params["k"] = args.k
-    facts = scene_facts(args.task, **params)
+    from forte_torch.sim.config import PlantConfig
+    from forte_torch.tasks import family_of_scene
+
+    # the facts an episode with the default plant plans from (the robot's force capacity
+    # at the contact pose included, for the families that compute it)
+    facts = family_of_scene(args.task).robot_facts(scene_facts(args.task, **params), PlantConfig().osc)
     out = Path(args.out)
     ctx = PlanContext(facts=facts, n_phases=args.n_phases)
     failures = 0

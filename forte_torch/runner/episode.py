@@ -114,6 +114,9 @@ class Episode:
             self.controller = None
             if first.feasibility is not None:  # the plan's contact mode needs more than the robot has
                 self.feasibility = first.feasibility
+                start = self.family.ground_truth_metrics(self.plant.ground_truth(), self.facts)
+                if start:  # the task's metrics as it stands (nothing ran)
+                    self.task_steps.append(start)
                 self.log.write({"step": 0, "kind": "infeasible", "error": first.failure})
                 return self._finish("infeasible", first.failure, 0, sigma0)
             self.log.write({"step": 0, "kind": "plan_error", "error": first.failure})
@@ -126,8 +129,10 @@ class Episode:
         self.controller = ForceController(
             estimator=self.cfg.estimator, mppi=self.mppi_config, control=self.cfg.control,
             osc=self.plant.config.osc, sigma0=sigma0)
+        # the hand's leading point along the press axis: for the box families and wherever
+        # the plans carry contact sets (the tilted cap meets a finger's corner, not the site)
         tool = (self.plant.hand_support(self.facts.press_axis)
-                if self.family.uses_hand_support else 0.0)
+                if self.family.uses_hand_support or self.family.plans_contact_set(self.facts) else 0.0)
         self.geometry = self.family.contact_geometry(self.facts, self.obs,
                                                      contact_set=self.cfg.control.contact_set,
                                                      tool_offset=tool)

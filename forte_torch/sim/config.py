@@ -54,6 +54,8 @@ class FaultConfig:
         force_latency_steps: control steps of latency of the sensed force, in [0, 20].
         pose_latency_steps: control steps of latency of the sensed object poses, in [0, 20].
         pose_noise_m: std of Gaussian noise on sensed object positions [m], in [0, 0.05].
+        pose_noise_deg: std of the angle of a random rotation applied to sensed object
+            orientations [deg] (about a uniformly random axis), in [0, 30].
         corrupt_state_at_step: at this control step the physics state is corrupted
             (``corrupt_kind``: ``nan_qpos`` or ``huge_qvel``); None: never.
         torque_spike_at_step: at this control step every arm joint gets an extra
@@ -68,6 +70,7 @@ class FaultConfig:
     force_latency_steps: int = 0
     pose_latency_steps: int = 0
     pose_noise_m: float = 0.0
+    pose_noise_deg: float = 0.0
     corrupt_state_at_step: int | None = None
     corrupt_kind: CorruptionKind | str = CorruptionKind.NAN_QPOS
     torque_spike_at_step: int | None = None
@@ -76,6 +79,7 @@ class FaultConfig:
     def __post_init__(self) -> None:
         own = "plant.faults."
         for name, top in (("force_noise_std", 10.0), ("nan_force_prob", 1.0), ("pose_noise_m", 0.05),
+                          ("pose_noise_deg", 30.0),
                           ("torque_spike_Nm", 1000.0)):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and 0 <= v <= top):

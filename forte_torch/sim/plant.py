@@ -481,7 +481,16 @@ class Plant:
             pos = d.xpos[bid].copy()
             if f.pose_noise_m > 0:
                 pos = pos + self._rng.normal(0.0, f.pose_noise_m, size=3)
-            poses[label] = (pos, d.xquat[bid].copy())
+            quat = d.xquat[bid].copy()
+            if f.pose_noise_deg > 0:
+                axis = self._rng.normal(size=3)
+                axis /= np.linalg.norm(axis) or 1.0
+                half = 0.5 * np.radians(self._rng.normal(0.0, f.pose_noise_deg))
+                noise = np.concatenate([[np.cos(half)], np.sin(half) * axis])
+                out = np.zeros(4)
+                mujoco.mju_mulQuat(out, noise, quat)
+                quat = out
+            poses[label] = (pos, quat)
         self._hist.append((wrench, poses))
 
     def observe(self) -> Observation:

@@ -147,7 +147,11 @@ def _spring_facts(name: str, p: dict[str, Any]) -> SceneFacts:
         target_depth=p["d_target"],
         force_budget=NOMINAL_FORCE_BUDGET,
         description=desc,
-        extra={"cap_mass": p["cap_mass"], "damping": p["damping"], "tilt_deg": tilt},
+        extra={"cap_mass": p["cap_mass"], "damping": p["damping"], "tilt_deg": tilt,
+               # the tilted cap's top face carries a contact set (its half-extents: radius,
+               # radius, half-height); the upright button keeps its point target and facts
+               **({"half_extents": {"button": (CAP_RADIUS, CAP_RADIUS, CAP_HALF_HEIGHT)}}
+                  if tilt != 0.0 else {})},
     )
 
 
@@ -325,8 +329,16 @@ class SpringFamily(TaskFamily):
         "force for 20 consecutive control steps."
     )
 
+    #: On the tilted cap's contact set the prior is a push (the offset that presses along
+    #: the cap's axis); without a set (the upright button) nothing changes.
+    push_prior = True
+
     def validator(self, config: ValidatorConfig) -> SpringValidator:
         return SpringValidator(config=config)
+
+    def plans_contact_set(self, facts: SceneFacts) -> bool:
+        """The tilted cap: a set on its top face keeps the hand on the cap."""
+        return "half_extents" in facts.extra
 
     def evaluation_band(self, facts: SceneFacts) -> tuple[float, float] | None:
         """[0.7 F*, 1.3 F*] with F* = k d* (the paper's spring band); the declared band or
@@ -341,15 +353,18 @@ class SpringFamily(TaskFamily):
         axis, sign = face_for(facts.press_axis)
         push = [round(0.005 * c, 6) for c in facts.press_axis]
         depth = -round(float(facts.target_depth or 0.02), 6)
+        cap_set = ({"body": "button", "range_u": [-0.3, 0.3], "range_v": [-0.3, 0.3],
+                    "cone_deg": 15.0, "mode": "press"} if self.plans_contact_set(facts) else None)
         phases = [
             plan_phase("approach", [400.0, 400.0, 200.0], 0.0, 0.0, 0.0, [0.0, 1.0], axis, sign,
                        0.0, [round(0.01 * c, 6) for c in facts.press_axis], {"kind": "initial"},
                        offset=depth),
             plan_phase("press", [400.0, 400.0, 50.0], 1.0, 20.0, 20.0, [2.0, 6.0], axis, sign,
-                       0.0, push, {"kind": "force_threshold", "target_N": 0.5}, offset=depth),
+                       0.0, push, {"kind": "force_threshold", "target_N": 0.5}, offset=depth,
+                       contact_set=cap_set),
             plan_phase("hold", [400.0, 400.0, 50.0], 1.0, 50.0, 50.0, [2.0, 6.0], axis, sign,
                        0.0, [0.0, 0.0, 0.0], {"kind": "force_threshold", "target_N": 1.0},
-                       offset=depth),
+                       offset=depth, contact_set=cap_set),
         ]
         return plan_dict(FAMILY, [StiffnessLevel.HIGH, StiffnessLevel.HIGH, level], phases,
                          ["if contact is lost, descend slowly", "if force is too high, back off"])

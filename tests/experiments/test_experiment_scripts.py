@@ -113,3 +113,41 @@ def test_robustness_sweep_tiny(tmp_path):
                  "robustness_heatmap.png")
     sweep = json.loads((tmp_path / "rob" / "sweep.json").read_text())
     assert set(sweep["grid"]) == {"scene_params.k", "mppi.num_samples", "estimator.kind", "seed"}
+
+
+@pytest.mark.slow
+def test_table3_box_wall_tiny(tmp_path):
+    out = tmp_path / "t3"
+    text = run_script("table3_box_wall.py", "--tiny", "--planners", "scripted", "--out", str(out),
+                      cwd=tmp_path)
+    assert "Table III" in text
+    assert_files(out, "table3.md", "table3.csv", "table3.json", "fig3_box_wall.png")
+    md = (out / "table3.md").read_text(encoding="utf-8")
+    for label in ("force-hold", "wall-lift 90 g", "wall-lift 573 g", "tilted spring"):
+        assert label in md
+    assert "2 of 200 steps in band" in md, "the paper's numbers sit beside ours"
+    assert "required" in md and "available" in md, "the 573 g verdict states both forces"
+    data = json.loads((out / "table3.json").read_text(encoding="utf-8"))
+    assert len(data) == 8  # 4 rows x {set, point}, scripted, one seed
+    lifts = [r for n, r in data.items() if n.startswith("lift_")]
+    assert lifts and all(r["required_force_n"] is not None and r["available_force_n"] is not None
+                         for r in lifts), "every wall-lift summary carries both forces"
+    assert all(r["lift_m"] is not None and r["max_tilt_deg"] is not None for r in lifts)
+
+
+@pytest.mark.slow
+@pytest.mark.render
+def test_table3_box_wall_video(tmp_path):
+    out = tmp_path / "t3v"
+    run_script("table3_box_wall.py", "--tiny", "--planners", "scripted", "--video", "--out", str(out),
+               cwd=tmp_path, timeout=480.0)
+    for row in ("force_hold", "lift_90g", "lift_573g", "tilted_spring"):
+        assert_files(out / "videos", f"{row}.mp4")
+
+
+@pytest.mark.slow
+def test_feasibility_grid_tiny(tmp_path):
+    out = tmp_path / "fg"
+    text = run_script("feasibility_grid.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert "agreement:" in text
+    assert_files(out, "feasibility_grid.md", "feasibility_grid.csv")

@@ -44,3 +44,28 @@ def test_revision_context():
     assert "force_n=6.5" in user
     assert "150.0, 180.0, 230.0" in user
     assert prompt_hash(msgs) != prompt_hash(build_messages(PlanContext(facts=facts)))
+
+
+def test_contact_set_only_in_the_prompts_of_families_that_plan_sets():
+    """Box scenes (and the tilted cap) describe the contact set and require it in the
+    decoding schema; the upright spring button's prompt carries no trace of it, so its
+    cached SmolLM2 plans stay valid; no box prompt carries the foam's k_eff."""
+    import json as _json
+
+    from forte_torch.planning.prompts import PlanContext, build_messages
+    from forte_torch.planning.schema import plan_json_schema
+    from forte_torch.sim.scenes import scene_facts
+
+    spring = build_messages(PlanContext(facts=scene_facts("spring_button", k=200)))
+    assert "contact_set" not in spring[0]["content"] + spring[1]["content"]
+    assert "ContactSet" not in _json.dumps(plan_json_schema(3))
+    for scene, params in (("foam_wall", {"k_eff": 321.0}), ("wall_lift", {"box_mass": 0.09}),
+                          ("tilted_spring", {"tilt_deg": 30.0})):
+        msgs = build_messages(PlanContext(facts=scene_facts(scene, **params)))
+        system = msgs[0]["content"]
+        assert "contact.contact_set" in system and '"contact_set"' in system, scene
+        assert "321" not in msgs[0]["content"] + msgs[1]["content"]
+    schema = plan_json_schema(3, contact_set=True)
+    contact = schema["$defs"]["ContactStrategy"]
+    assert "contact_set" in contact["required"]
+    assert set(schema["$defs"]["ContactSet"]["required"]) == {"body", "range_u", "range_v", "cone_deg", "mode"}

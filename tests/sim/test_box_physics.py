@@ -144,3 +144,27 @@ def test_box_start_pose_fingers_lead():
     # towards -x)
     axis = d.site_xmat[sid].reshape(3, 3)[:, 2]
     assert math.degrees(math.atan2(axis[0], -axis[2])) == pytest.approx(30.0 - 3.25, abs=0.5)
+
+
+def test_sensed_box_pose_noise_knobs():
+    """pose_noise_m and pose_noise_deg perturb what the controller senses of the box (seeded),
+    never the simulator's truth."""
+    from forte_torch.sim import Plant
+    from forte_torch.sim.config import FaultConfig, PlantConfig
+
+    def angles(seed: int) -> list[float]:
+        plant = Plant(make_scene("wall_lift"), PlantConfig(
+            seed=seed, faults=FaultConfig(pose_noise_deg=5.0, pose_noise_m=0.002)))
+        out = []
+        for _ in range(40):
+            obs = plant.control_step(np.zeros(3))
+            gt = plant.ground_truth()
+            q_s, q_t = obs.object_quat["box"].numpy(), gt.object_quat["box"]
+            out.append(math.degrees(2 * math.acos(min(1.0, abs(float(np.dot(q_s, q_t)))))))
+            assert np.linalg.norm(obs.object_pos["box"].numpy() - gt.object_pos["box"]) < 0.02
+        return out
+
+    a, b = angles(3), angles(3)
+    assert a == b, "seeded"
+    assert 2.0 < float(np.median(a)) < 10.0, np.median(a)
+    assert angles(4) != a
