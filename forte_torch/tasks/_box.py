@@ -302,6 +302,9 @@ def lift_requirement(mode: str, *, mass: float, mu_wall: float, mu_hand: float,
 #: Least height [m] of a contact above the floor: the fingertips' lowest corner is about
 #: 5 mm below the site at the box scenes' pitch, and they must not scrape the floor.
 FLOOR_CLEARANCE_M = 0.02
+#: Half-thickness [m] of a finger pad (models/panda/panda.xml): a fingertip pushing nearer
+#: than this to the face's top edge rides over it.
+FINGER_PAD_M = 0.0105
 #: Half-width [m] of the two fingers across the push direction (models/panda/panda.xml).
 HAND_HALF_WIDTH_M = 0.0345
 
@@ -322,14 +325,15 @@ def set_trims(cs: Mapping[str, Any], *, facts: SceneFacts, band_lo: float, lifti
     u_max = round6(1.0 - HAND_HALF_WIDTH_M / half)
     v_min = round6((FLOOR_CLEARANCE_M - half) / half)
     why_v = [f"the fingertips stay {FLOOR_CLEARANCE_M * 100:g} cm above the floor (v >= {v_min:g})"]
-    v_max = 1.0
+    v_max = round6(1.0 - FINGER_PAD_M / half)
+    why_v.append(f"the fingertips stay {FINGER_PAD_M * 1000:g} mm below the top edge (v <= {v_max:g})")
     mu_h = float(facts.extra.get("mu_hand", 1.0))
     mu_w = float(facts.friction or 0.0)
     if lifting and cs["mode"] == "squeeze" and facts.object_mass is not None and band_lo > 0:
         # moments about the box centre, sliding up: N (z_w - z_h) = h (T + mu_w N), T = m g + mu_w N;
         # the wall's reaction can act at most at the top edge (z_w <= h)
         need = facts.object_mass * GRAVITY / band_lo + 2.0 * mu_w
-        v_max = round6(max(v_min, 1.0 - need))
+        v_max = round6(max(v_min, min(v_max, 1.0 - need)))
         why_v.append(f"the contact is low enough for the wall to balance the moment at "
                      f"{band_lo:g} N (v <= {v_max:g})")
     new_u = [round6(min(max(x, -u_max), u_max)) for x in ru]
