@@ -51,7 +51,9 @@ def _kind(r) -> str:
 
 
 def cache_report(cache: Path, replays: int) -> dict:
-    entries = [e for e in load_cache_entries(cache) if e.data["planner"] == "transformers"]
+    # the spring-button plans (reported per k); the box and tilted-cap plans are Table III's
+    entries = [e for e in load_cache_entries(cache) if e.data["planner"] == "transformers"
+               and e.data["facts"]["scene"] == "spring_button"]
     per_k: dict[str, dict] = {}
     kinds_all: collections.Counter = collections.Counter()
     valid = 0
