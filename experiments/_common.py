@@ -2,7 +2,7 @@
 
 Thin on purpose: every episode goes through the runner's public API
 (:class:`forte_torch.runner.EpisodeConfig`, :func:`forte_torch.runner.sweep.run_sweep`,
-:func:`forte_torch.runner.read_steps`). What lives here is bookkeeping: the paper's numbers,
+:func:`forte_torch.runner.read_step_records`). What lives here is bookkeeping: the paper's numbers,
 the tiny smoke-test budget, resumable run folders, and CSV / Markdown / JSON writers.
 
 Resuming: a run folder that already holds ``summary.json`` is skipped by the runner's sweep
@@ -23,7 +23,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from forte_torch.runner import EpisodeConfig, EpisodeSummary, read_steps
+from forte_torch.runner import EpisodeConfig, EpisodeSummary, read_step_records
 from forte_torch.runner.records import CONFIG_FILE, SUMMARY_FILE
 from forte_torch.runner.sweep import run_sweep
 
@@ -122,7 +122,7 @@ def steps_of(summary: EpisodeSummary) -> list[dict[str, Any]]:
     """The step log of a finished run."""
     if summary.run_dir is None:
         raise ValueError(f"run {summary.name} has no run folder")
-    return read_steps(summary.run_dir)
+    return read_step_records(summary.run_dir)
 
 
 def press_error(s: EpisodeSummary) -> float | None:

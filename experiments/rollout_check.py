@@ -161,12 +161,12 @@ def run_scripted(k: float, alpha: float, script=SCRIPT) -> list[dict]:
 
 
 def run_closed(k: float, alpha: float, steps: int, workdir: Path) -> tuple[list[dict], dict]:
-    from forte_torch.runner import read_steps, run_episode
+    from forte_torch.runner import read_step_records, run_episode
 
     run_dir = workdir / f"k{k:g}"
     summary = run_episode({"scene_params": {"k": k}, "seed": 0, "steps": steps,
                            "out_dir": str(run_dir), "plots": False})
-    logs = [r for r in read_steps(run_dir) if "action" in r]
+    logs = [r for r in read_step_records(run_dir) if "action" in r]
     plant = Plant(make_scene("spring_button", k=k))
     normal_fact = torch.tensor(plant.scene.facts.press_axis, dtype=F64)
     obs = plant.observe()

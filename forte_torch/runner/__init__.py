@@ -16,7 +16,12 @@ _EXPORTS = {
     "explain_validation_error": "forte_torch.runner.config",
     "Episode": "forte_torch.runner.episode",
     "run_episode": "forte_torch.runner.episode",
+    "read_step_records": "forte_torch.runner.records",
     "read_steps": "forte_torch.runner.records",
+    "STEP_FIELDS": "forte_torch.runner.fields",
+    "results_frame": "forte_torch.runner.results",
+    "results_rows": "forte_torch.runner.results",
+    "write_results": "forte_torch.runner.results",
     "EpisodeStats": "forte_torch.runner.summary",
     "EpisodeSummary": "forte_torch.runner.summary",
     "SweepConfig": "forte_torch.runner.sweep",
@@ -34,7 +39,9 @@ __all__ = sorted(_EXPORTS)
 if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
     from forte_torch.runner.config import EpisodeConfig, explain_validation_error
     from forte_torch.runner.episode import Episode, run_episode
-    from forte_torch.runner.records import read_steps
+    from forte_torch.runner.fields import STEP_FIELDS
+    from forte_torch.runner.records import read_step_records, read_steps
+    from forte_torch.runner.results import results_frame, results_rows, write_results
     from forte_torch.runner.summary import EpisodeStats, EpisodeSummary
     from forte_torch.runner.sweep import (
         SweepConfig,

@@ -29,6 +29,7 @@ __all__ = [
     "jsonable",
     "log_digest",
     "plot_episode",
+    "read_step_records",
     "read_steps",
     "write_json",
 ]
@@ -119,10 +120,14 @@ def log_digest(path: str | Path) -> tuple[int, str]:
     return n, h.hexdigest()
 
 
-def read_steps(run_dir: str | Path) -> list[dict[str, Any]]:
-    """The step records of a run folder (a truncated last line is ignored)."""
+def read_step_records(run_dir: str | Path) -> list[dict[str, Any]]:
+    """The step records of a run folder as a list of dicts, one per line of ``steps.jsonl``
+    (a truncated last line is ignored). The fields: :data:`forte_torch.runner.fields.STEP_FIELDS`."""
     out = []
     path = Path(run_dir) / STEPS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"no {STEPS_FILE} in {str(run_dir)!r}: pass a run folder "
+                                "(one that holds config.json, steps.jsonl and summary.json)")
     for line in path.read_text(encoding="utf-8").splitlines():
         if not line.strip():
             continue
@@ -131,6 +136,35 @@ def read_steps(run_dir: str | Path) -> list[dict[str, Any]]:
         except ValueError:
             break
     return out
+
+
+def read_steps(run_dir: str | Path, *, frame: bool | None = None) -> Any:
+    """The step log of a run folder: a pandas DataFrame when pandas is installed
+    (``pip install 'forte-torch[data]'``), else a list of dicts (:func:`read_step_records`).
+
+    The DataFrame has one row per control step; nested objects become dotted columns
+    (``gt.f_n``, ``cost_terms.energy``, ``gt.contact_forces.hand->cap``) and vectors and
+    matrices stay list-valued cells (``force``, ``sigma_hat``). The fields and their units:
+    :data:`forte_torch.runner.fields.STEP_FIELDS`.
+
+    Args:
+        run_dir: the run folder.
+        frame: True: a DataFrame (raises with the install command without pandas);
+            False: the list of dicts; None (default): a DataFrame if pandas is installed.
+    """
+    records = read_step_records(run_dir)
+    if frame is False:
+        return records
+    try:
+        import pandas as pd
+    except ImportError:
+        if frame:
+            from forte_torch.exceptions import ForteError
+
+            raise ForteError("read_steps(frame=True) needs pandas: "
+                             "pip install 'forte-torch[data]'") from None
+        return records
+    return pd.json_normalize(records, sep=".", max_level=None)
 
 
 def plot_episode(path: Path, records: Sequence[Mapping[str, Any]], *, k_true: float | None,

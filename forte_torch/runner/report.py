@@ -1,14 +1,22 @@
-"""Tables of episode summaries: one row per run, and one row per group of runs."""
+"""Tables of episode summaries: one row per run, and one row per group of runs.
+
+Each table comes as Markdown (:func:`run_table`, :func:`group_table`) or as CSV with the
+numbers as numbers (:func:`group_csv`; the per-run CSV is ``results.csv``'s, from
+:mod:`forte_torch.runner.results`).
+"""
 
 from __future__ import annotations
 
+import csv
+import io
 import statistics
 from collections import defaultdict
 from collections.abc import Sequence
+from typing import Any
 
 from forte_torch.runner.summary import EpisodeSummary
 
-__all__ = ["group_table", "run_table"]
+__all__ = ["group_csv", "group_rows", "group_table", "rows_csv", "run_table"]
 
 _RUN_COLS = ("run", "status", "ok", "steps", "in-band", "max F_n", "rev m+r", "k",
              "Σ̂ press", "Σ̂ err")
@@ -47,29 +55,63 @@ def run_table(summaries: Sequence[EpisodeSummary]) -> str:
     return _markdown(_RUN_COLS, rows)
 
 
-def group_table(summaries: Sequence[EpisodeSummary]) -> str:
-    """Markdown table aggregated over seeds: one row per (scene, k, estimator, planner,
-    validator, keep_matrix)."""
+_GROUP_HEADER = ("scene", "k", "estimator", "planner", "validator", "keep Σ̂", "success",
+                 "steps", "in-band ratio", "max F_n", "revisions", "|Σ̂ err| mean")
+_GROUP_CSV_HEADER = ("scene", "k", "estimator", "planner", "use_validator", "keep_matrix",
+                     "successes", "runs", "steps_mean", "in_band_ratio_mean", "max_force_n_mean",
+                     "revisions_mean", "abs_sigma_err_mean")
+
+
+def group_rows(summaries: Sequence[EpisodeSummary]) -> list[dict[str, Any]]:
+    """One row (numbers as numbers) per (scene, k, estimator, planner, validator,
+    keep_matrix), sorted with numbers as numbers; the keys are :data:`_GROUP_CSV_HEADER`."""
     groups: dict[tuple, list[EpisodeSummary]] = defaultdict(list)
     for s in summaries:
         key = (s.scene, s.k_true, s.estimator, s.planner, s.use_validator, s.keep_matrix)
         groups[key].append(s)
-    header = ("scene", "k", "estimator", "planner", "validator", "keep Σ̂", "success",
-              "steps", "in-band ratio", "max F_n", "revisions", "|Σ̂ err| mean")
-    rows = []
+    out = []
     for key in sorted(groups, key=_sort_key):
         g = groups[key]
         errs = [abs(e) for e in (_err(s) for s in g) if e is not None]
+        out.append(dict(zip(_GROUP_CSV_HEADER, (
+            *key, sum(s.success for s in g), len(g), statistics.mean(s.steps for s in g),
+            statistics.mean(s.in_band_ratio for s in g), statistics.mean(s.max_force_n for s in g),
+            statistics.mean(s.revisions_model + s.revisions_rule for s in g),
+            statistics.mean(errs) if errs else None), strict=True)))
+    return out
+
+
+def group_table(summaries: Sequence[EpisodeSummary]) -> str:
+    """Markdown table aggregated over seeds: one row per (scene, k, estimator, planner,
+    validator, keep_matrix)."""
+    rows = []
+    for r in group_rows(summaries):
+        err = r["abs_sigma_err_mean"]
         rows.append([
-            key[0], _fmt(key[1], "g"), key[2], key[3], "yes" if key[4] else "no",
-            "yes" if key[5] else "no", f"{sum(s.success for s in g)}/{len(g)}",
-            _fmt(statistics.mean(s.steps for s in g), ".1f"),
-            _fmt(statistics.mean(s.in_band_ratio for s in g), ".2f"),
-            _fmt(statistics.mean(s.max_force_n for s in g)),
-            _fmt(statistics.mean(s.revisions_model + s.revisions_rule for s in g), ".1f"),
-            "-" if not errs else f"{100 * statistics.mean(errs):.1f}%",
+            r["scene"], _fmt(r["k"], "g"), r["estimator"], r["planner"],
+            "yes" if r["use_validator"] else "no", "yes" if r["keep_matrix"] else "no",
+            f"{r['successes']}/{r['runs']}", _fmt(r["steps_mean"], ".1f"),
+            _fmt(r["in_band_ratio_mean"], ".2f"), _fmt(r["max_force_n_mean"]),
+            _fmt(r["revisions_mean"], ".1f"), "-" if err is None else f"{100 * err:.1f}%",
         ])
-    return _markdown(header, rows)
+    return _markdown(_GROUP_HEADER, rows)
+
+
+def rows_csv(rows: Sequence[dict[str, Any]], columns: Sequence[str] | None = None) -> str:
+    """CSV text of ``rows`` (missing values empty, floats at full precision)."""
+    cols = list(columns) if columns is not None else list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        w.writerow(["" if r.get(c) is None else repr(r[c]) if isinstance(r[c], float) else r[c]
+                    for c in cols])
+    return buf.getvalue()
+
+
+def group_csv(summaries: Sequence[EpisodeSummary]) -> str:
+    """:func:`group_table` as CSV, numbers as numbers (``abs_sigma_err_mean`` a fraction)."""
+    return rows_csv(group_rows(summaries), _GROUP_CSV_HEADER)
 
 
 def _sort_key(key: tuple) -> tuple:

@@ -24,6 +24,7 @@ import copy
 import itertools
 import json
 import multiprocessing as mp
+import os
 import sys
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -45,6 +46,7 @@ __all__ = [
     "SweepResult",
     "expand_sweep",
     "load_sweep_config",
+    "results_dir_of",
     "run_sweep",
     "summaries_in",
     "verify_run",
@@ -183,12 +185,27 @@ def _done(cfg: EpisodeConfig) -> tuple[EpisodeSummary | None, str]:
     return verify_run(cfg.out_dir)
 
 
+def results_dir_of(configs: Sequence[EpisodeConfig]) -> Path | None:
+    """The folder a sweep's ``results.csv`` goes to: the deepest folder holding every run
+    folder (None when no run has an ``out_dir``)."""
+    dirs = [str(Path(c.out_dir).resolve().parent) for c in configs if c.out_dir is not None]
+    if not dirs:
+        return None
+    return Path(os.path.commonpath(dirs))
+
+
 def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: bool = True,
-              on_result: Callable[[EpisodeSummary], None] | None = None) -> SweepResult:
+              on_result: Callable[[EpisodeSummary], None] | None = None,
+              results_dir: str | Path | None = None, write_table: bool = True) -> SweepResult:
     """Run the episodes not yet finished; ``workers`` > 1 uses local processes (spawn).
 
     Each worker process runs with one torch thread. Ctrl-C cancels the pending runs; the
     finished ones keep their ``summary.json``, so calling again resumes.
+
+    At the end (also after Ctrl-C or an error) the sweep writes ``results.csv`` (and
+    ``results.parquet`` with pandas and pyarrow), one row per finished run, to
+    ``results_dir`` (default: the folder that holds every run folder; see
+    :mod:`forte_torch.runner.results`); ``write_table=False`` writes none.
     """
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
@@ -246,8 +263,22 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: b
     finally:
         if bar is not None:
             bar.close()
+        if write_table:
+            _write_table(configs, summaries, results_dir)
     order = [c.run_name for c in configs]
     return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped, damaged)
+
+
+def _write_table(configs: Sequence[EpisodeConfig], summaries: dict[str, EpisodeSummary],
+                 results_dir: str | Path | None) -> None:
+    from forte_torch.runner.results import summary_row, write_results
+
+    where = Path(results_dir) if results_dir is not None else results_dir_of(configs)
+    if where is None:
+        return
+    rows = [summary_row(summaries[c.run_name], c.resolved()) for c in configs
+            if c.run_name in summaries]
+    write_results(where, rows)
 
 
 def _progress(total: int, done: int, enabled: bool) -> Any:

@@ -14,7 +14,7 @@ import torch
 
 from forte_torch.cli import main
 from forte_torch.exceptions import ConfigError, SceneError
-from forte_torch.runner import read_steps, run_episode
+from forte_torch.runner import read_step_records, run_episode
 from forte_torch.runner.sweep import SweepConfig, expand_sweep, run_sweep, summaries_in, verify_run
 
 FAST = {"mppi": {"num_samples": 32, "horizon": 12}, "plots": False, "threads": 1}
@@ -26,7 +26,7 @@ def test_1_nan_readings_are_skipped_counted_and_never_reach_the_monitor(prob, tm
     s = run_episode({**FAST, "scene_params": {"k": 200}, "seed": 2, "steps": 120, "stop_on_success": False,
                      "plant": {"faults": {"nan_force_prob": prob}}, "out_dir": str(out)})
     assert s.status in ("success", "budget") and (out / "summary.json").is_file()
-    steps = read_steps(out)
+    steps = read_step_records(out)
     nan_steps = [r for r in steps if not r["valid_reading"]]
     assert nan_steps, "the fault must have fired"
     assert s.events.get("nan_reading") == len(nan_steps)
@@ -157,7 +157,7 @@ def test_6_the_safety_layer_arrests_the_over_force_runaway(tmp_path):
         out = tmp_path / f"safety={safety}"
         s = run_episode({**cfg, "control": {"safety": safety}, "out_dir": str(out)})
         top = 1.2 * s.band[1]
-        counts[safety] = sum(1 for r in read_steps(out) if (r["f_n"] or 0.0) > top)
+        counts[safety] = sum(1 for r in read_step_records(out) if (r["f_n"] or 0.0) > top)
         if safety:
             assert s.events.get("safety_backoff", 0) >= 1
     assert counts[True] < 0.5 * counts[False], counts

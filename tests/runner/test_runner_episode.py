@@ -9,7 +9,7 @@ import torch
 
 from forte_torch.exceptions import PlantError
 from forte_torch.planning import ScriptedPlanner
-from forte_torch.runner import EpisodeSummary, read_steps, run_episode
+from forte_torch.runner import EpisodeSummary, read_step_records, run_episode
 from forte_torch.sim import Plant
 
 
@@ -44,7 +44,7 @@ def test_run_folder_layout(k200_run):
     assert cfg["scene_params"] == {"k": 200.0} and cfg["mppi"]["num_samples"] == 128
     on_disk = EpisodeSummary.from_dict(json.loads((out / "summary.json").read_text()))
     assert on_disk.deterministic() == s.deterministic()
-    steps = read_steps(out)
+    steps = read_step_records(out)
     assert len(steps) == s.steps + 1 and [r["step"] for r in steps] == list(range(s.steps + 1))
     last = steps[-1]
     for key in ("phase", "events", "f_n", "delta", "sigma_hat", "sigma_eig", "ee_pos", "gt",
@@ -83,7 +83,7 @@ def test_planner_exception_mid_episode_keeps_the_plan(tmp_path):
     assert s.status in ("success", "budget") and s.steps == 45
     assert s.planner_failures >= 1 and s.events["planner_failure"] == s.planner_failures
     assert s.revisions_model == 0
-    failed = [r for r in read_steps(tmp_path / "r") if (r["revision"] or {}).get("outcome") == "failed"]
+    failed = [r for r in read_step_records(tmp_path / "r") if (r["revision"] or {}).get("outcome") == "failed"]
     assert failed and "RuntimeError: model server went away" in failed[0]["revision"]["failure"]
     assert s.success, "the first plan carries on after the failed revision"
 
@@ -104,7 +104,7 @@ def test_plant_error_ends_the_episode_and_keeps_the_log(tmp_path, monkeypatch):
     assert s.steps == 8
     disk = json.loads((out / "summary.json").read_text())
     assert disk["status"] == "plant_error" and "injected" in disk["error"]
-    assert [r["step"] for r in read_steps(out)] == list(range(8))
+    assert [r["step"] for r in read_step_records(out)] == list(range(8))
 
 
 def test_unparseable_first_plan_is_a_plan_error(tmp_path):

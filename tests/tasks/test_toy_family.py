@@ -128,7 +128,7 @@ def pad_family():
 
 
 def test_toy_family_runs_a_closed_loop_episode(pad_family, tmp_path):
-    from forte_torch.runner import read_steps, run_episode
+    from forte_torch.runner import read_step_records, run_episode
 
     assert "pad_press" in families()
     summary = run_episode({"scene": "pad_press_scene", "scene_params": {"k": 300.0}, "steps": 120,
@@ -137,7 +137,7 @@ def test_toy_family_runs_a_closed_loop_episode(pad_family, tmp_path):
     assert summary.first_contact_step is not None, "the hand never reached the pad"
     assert summary.band == (2.0, 5.0)  # the family's evaluation band (the declared one)
     assert summary.success, (summary.steps_in_band, summary.max_force_n)
-    steps = read_steps(tmp_path / "run")
+    steps = read_step_records(tmp_path / "run")
     assert steps[0]["phase"] == "approach" and steps[-1]["phase"] == "press"
 
 
