@@ -11,7 +11,15 @@ HELP = "run a grid of episodes from a sweep config (skips finished runs)"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="sweep config (.json or .toml)")
-    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local: worker processes (default 1: this process); ray: CPUs of the "
+                        "local Ray runtime, or tasks in flight on a cluster (default: all CPUs)")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local processes (default, no server) or Ray tasks "
+                        "(pip install 'forte-torch[ray]')")
+    p.add_argument("--address", default=None,
+                   help="with --engine ray: join this Ray cluster ('auto', 'ray://HEAD:10001'); "
+                        "default: start Ray locally")
     p.add_argument("--out", default=None, help="override the sweep's out_dir")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--dry-run", action="store_true", help="list the runs, run nothing")
@@ -37,9 +45,10 @@ def run(args: argparse.Namespace) -> int:
         for c in configs:
             print(c.out_dir)
         return 0
-    result = run_sweep(configs, workers=args.workers, progress=not args.no_progress)
+    result = run_sweep(configs, workers=args.workers, progress=not args.no_progress,
+                       engine=args.engine, address=args.address)
     print(f"{len(result.ran)} run, {len(result.skipped)} skipped (already finished) "
-          f"in {sweep.out_dir}")
+          f"in {sweep.out_dir} (engine {args.engine}); results.csv written there")
     if result.damaged:
         print(f"{len(result.damaged)} damaged run(s) rerun (summary and step log disagreed): "
               + ", ".join(result.damaged))

@@ -1,4 +1,5 @@
-"""Sweeps: a grid of episodes from one config file, run by local worker processes, resumable.
+"""Sweeps: a grid of episodes from one config file, run on an engine (local processes by
+default, or Ray), resumable.
 
 A sweep config (JSON, or TOML on Python >= 3.11) holds::
 
@@ -23,12 +24,10 @@ from __future__ import annotations
 import copy
 import itertools
 import json
-import multiprocessing as mp
 import os
 import sys
 from collections import Counter
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -155,6 +154,16 @@ def _worker(config_json: dict[str, Any]) -> dict[str, Any]:
     return _run_safely(EpisodeConfig.model_validate(config_json)).to_dict()
 
 
+def _job(config_jsons: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One engine job: a single run, or a batch stepped in lockstep (summaries as dicts)."""
+    if len(config_jsons) == 1:
+        return [_worker(config_jsons[0])]
+    from forte_torch.runner.batched import run_episodes_safely
+
+    cfgs = [EpisodeConfig.model_validate(c) for c in config_jsons]
+    return [s.to_dict() for s in run_episodes_safely(cfgs)]
+
+
 def verify_run(run_dir: str | Path) -> tuple[EpisodeSummary | None, str]:
     """Check a run folder: ``(summary, "finished")`` only when ``summary.json`` parses and
     ``steps.jsonl`` has the line count and digest the summary recorded; else
@@ -194,21 +203,40 @@ def results_dir_of(configs: Sequence[EpisodeConfig]) -> Path | None:
     return Path(os.path.commonpath(dirs))
 
 
-def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: bool = True,
+def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, progress: bool = True,
               on_result: Callable[[EpisodeSummary], None] | None = None,
-              results_dir: str | Path | None = None, write_table: bool = True) -> SweepResult:
-    """Run the episodes not yet finished; ``workers`` > 1 uses local processes (spawn).
+              results_dir: str | Path | None = None, write_table: bool = True,
+              engine: str = "local", address: str | None = None, batch: int = 1) -> SweepResult:
+    """Run the episodes not yet finished, on an engine (see :mod:`forte_torch.runner.engines`).
 
-    Each worker process runs with one torch thread. Ctrl-C cancels the pending runs; the
-    finished ones keep their ``summary.json``, so calling again resumes.
+    Args:
+        configs: the runs (unique names; each with its ``out_dir`` for resume).
+        workers: ``local``: worker processes (1: this process; > 1: a spawn pool, one torch
+            thread each). ``ray``: CPUs of the local Ray runtime, or with ``address`` the
+            tasks in flight (None: the cluster's CPUs).
+        engine: ``local`` (default) or ``ray`` (``pip install 'forte-torch[ray]'``).
+        address: a Ray cluster to join (``ray`` only); None starts Ray locally.
+        batch: runs per job; B > 1 steps up to B runs of one scene in lockstep in one
+            process (:func:`~forte_torch.runner.batched.run_episodes`: batched estimator
+            and MPPI calls, the same summaries as running each alone).
+        progress, on_result: a tqdm bar (when tqdm is installed) and a per-run callback.
+        results_dir, write_table: where ``results.csv`` goes (below).
 
-    At the end (also after Ctrl-C or an error) the sweep writes ``results.csv`` (and
-    ``results.parquet`` with pandas and pyarrow), one row per finished run, to
-    ``results_dir`` (default: the folder that holds every run folder; see
+    Resume is the engine's business nowhere: runs whose folders verify (:func:`verify_run`)
+    are skipped before anything is submitted, so Ctrl-C and the same call again resumes on
+    every engine. At the end (also after Ctrl-C or an error) the sweep writes
+    ``results.csv`` (and ``results.parquet`` with pandas and pyarrow), one row per finished
+    run, to ``results_dir`` (default: the folder that holds every run folder; see
     :mod:`forte_torch.runner.results`); ``write_table=False`` writes none.
     """
-    if workers < 1:
+    from forte_torch.runner.engines import ENGINES, run_jobs
+
+    if workers is not None and workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
+    if engine not in ENGINES:
+        run_jobs(_job, [], engine=engine)  # raises the unknown-engine error
+    if not isinstance(batch, int) or batch < 1:
+        raise ConfigError(f"batch must be an integer >= 1 (runs stepped together), got {batch!r}")
     seen = Counter(c.run_name for c in configs)
     dupes = sorted(name for name, n in seen.items() if n > 1)
     if dupes:
@@ -239,27 +267,22 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: b
         if on_result is not None:
             on_result(s)
 
+    in_process = engine == "local" and (workers or 1) == 1
+    jobs: list[list[EpisodeConfig]] = _batches(todo, batch)
+    payload = [[(c if in_process else c.model_copy(update={"threads": c.threads or 1})).resolved()
+                for c in job] for job in jobs]
     try:
-        if workers == 1 or len(todo) <= 1:
+        if in_process and batch == 1:  # no round trip through dicts: exceptions stay local
             for cfg in todo:
                 record(cfg.run_name, _run_safely(cfg))
         else:
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                pending: dict[Future, str] = {}
-                try:
-                    for cfg in todo:
-                        job = cfg.model_copy(update={"threads": cfg.threads or 1})
-                        pending[pool.submit(_worker, job.resolved())] = cfg.run_name
-                    while pending:
-                        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                        for fut in finished:
-                            name = pending.pop(fut)
-                            record(name, EpisodeSummary.from_dict(fut.result()))
-                except BaseException:
-                    for fut in pending:
-                        fut.cancel()
-                    raise
+            results = run_jobs(_job, payload, engine=engine, workers=workers, address=address)
+            try:
+                for i, out in results:
+                    for cfg, d in zip(jobs[i], out, strict=True):
+                        record(cfg.run_name, EpisodeSummary.from_dict(d))
+            finally:
+                results.close()
     finally:
         if bar is not None:
             bar.close()
@@ -267,6 +290,16 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int = 1, progress: b
             _write_table(configs, summaries, results_dir)
     order = [c.run_name for c in configs]
     return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped, damaged)
+
+
+def _batches(todo: Sequence[EpisodeConfig], batch: int) -> list[list[EpisodeConfig]]:
+    """Jobs of up to ``batch`` runs each, a job holding runs of one scene only (in order)."""
+    if batch == 1:
+        return [[c] for c in todo]
+    by_scene: dict[str, list[EpisodeConfig]] = {}
+    for c in todo:
+        by_scene.setdefault(c.scene, []).append(c)
+    return [group[i:i + batch] for group in by_scene.values() for i in range(0, len(group), batch)]
 
 
 def _write_table(configs: Sequence[EpisodeConfig], summaries: dict[str, EpisodeSummary],
