@@ -27,7 +27,7 @@ has autograd gradients in lambda_E, rho, gamma, Q, Sigma_hat and the nominal pla
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import torch
@@ -40,8 +40,10 @@ from forte_torch.exceptions import ConfigError, ShapeError
 __all__ = [
     "EnergyAwareMPPI",
     "MPPIConfig",
+    "MPPIInputs",
     "MPPIResult",
     "adaptive_temperature",
+    "adaptive_temperatures",
     "mppi_step",
     "noise_factor",
     "refine_plan",
@@ -70,6 +72,24 @@ def noise_factor(config: MPPIConfig) -> torch.Tensor:
     if std.numel() not in (1, 3) or not bool(torch.isfinite(std).all()) or not bool((std >= 0).all()) or not bool((std > 0).any()):
         raise ConfigError(f"noise_std must be one or three finite values >= 0 (not all zero) [m], got {config.noise_std!r}")
     return torch.diag(std.expand(3).clone())
+
+
+class MPPIInputs(NamedTuple):
+    """What :meth:`EnergyAwareMPPI.prepare` hands :func:`mppi_step` for one control step.
+
+    Attributes:
+        plan: ``(B, H, 3)`` nominal plan, already shifted to this step [m].
+        prior: ``(B, 3)`` the clamped action prior [m per step].
+        bound: ``(3,)`` action bound [m].
+        temperature: lambda: a float, or ``(B,)`` per problem (adaptive mode).
+        generator: the controller's seeded generator for the noise.
+    """
+
+    plan: torch.Tensor
+    prior: torch.Tensor
+    bound: torch.Tensor
+    temperature: float | torch.Tensor
+    generator: torch.Generator
 
 
 class MPPIResult(NamedTuple):
@@ -220,6 +240,43 @@ def adaptive_temperature(costs: torch.Tensor, target_ess: float, floor: float) -
     return max(floor, math.exp(0.5 * (lo + hi)))
 
 
+def adaptive_temperatures(costs: torch.Tensor, target_ess: float | Sequence[float],
+                          floor: float | Sequence[float]) -> list[float]:
+    """:func:`adaptive_temperature` for every row of ``costs`` (B, N) at once: the same
+    bisection (the same steps in Python floats), with one batched softmax per halving
+    instead of one per row. ``target_ess`` and ``floor`` are one value or one per row."""
+    b, n = costs.shape
+    targets = [float(t) * n for t in (target_ess if isinstance(target_ess, Sequence) else [target_ess] * b)]
+    floors = [float(f) for f in (floor if isinstance(floor, Sequence) else [floor] * b)]
+    c = costs.detach().double()
+    finite = torch.isfinite(c)
+    n_finite = finite.sum(-1).tolist()
+    lo_c = torch.where(finite, c, float("inf")).amin(-1, keepdim=True)
+    s = torch.where(finite, c - torch.where(torch.isfinite(lo_c), lo_c, 0.0), float("inf"))  # (B, N)
+    spread = torch.where(finite, s, 0.0).amax(-1).tolist()
+    out = list(floors)
+    rows = [i for i in range(b) if n_finite[i] >= 2 and targets[i] > 1.0 and spread[i] > 0]
+    if not rows:
+        return out
+    sub = s[rows]
+    lo = [math.log(spread[i] * 1e-6) for i in rows]
+    hi = [math.log(spread[i] * 1e6) for i in rows]
+    tg = [targets[i] for i in rows]
+    for _ in range(40):
+        mid = [0.5 * (a + z) for a, z in zip(lo, hi, strict=True)]
+        scale = torch.tensor([math.exp(m) for m in mid], dtype=sub.dtype).unsqueeze(-1)
+        w = torch.softmax(-sub / scale, dim=-1)
+        ess = (1.0 / (w * w).sum(-1)).tolist()
+        for j, e in enumerate(ess):
+            if e < tg[j]:
+                lo[j] = mid[j]
+            else:
+                hi[j] = mid[j]
+    for j, i in enumerate(rows):
+        out[i] = max(floors[i], math.exp(0.5 * (lo[j] + hi[j])))
+    return out
+
+
 def refine_plan(
     plan: torch.Tensor,
     state: ContactState,
@@ -333,6 +390,33 @@ class EnergyAwareMPPI:
             nominal: optional ``(B, H, 3)`` plan to use instead of the stored one shifted
                 (it may require grad: the result is then differentiable in it).
         """
+        inputs = self.prepare(state, params, action_prior, nominal=nominal)
+        result = None
+        plan = inputs.plan
+        for _ in range(self.config.iterations):
+            result = mppi_step(
+                plan, inputs.prior, state, params,
+                noise_l=self._noise_l, max_offset=inputs.bound,
+                num_samples=self.config.num_samples, num_warm=self.config.num_warm,
+                temperature=inputs.temperature, include_nominal=self.config.include_nominal,
+                generator=inputs.generator, cost_fn=self._cost_fn,
+            )
+            plan = result.plan
+        assert result is not None
+        return self.commit(result, state, params, inputs.bound)
+
+    def prepare(
+        self,
+        state: ContactState,
+        params: CostParams,
+        action_prior: torch.Tensor | None = None,
+        *,
+        nominal: torch.Tensor | None = None,
+    ) -> MPPIInputs:
+        """The first half of :meth:`step`: this step's nominal plan, clamped prior, bound,
+        temperature and generator (arguments as in :meth:`step`). A caller that batches
+        several controllers into one :func:`mppi_step` (each drawing its noise from its own
+        :attr:`MPPIInputs.generator`) calls this, then :meth:`commit` with its rows."""
         cfg = self.config
         b = state.batch_size
         dt, dev = state.x_ee.dtype, state.x_ee.device
@@ -353,29 +437,33 @@ class EnergyAwareMPPI:
             plan = prior.unsqueeze(1).expand(b, cfg.horizon, 3)
         else:
             plan = shift_plan(self._plan, prior)
-        gen = self._generator(dev)
-        temperature = self._temperature(b, dt, dev)
-        result = None
-        for _ in range(cfg.iterations):
-            result = mppi_step(
-                plan, prior, state, params,
-                noise_l=self._noise_l, max_offset=bound,
-                num_samples=cfg.num_samples, num_warm=cfg.num_warm,
-                temperature=temperature, include_nominal=cfg.include_nominal,
-                generator=gen, cost_fn=self._cost_fn,
-            )
-            plan = result.plan
-        assert result is not None
+        return MPPIInputs(plan=plan, prior=prior, bound=bound,
+                          temperature=self._temperature(b, dt, dev), generator=self._generator(dev))
+
+    def commit(self, result: MPPIResult, state: ContactState, params: CostParams,
+               bound: torch.Tensor, *, next_temperature: list[float] | None = None) -> MPPIResult:
+        """The second half of :meth:`step`: the optional gradient refinement, then keep the
+        plan and (adaptive mode) the next temperature from ``result``'s costs, or
+        ``next_temperature`` when the caller computed it (:func:`adaptive_temperatures`)."""
+        cfg = self.config
         if cfg.refine_steps > 0:
             refined = refine_plan(result.plan, state, params, steps=cfg.refine_steps,
                                   step_size=cfg.refine_step_size, max_offset=bound)
             result = result._replace(plan=refined, action=refined[:, 0])
         self._plan = result.plan.detach()
         if cfg.temperature_mode is TemperatureMode.ADAPTIVE:
-            costs = result.costs.detach()
-            self._next_temperature = [adaptive_temperature(costs[i], cfg.target_ess, cfg.temperature)
-                                      for i in range(b)]
+            if next_temperature is not None:
+                self._next_temperature = list(next_temperature)
+            else:
+                costs = result.costs.detach()
+                self._next_temperature = [adaptive_temperature(costs[i], cfg.target_ess, cfg.temperature)
+                                          for i in range(costs.shape[0])]
         return result
+
+    @property
+    def noise_factor(self) -> torch.Tensor:
+        """``L`` (3, 3) float64 with ``L L^T = Sigma_u`` (what :func:`mppi_step` takes)."""
+        return self._noise_l
 
     def _temperature(self, b: int, dtype: torch.dtype, device: torch.device) -> float | torch.Tensor:
         """This step's lambda: the configured one, or the adaptive one the previous step's

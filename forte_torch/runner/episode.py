@@ -20,9 +20,9 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections import Counter, deque
-from collections.abc import Mapping
+from collections.abc import Generator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 
@@ -42,7 +42,24 @@ from forte_torch.tasks import family_of_scene
 from forte_torch.tasks.base import StepReading
 from forte_torch.tasks.geometry import phase_cost_params
 
-__all__ = ["Episode", "run_episode"]
+__all__ = ["ActRequest", "Episode", "EstimateRequest", "run_episode"]
+
+
+class EstimateRequest(NamedTuple):
+    """:meth:`Episode.stages` asks for one estimator update (answer: whether Sigma_hat moved)."""
+
+    force: torch.Tensor  # (3,) [N]
+    delta: torch.Tensor  # (3,) [m]
+    reading: Any  # the controller's ContactReading (its gate decides)
+
+
+class ActRequest(NamedTuple):
+    """:meth:`Episode.stages` asks for one MPPI action (answer: ``(action (3,) [m], log)``)."""
+
+    x_ee: torch.Tensor  # (3,) [m]
+    x_contact: torch.Tensor  # (3,) [m]
+    params: Any  # CostParams of batch 1
+    prior: torch.Tensor  # (3,) action prior [m per step]
 
 
 def run_episode(config: EpisodeConfig | Mapping[str, Any], *,
@@ -103,6 +120,16 @@ class Episode:
 
     def run(self) -> EpisodeSummary:
         """Plan, then step until success, the budget or a plant failure; write the summary."""
+        early = self.start()
+        if early is not None:
+            return early
+        for t in range(self.cfg.steps + 1):
+            if self.advance(t, self.step(t)):
+                break
+        return self.finish()
+
+    def start(self) -> EpisodeSummary | None:
+        """Ask for the first plan and build the controller; the summary if it failed."""
         first = self.plans.start()
         self.obs = self.plant.observe()
         sigma0 = self._prior(self.cfg.estimator.topology)
@@ -120,30 +147,67 @@ class Episode:
         self.geometry = self.family.contact_geometry(self.facts, self.obs,
                                                      contact_set=self.cfg.control.contact_set)
         self.first_repairs = [r.to_dict() for r in first.repairs]
-        status, error, last_step = "budget", None, 0
-        for t in range(self.cfg.steps + 1):
-            last_step = t
-            done = self.step(t)
-            if done:
-                status = "success" if self.stats.success_step is not None else "budget"
-                break
-            tp = time.perf_counter()
-            try:
-                self.obs = self.plant.control_step(self.action)
-            except PlantError as exc:
-                status, error, last_step = "plant_error", f"PlantError: {exc}", t + 1
-                self.counts["plant_error"] += 1
-                break
-            finally:
-                self.timing["plant_s"] += time.perf_counter() - tp
-            if self.video is not None:
-                self.video.grab(t)
-        if status == "success" and self.cfg.stop_on_success and self.stats.success_step is not None:
+        self.status, self.error, self.last_step = "budget", None, 0
+        return None
+
+    def advance(self, t: int, done: bool) -> bool:
+        """After step ``t`` (``done``: it ended the episode): apply the action to the plant.
+        Returns True when the episode is over (done, or the plant failed)."""
+        self.last_step = t
+        if done:
+            self.status = "success" if self.stats.success_step is not None else "budget"
+            return True
+        tp = time.perf_counter()
+        try:
+            self.obs = self.plant.control_step(self.action)
+        except PlantError as exc:
+            self.status, self.error, self.last_step = "plant_error", f"PlantError: {exc}", t + 1
+            self.counts["plant_error"] += 1
+            return True
+        finally:
+            self.timing["plant_s"] += time.perf_counter() - tp
+        if self.video is not None:
+            self.video.grab(t)
+        return False
+
+    def finish(self) -> EpisodeSummary:
+        """The summary of an episode that :meth:`advance` ended (or that ran out of steps)."""
+        assert self.controller is not None
+        last_step = self.last_step
+        if self.status == "success" and self.cfg.stop_on_success and self.stats.success_step is not None:
             last_step = self.stats.success_step
-        return self._finish(status, error, last_step, self.controller.sigma)
+        return self._finish(self.status, self.error, last_step, self.controller.sigma)
 
     def step(self, t: int) -> bool:
         """One control step up to the action (``self.action``); True when the episode ends."""
+        stages = self.stages(t)
+        try:
+            request = next(stages)
+            while True:
+                request = stages.send(self.serve(request))
+        except StopIteration as stop:
+            return bool(stop.value)
+
+    def serve(self, request: EstimateRequest | ActRequest) -> Any:
+        """Answer one of :meth:`stages`' requests with this episode's own controller (what
+        :func:`~forte_torch.runner.batched.run_episodes` does for B episodes at once)."""
+        ctl = self.controller
+        assert ctl is not None
+        t0 = time.perf_counter()
+        if isinstance(request, EstimateRequest):
+            out = ctl.estimate(request.force, request.delta, request.reading)
+            if request.reading.gate:
+                self.timing["estimator_s"] += time.perf_counter() - t0
+            return out
+        out = ctl.act(request.x_ee, request.x_contact, request.params, request.prior,
+                      jacobian=self.plant.ee_jacobian, mass_matrix=self.plant.mass_matrix)
+        self.timing["mppi_s"] += time.perf_counter() - t0
+        return out
+
+    def stages(self, t: int) -> Generator[EstimateRequest | ActRequest, Any, bool]:
+        """One control step as a generator: it yields an :class:`EstimateRequest` (answer:
+        whether Sigma_hat moved) and, unless the episode ends, an :class:`ActRequest`
+        (answer: ``(action (3,), log record)``), and returns True when the episode ends."""
         ts = time.perf_counter()
         ctl, plans, obs = self.controller, self.plans, self.obs
         assert ctl is not None
@@ -158,10 +222,7 @@ class Episode:
             reading = dataclasses.replace(reading, in_contact=False, gate=False)
             self.counts["nan_reading"] += 1
         # ---- estimate (only in contact: measured, or predicted past the surface)
-        te = time.perf_counter()
-        est_updated = ctl.estimate(force, delta, reading)
-        if reading.gate:
-            self.timing["estimator_s"] += time.perf_counter() - te
+        est_updated = yield EstimateRequest(force, delta, reading)
         # ---- monitor
         step_reading = StepReading(step=t, x_ee=x_ee, f_n=reading.f_n, depth=reading.depth,
                                    in_contact=reading.in_contact)
@@ -192,12 +253,9 @@ class Episode:
         if ctl.guard(reading, (phase.f_min, phase.f_max)):
             self.counts["safety_backoff"] += 1
         if not done:
-            tm = time.perf_counter()
             params = phase_cost_params(phase, face, self.cfg.control.band_margin, ctl.dtype)
             prior = torch.tensor([float(v) for v in phase.action_prior], dtype=ctl.dtype)
-            self.action, mppi_log = ctl.act(x_ee, x_c, params, prior, jacobian=self.plant.ee_jacobian,
-                                            mass_matrix=self.plant.mass_matrix)
-            self.timing["mppi_s"] += time.perf_counter() - tm
+            self.action, mppi_log = yield ActRequest(x_ee, x_c, params, prior)
         self._record(t, mres, revision, reading, delta, est_updated, in_band, x_c, face, gt,
                      f_true_n, mppi_log, task.extra)
         self.timing["loop_s"] += time.perf_counter() - ts
