@@ -20,6 +20,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", default=None,
                    help="with --engine ray: join this Ray cluster ('auto', 'ray://HEAD:10001'); "
                         "default: start Ray locally")
+    p.add_argument("--batch", type=int, default=1, metavar="B",
+                   help="step up to B runs of one scene in lockstep per process (batched "
+                        "estimator and MPPI calls; same summaries as one at a time)")
     p.add_argument("--out", default=None, help="override the sweep's out_dir")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--dry-run", action="store_true", help="list the runs, run nothing")
@@ -46,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
             print(c.out_dir)
         return 0
     result = run_sweep(configs, workers=args.workers, progress=not args.no_progress,
-                       engine=args.engine, address=args.address)
+                       engine=args.engine, address=args.address, batch=args.batch)
     print(f"{len(result.ran)} run, {len(result.skipped)} skipped (already finished) "
           f"in {sweep.out_dir} (engine {args.engine}); results.csv written there")
     if result.damaged:

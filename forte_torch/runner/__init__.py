@@ -3,6 +3,7 @@
     from forte_torch.runner import EpisodeConfig, run_episode
     summary = run_episode(EpisodeConfig(scene_params={"k": 200}, out_dir="runs/k200"))
     summary.success, summary.steps, summary.sigma_press_rel_error_at_success
+    summaries = run_episodes([{"scene_params": {"k": k}} for k in (50, 200, 800)])  # lockstep
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ _EXPORTS = {
     "explain_validation_error": "forte_torch.runner.config",
     "Episode": "forte_torch.runner.episode",
     "run_episode": "forte_torch.runner.episode",
+    "run_episodes": "forte_torch.runner.batched",
     "read_step_records": "forte_torch.runner.records",
     "read_steps": "forte_torch.runner.records",
     "STEP_FIELDS": "forte_torch.runner.fields",
@@ -37,6 +39,7 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
+    from forte_torch.runner.batched import run_episodes
     from forte_torch.runner.config import EpisodeConfig, explain_validation_error
     from forte_torch.runner.episode import Episode, run_episode
     from forte_torch.runner.fields import STEP_FIELDS

@@ -242,19 +242,7 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
     if dupes:
         raise ConfigError(f"run names must be unique within a sweep; repeated: {', '.join(dupes[:5])}"
                           + (" ..." if len(dupes) > 5 else ""))
-    summaries: dict[str, EpisodeSummary] = {}
-    todo: list[EpisodeConfig] = []
-    skipped: list[str] = []
-    damaged: list[str] = []
-    for cfg in configs:
-        s, why = _done(cfg)
-        if s is not None:
-            summaries[cfg.run_name] = s
-            skipped.append(cfg.run_name)
-        else:
-            todo.append(cfg)
-            if why not in ("missing", "error run"):
-                damaged.append(cfg.run_name)  # a half-written or edited run: rerun it
+    summaries, todo, skipped, damaged = _split_finished(configs)
     bar = _progress(len(configs), len(skipped), progress)
     ran: list[str] = []
 
@@ -290,6 +278,25 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
             _write_table(configs, summaries, results_dir)
     order = [c.run_name for c in configs]
     return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped, damaged)
+
+
+def _split_finished(configs: Sequence[EpisodeConfig]) -> tuple[
+        dict[str, EpisodeSummary], list[EpisodeConfig], list[str], list[str]]:
+    """``(summaries of finished runs, runs to do, skipped names, damaged names)``."""
+    summaries: dict[str, EpisodeSummary] = {}
+    todo: list[EpisodeConfig] = []
+    skipped: list[str] = []
+    damaged: list[str] = []
+    for cfg in configs:
+        s, why = _done(cfg)
+        if s is not None:
+            summaries[cfg.run_name] = s
+            skipped.append(cfg.run_name)
+        else:
+            todo.append(cfg)
+            if why not in ("missing", "error run"):
+                damaged.append(cfg.run_name)  # a half-written or edited run: rerun it
+    return summaries, todo, skipped, damaged
 
 
 def _batches(todo: Sequence[EpisodeConfig], batch: int) -> list[list[EpisodeConfig]]:

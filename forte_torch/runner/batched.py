@@ -1,0 +1,291 @@
+"""Batched lockstep episodes: B episodes of one task family in one process.
+
+:func:`run_episodes` builds one :class:`~forte_torch.runner.Episode` per config and steps
+them together. Every control step runs each episode's :meth:`Episode.stages
+<forte_torch.runner.Episode.stages>` (sense, monitor, plan/revise, evaluate, record: the
+same code as a single episode) up to its two requests, and answers them for all episodes at
+once:
+
+* **estimate**: one batched estimator update over ``(B, 3, 3)`` with the contact gates as
+  the mask (one call per estimator configuration in the batch);
+* **act**: one batched MPPI step over ``(B, N, H, 3)`` (one per compatible MPPI
+  configuration), each episode's noise drawn from its own seeded generator, its own warm
+  start and adaptive temperature, then its own safety layer.
+
+Episodes that are done (success, budget, plant error) drop out of the batch: the done
+mask. The plants step per environment (MuJoCo, with the 500 Hz NumPy OSC of each plant).
+
+Equivalence: an episode's summary equals running it alone with
+:func:`~forte_torch.runner.run_episode` up to floating-point reassociation in the batched
+kernels (row-wise reductions over a (B, N) tensor against a 1-D one): in our tests the
+status, step counts and in-band counts are identical and the float metrics agree to 1e-6
+relative (see ``tests/runner/test_batched.py``). The step logs can differ in the last
+rounded digit, so their digests are not compared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import torch
+
+from forte_torch.control.config import TemperatureMode
+from forte_torch.control.cost import CostParams
+from forte_torch.control.mppi import MPPIResult, adaptive_temperatures, mppi_step
+from forte_torch.control.osc import task_stiffness
+from forte_torch.control.rollout import ContactState
+from forte_torch.exceptions import ConfigError
+from forte_torch.runner.config import EpisodeConfig
+from forte_torch.runner.episode import ActRequest, Episode, EstimateRequest
+from forte_torch.runner.summary import EpisodeSummary
+
+__all__ = ["run_episodes", "run_episodes_safely"]
+
+
+def run_episodes(configs: Sequence[EpisodeConfig | Mapping[str, Any]]) -> list[EpisodeSummary]:
+    """Run B episodes of one task family in lockstep; their summaries, in order.
+
+    Args:
+        configs: episode configs (or mappings validated into them), all of one task family;
+            distinct ``out_dir`` values (or None). ``threads`` of the first config sets
+            torch's threads for the whole batch.
+
+    Raises:
+        ConfigError: an invalid config, configs of several families, or a shared out_dir.
+    """
+    cfgs = [EpisodeConfig.model_validate(c) for c in configs]
+    if not cfgs:
+        return []
+    from forte_torch.tasks import family_of_scene
+
+    fams = {type(family_of_scene(c.scene)).__name__: c.scene for c in cfgs}
+    if len(fams) > 1:
+        raise ConfigError("run_episodes steps episodes of one task family together; got scenes of "
+                          f"{len(fams)} families ({', '.join(sorted(fams.values()))}): split them")
+    dirs = [c.out_dir for c in cfgs if c.out_dir is not None]
+    if len(set(dirs)) != len(dirs):
+        raise ConfigError("run_episodes: every episode needs its own out_dir (or None)")
+    threads = torch.get_num_threads()
+    if cfgs[0].threads is not None:
+        torch.set_num_threads(cfgs[0].threads)
+    try:
+        with torch.no_grad():
+            return _Lockstep([Episode(c) for c in cfgs]).run()
+    finally:
+        torch.set_num_threads(threads)
+
+
+def run_episodes_safely(cfgs: Sequence[EpisodeConfig]) -> list[EpisodeSummary]:
+    """:func:`run_episodes` for a sweep: if the batch raises, each run is retried alone so
+    that only a run that itself raises becomes an ``error`` summary."""
+    from forte_torch.runner.sweep import _run_safely
+
+    try:
+        return run_episodes(cfgs)
+    except Exception:  # the batch as a whole failed: find out which run, one at a time
+        return [_run_safely(c) for c in cfgs]
+
+
+class _Lockstep:
+    """Steps a list of episodes together; see the module docstring."""
+
+    def __init__(self, episodes: list[Episode]) -> None:
+        self.eps = episodes
+
+    def run(self) -> list[EpisodeSummary]:
+        out: list[EpisodeSummary | None] = [None] * len(self.eps)
+        active = []
+        for i, ep in enumerate(self.eps):
+            early = ep.start()
+            if early is not None:
+                out[i] = early
+            else:
+                active.append(i)
+        t = 0
+        while active:
+            done = self._step(t, active)
+            still = []
+            for i in active:
+                if self.eps[i].advance(t, done[i]):
+                    out[i] = self.eps[i].finish()
+                else:
+                    still.append(i)
+            active = still
+            t += 1
+        assert all(s is not None for s in out)
+        return out  # type: ignore[return-value]
+
+    def _step(self, t: int, active: list[int]) -> dict[int, bool]:
+        """One control step of every active episode; whether each ended."""
+        gens = {i: self.eps[i].stages(t) for i in active}
+        done: dict[int, bool] = {}
+        pending: dict[int, Any] = {}
+
+        def advance(i: int, answer: Any, first: bool = False) -> None:
+            try:
+                pending[i] = next(gens[i]) if first else gens[i].send(answer)
+            except StopIteration as stop:
+                pending.pop(i, None)
+                done[i] = bool(stop.value)
+
+        for i in active:
+            advance(i, None, first=True)
+        while pending:
+            est = [i for i, r in pending.items() if isinstance(r, EstimateRequest)]
+            kind, serve = (est, self._estimate) if est else (list(pending), self._act)
+            answers = serve({i: pending[i] for i in kind})
+            for i in kind:
+                advance(i, answers[i])
+        return done
+
+    # ---------------------------------------------------------------- estimate
+
+    def _estimate(self, reqs: dict[int, EstimateRequest]) -> dict[int, bool]:
+        """One batched update per estimator configuration; only gated episodes move."""
+        answers = {i: False for i in reqs}
+        gated = [i for i, r in reqs.items() if r.reading.gate]
+        for group in _groups(gated, lambda i: _key(self.eps[i].cfg.estimator)):
+            t0 = time.perf_counter()
+            ctls = [self.eps[i].controller for i in group]
+            sigma = torch.stack([c.sigma for c in ctls])                          # (B, 3, 3)
+            force = torch.stack([reqs[i].force.to(torch.float64) for i in group])  # (B, 3)
+            delta = torch.stack([reqs[i].delta.to(torch.float64) for i in group])  # (B, 3)
+            res = ctls[0]._update(sigma, force, delta)
+            updated = res.updated.tolist()
+            for j, (i, ctl) in enumerate(zip(group, ctls, strict=True)):
+                ctl.sigma = res.stiffness[j].clone()
+                answers[i] = bool(updated[j])
+            share = (time.perf_counter() - t0) / len(group)
+            for i in group:
+                self.eps[i].timing["estimator_s"] += share
+        return answers
+
+    # ---------------------------------------------------------------- act
+
+    def _act(self, reqs: dict[int, ActRequest]) -> dict[int, tuple[torch.Tensor, dict[str, Any]]]:
+        """One batched MPPI step per compatible MPPI configuration, then each episode's
+        safety layer; mirrors :meth:`ForceController.act` row by row."""
+        answers: dict[int, tuple[torch.Tensor, dict[str, Any]]] = {}
+        for group in _groups(list(reqs), lambda i: _mppi_key(self.eps[i])):
+            t0 = time.perf_counter()
+            answers.update(self._act_group(group, reqs))
+            share = (time.perf_counter() - t0) / len(group)
+            for i in group:
+                self.eps[i].timing["mppi_s"] += share
+        return answers
+
+    def _act_group(self, group: list[int], reqs: dict[int, ActRequest]) -> dict[int, Any]:
+        eps = [self.eps[i] for i in group]
+        ctls = [ep.controller for ep in eps]
+        for ep, ctl in zip(eps, ctls, strict=True):  # K_c, as ForceController.act refreshes it
+            if ctl._kc is None or ctl._step % ctl.config.kc_every == 0:
+                ctl._kc = task_stiffness(ep.plant.ee_jacobian(), ep.plant.mass_matrix(), ctl.osc.kp)
+            ctl._step += 1
+        c0 = ctls[0]
+        dt = c0.dtype
+        state = ContactState.create(
+            x_ee=torch.stack([reqs[i].x_ee for i in group]),
+            x_contact=torch.stack([reqs[i].x_contact for i in group]),
+            sigma_hat=torch.stack([c.sigma for c in ctls]),
+            k_c=torch.stack([c._kc for c in ctls]),
+            alpha=torch.tensor([c.alpha for c in ctls], dtype=torch.float64), dtype=dt)
+        params = _cat_params([reqs[i].params for i in group])
+        inputs = [c.mppi.prepare(state.index(j), reqs[i].params, reqs[i].prior.to(dt))
+                  for j, (i, c) in enumerate(zip(group, ctls, strict=True))]
+        cfg = c0.mppi.config
+        plan = torch.cat([x.plan for x in inputs])                                   # (B, H, 3)
+        prior = torch.cat([x.prior for x in inputs])                                 # (B, 3)
+        temperature = torch.tensor([float(x.temperature) if not isinstance(x.temperature, torch.Tensor)
+                                    else float(x.temperature.reshape(-1)[0]) for x in inputs],
+                                   dtype=dt)
+        shape = (1, cfg.num_samples, cfg.horizon, 3)
+        result = None
+        for _ in range(cfg.iterations):
+            noise = torch.cat([torch.randn(shape, generator=x.generator, dtype=dt) for x in inputs])
+            result = mppi_step(plan, prior, state, params, noise_l=c0.mppi.noise_factor,
+                               max_offset=inputs[0].bound, num_samples=cfg.num_samples,
+                               num_warm=cfg.num_warm, temperature=temperature,
+                               include_nominal=cfg.include_nominal, cost_fn=c0.mppi._cost_fn,
+                               noise=noise)
+            plan = result.plan
+        assert result is not None
+        temps: list[float | None] = [None] * len(group)
+        if cfg.temperature_mode is TemperatureMode.ADAPTIVE:
+            temps = list(adaptive_temperatures(
+                result.costs, [c.mppi.config.target_ess for c in ctls],
+                [c.mppi.config.temperature for c in ctls]))
+        weighted = {name: (result.weights * term).sum(-1).tolist()
+                    for name, term in result.cost_terms._asdict().items()}
+        expected, ess = result.expected_cost.tolist(), result.ess.tolist()
+        valid, lam = result.valid.tolist(), result.temperature.tolist()
+        out = {}
+        for j, (i, c) in enumerate(zip(group, ctls, strict=True)):
+            row = _row(result, j)
+            row = c.mppi.commit(row, state.index(j), reqs[i].params, inputs[j].bound,
+                                next_temperature=None if temps[j] is None else [temps[j]])
+            log = {"cost_terms": {name: v[j] for name, v in weighted.items()},
+                   "expected_cost": expected[j], "ess": ess[j], "valid": bool(valid[j]),
+                   "temperature": float(lam[j])}
+            out[i] = _finish_act(c, row, reqs[i].params, log)
+        return out
+
+
+def _finish_act(ctl: Any, result: MPPIResult, params: CostParams,
+                log: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
+    """The safety layer after the MPPI, as in :meth:`ForceController.act`."""
+    normal = params.normal.reshape(-1, 3)[0].to(torch.float64)
+    if ctl.backing_off:
+        action = ctl._backoff_action(normal)
+        h = ctl.mppi.config.horizon
+        ctl.mppi.warm_start(action.to(ctl.dtype).reshape(1, 1, 3).expand(1, h, 3))
+        log["safety_backoff"] = True
+        return action, log
+    action, capped = ctl._cap(result.action[0].to(torch.float64), normal)
+    if capped:
+        log["safety_cap"] = True
+    return action, log
+
+
+def _row(result: MPPIResult, j: int) -> MPPIResult:
+    """Row ``j`` of a batched result, as a batch of one."""
+    sl = slice(j, j + 1)
+    return MPPIResult(
+        action=result.action[sl], plan=result.plan[sl], weights=result.weights[sl],
+        costs=result.costs[sl], cost_terms=type(result.cost_terms)(*(t[sl] for t in result.cost_terms)),
+        samples=result.samples[sl], expected_cost=result.expected_cost[sl], valid=result.valid[sl],
+        ess=result.ess[sl], temperature=None if result.temperature is None else result.temperature[sl])
+
+
+def _cat_params(ps: Sequence[CostParams]) -> CostParams:
+    """Concatenate batch-1 cost parameters along the batch dim (every field, whatever the
+    family's cost adds)."""
+    if len(ps) == 1:
+        return ps[0]
+    return type(ps[0])(**{f.name: torch.cat([getattr(p, f.name) for p in ps])
+                          for f in dataclasses.fields(ps[0])})
+
+
+def _key(cfg: Any) -> str:
+    return repr(dataclasses.asdict(cfg)) if dataclasses.is_dataclass(cfg) else repr(cfg)
+
+
+def _mppi_key(ep: Episode) -> tuple:
+    """Episodes whose MPPI steps can share one batched call: the same sampling shape,
+    noise, bounds, dtype and cost function. Seeds, temperatures and plans may differ."""
+    ctl = ep.controller
+    assert ctl is not None
+    c = ctl.mppi.config
+    return (c.num_samples, c.horizon, c.num_warm, c.include_nominal, c.iterations, c.dtype,
+            c.refine_steps, c.refine_step_size, c.temperature_mode, c.compile,
+            tuple(ctl.mppi.noise_factor.reshape(-1).tolist()),
+            tuple(ctl.mppi._max_offset.tolist()), type(ep.family).__name__)
+
+
+def _groups(items: list[int], key: Callable[[int], Any]) -> list[list[int]]:
+    out: dict[Any, list[int]] = {}
+    for i in items:
+        out.setdefault(key(i), []).append(i)
+    return list(out.values())
