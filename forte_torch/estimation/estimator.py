@@ -15,6 +15,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
+from forte_torch.estimation._small import small_eligible, small_riemannian_update
 from forte_torch.estimation.base import UpdateResult
 from forte_torch.estimation.config import EstimatorConfig, EstimatorKind
 from forte_torch.estimation.diagonal import diagonal_update
@@ -49,6 +50,12 @@ def update_function(config: EstimatorConfig) -> Callable[..., UpdateResult]:
     if kind is EstimatorKind.RIEMANNIAN and config.normalized:
         def fn(s, f, d, *, eta=None, mask=None):
             eta0 = rate if eta is None else eta
+            if (config.step_clip is None and not isinstance(eta0, torch.Tensor)
+                    and small_eligible(s, f, d, None, mask)):
+                small = small_riemannian_update(s, f, d, eta=None, eta0=float(eta0), mask=mask,
+                                                floor=config.floor)
+                if small is not None:
+                    return small
             return riemannian_update(
                 s, f, d, eta=normalized_eta(s, f, d, eta0), mask=mask, floor=config.floor, step_clip=config.step_clip
             )

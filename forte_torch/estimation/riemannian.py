@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import torch
 
+from forte_torch.estimation._small import small_eligible, small_riemannian_update
 from forte_torch.estimation.base import UpdateResult, finish, prepare
 from forte_torch.estimation.config import DEFAULT_ETA_RIEMANNIAN
 from forte_torch.spd.rank2 import bmm, spd_exp_rank2
@@ -40,7 +41,14 @@ def riemannian_update(
         floor: eigenvalue floor [N/m], for floating point only (the update is SPD anyway).
         step_clip: optional ``c`` in (0, 1): limit each step to ``(1±c)Σ`` in the Loewner
             order. The authors' code used 0.025; off by default.
+
+    Up to :data:`~forte_torch.estimation._small.SMALL_BATCH` elements on the CPU without
+    autograd take a Python-float path with the same arithmetic (no tensor dispatch per op).
     """
+    if step_clip is None and small_eligible(stiffness, force, delta, eta, mask):
+        small = small_riemannian_update(stiffness, force, delta, eta=eta, mask=mask, floor=floor)
+        if small is not None:  # else an element needs the eigenvalue floor: tensor path
+            return small
     force, delta, active, nonfinite = prepare(stiffness, force, delta, mask)
     e = force - bmm(stiffness, delta.unsqueeze(-1)).squeeze(-1)  # (..., 3) prediction error
     new = spd_exp_rank2(stiffness, e, delta, 0.5 * eta, spectral_clip=step_clip)
