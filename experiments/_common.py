@@ -47,15 +47,27 @@ TINY_EPISODE: dict[str, Any] = {"steps": 30, "mppi": {"num_samples": 32, "horizo
 
 
 def add_common_args(parser: argparse.ArgumentParser, name: str) -> None:
-    """--out, --tiny, --workers, --fresh."""
-    parser.add_argument("--out", type=Path, default=Path("results") / name,
-                        help=f"output folder (default results/{name})")
+    """--out, --tiny, --workers, --fresh. Without --out, call :func:`resolve_out` after
+    parsing: the default folder names the planner and the tiny budget, so a cache or tiny
+    run never overwrites (or reuses the run folders of) the scripted results."""
+    parser.add_argument("--out", type=Path, default=None,
+                        help=f"output folder (default results/{name}, with _<planner> for a "
+                             "planner other than scripted and _tiny under --tiny)")
     parser.add_argument("--tiny", action="store_true",
                         help="smoke-test budget: one k, 30 steps, 32 MPPI samples (seconds)")
     parser.add_argument("--workers", type=int, default=1,
                         help="local worker processes for the episodes (default 1)")
     parser.add_argument("--fresh", action="store_true",
                         help="rerun every episode even if its summary.json exists")
+
+
+def resolve_out(args: argparse.Namespace, name: str) -> Path:
+    """``args.out``, or the default ``results/<name>[_<planner>][_tiny]``; sets ``args.out``."""
+    if args.out is None:
+        planner = getattr(args, "planner", "scripted")
+        suffix = ("" if planner in (None, "scripted") else f"_{planner}") + ("_tiny" if args.tiny else "")
+        args.out = Path("results") / f"{name}{suffix}"
+    return args.out
 
 
 def planner_options(name: str, *, seed: int | None = None,

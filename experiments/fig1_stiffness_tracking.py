@@ -185,6 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--revision-period", type=int, default=None,
                    help="monitor.revision_period (default: the runner's, 20 steps)")
     args = p.parse_args(argv)
+    C.resolve_out(args, "fig1_stiffness_tracking")
     t0 = time.perf_counter()
     ks = [200.0] if args.tiny else args.ks
     runs = fig1_runs(ks, planner=args.planner, tiny=args.tiny, revision_period=args.revision_period)

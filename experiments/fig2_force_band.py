@@ -83,6 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--ks", type=float, nargs="+", default=list(C.KS))
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
+    C.resolve_out(args, "fig2_force_band")
     t0 = time.perf_counter()
     ks = [200.0] if args.tiny else args.ks
     runs = [C.episode(f"{C.k_label(k)}_seed={args.seed}", tiny=args.tiny, scene="spring_button",

@@ -115,6 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--tilt", type=float, default=30.0, help="tilted_spring tilt [deg]")
     p.add_argument("--estimators", nargs="+", default=list(ESTIMATORS), choices=list(ESTIMATORS))
     args = p.parse_args(argv)
+    C.resolve_out(args, "loop_estimator_ablation")
     t0 = time.perf_counter()
     scs = scenes(args.tilt, args.tiny)
     ests = args.estimators[:2] if args.tiny else args.estimators

@@ -29,7 +29,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import add_common_args, markdown_table, write_csv
+from _common import add_common_args, markdown_table, resolve_out, write_csv
 
 from forte_torch.runner.sweep import SweepConfig, expand_sweep, run_sweep
 
@@ -77,7 +77,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     add_common_args(ap, "robustness_sweep")
     args = ap.parse_args()
-    out: Path = args.out
+    out: Path = resolve_out(args, "robustness_sweep")
     out.mkdir(parents=True, exist_ok=True)
     specs = sweep_configs(args.tiny)
     clean_sweep = SweepConfig(out_dir=str(out / "clean"), base=specs["clean"]["base"],

@@ -116,18 +116,24 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="scripted (default, no model), smollm2 (real local model), cache "
                         "(the shipped SmolLM2 plans)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per k for the spread (default 3)")
+    p.add_argument("--revision-period", type=int, default=None,
+                   help="monitor.revision_period for every run (default: the runner's, 20 steps)")
     p.add_argument("--ks", type=float, nargs="+", default=list(C.KS))
     args = p.parse_args(argv)
+    C.resolve_out(args, "table1_spring_sweep")
     t0 = time.perf_counter()
     ks = [200.0] if args.tiny else args.ks
     seeds = 1 if args.tiny else max(1, args.seeds)
 
-    runs = [r for r in fig1_runs(ks, planner=args.planner, tiny=args.tiny)]  # seed 0, both policies
+    runs = [r for r in fig1_runs(ks, planner=args.planner, tiny=args.tiny,  # seed 0, both policies
+                                 revision_period=args.revision_period)]
     for k in ks:
         for seed in range(1, seeds):
             runs.append(C.episode(kept_name(k, seed), tiny=args.tiny, scene="spring_button",
                                   scene_params={"k": k},
-                                  planner=C.planner_options(args.planner, seed=seed), seed=seed))
+                                  planner=C.planner_options(args.planner, seed=seed), seed=seed,
+                                  **({"monitor": {"revision_period": args.revision_period}}
+                                     if args.revision_period is not None else {})))
     summaries = C.run_episodes(runs, args.out / "runs", workers=args.workers, fresh=args.fresh)
 
     main_runs = {k: summaries[kept_name(k, 0)] for k in ks}

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from forte_torch.exceptions import ForteError
 
-__all__ = ["models_path"]
+__all__ = ["models_path", "shipped_plans_path"]
 
 
 def _models_root() -> Path:
@@ -48,3 +48,10 @@ def models_path(*parts: str) -> Path:
             f"{', '.join(available) or '(none)'}"
         )
     return path
+
+
+def shipped_plans_path() -> Path | None:
+    """The plan cache the repository ships (``experiments/plans``: real SmolLM2 plans), or
+    None where it is not there (an installed wheel carries no experiments)."""
+    root = Path(__file__).resolve().parent.parent / "experiments" / "plans"
+    return root if root.is_dir() and any(root.glob("*.json")) else None

@@ -1,6 +1,8 @@
 """``forte run``: one closed-loop episode from the command line.
 
 Example: ``forte run spring_button --k 200 --planner scripted --estimator riemannian --out runs/k200``.
+Without ``--out`` the run folder is ``runs/<run name>`` (``--no-out``: no files);
+``--planner cache`` without ``--plans`` replays the repository's ``experiments/plans``.
 ``--config FILE`` loads an EpisodeConfig JSON (a run folder's ``config.json`` replays a run);
 ``--set path=value`` overrides any field (e.g. ``--set mppi.num_samples=256``).
 """
@@ -16,7 +18,7 @@ from forte_torch.exceptions import ConfigError
 
 __all__ = ["HELP", "add_arguments", "run"]
 
-HELP = "run one closed-loop episode (writes a run folder with --out)"
+HELP = "run one closed-loop episode (writes a run folder, default runs/<run name>)"
 
 
 def _kv(text: str) -> tuple[str, Any]:
@@ -34,7 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", nargs="?", default=None, help="scene name (default spring_button)")
     p.add_argument("--k", type=float, default=None, help="scene stiffness k [N/m]")
     p.add_argument("--planner", choices=("scripted", "smollm2", "cache", "file"), default=None)
-    p.add_argument("--plans", default=None, help="plan cache folder (planner cache/smollm2)")
+    p.add_argument("--plans", default=None,
+                   help="plan cache folder (planner cache/smollm2; cache default: the "
+                        "repository's experiments/plans)")
     p.add_argument("--plan-file", default=None, help="plan or cache-entry JSON (planner file)")
     p.add_argument("--estimator", choices=("riemannian", "euclidean_clipped", "diagonal"),
                    default=None)
@@ -43,8 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="re-initialise Sigma_hat to the prior on each revision (paper's code)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--steps", type=int, default=None, help="step budget (default 200)")
-    p.add_argument("--video", action="store_true", help="write episode.mp4 (needs --out)")
-    p.add_argument("--out", default=None, help="run folder")
+    p.add_argument("--video", action="store_true", help="write episode.mp4 into the run folder")
+    p.add_argument("--out", default=None, help="run folder (default runs/<run name>)")
+    p.add_argument("--no-out", action="store_true", help="write no run folder")
     p.add_argument("--config", default=None, help="EpisodeConfig JSON to start from")
     p.add_argument("--set", type=_kv, action="append", default=[], metavar="PATH=VALUE",
                    help="override a config field by dotted path (repeatable)")
@@ -75,6 +80,14 @@ def build_config(args: argparse.Namespace) -> Any:
         data.setdefault("planner", {})["name"] = args.planner
     if args.plans:
         data.setdefault("planner", {})["cache_dir"] = args.plans
+    elif data.get("planner", {}).get("name") == "cache" and not data["planner"].get("cache_dir"):
+        from forte_torch._paths import shipped_plans_path
+
+        shipped = shipped_plans_path()
+        if shipped is None:
+            raise ConfigError("--planner cache needs the plan cache folder: --plans DIR (the "
+                              "shipped SmolLM2 plans are in the repository's experiments/plans)")
+        data["planner"]["cache_dir"] = str(shipped)
     if args.plan_file:
         data.setdefault("planner", {})["plan_file"] = args.plan_file
     if args.estimator:
@@ -89,17 +102,22 @@ def build_config(args: argparse.Namespace) -> Any:
         data["steps"] = args.steps
     if args.video:
         data["video"] = True
+    if args.out and args.no_out:
+        raise ConfigError("--out and --no-out contradict each other; give one")
     if args.out:
         data["out_dir"] = args.out
     for key, value in args.set:
         set_path(data, key, value, what="--set")
-    return EpisodeConfig.model_validate(data)
+    cfg = EpisodeConfig.model_validate(data)
+    if cfg.out_dir is None and not args.no_out:
+        cfg = cfg.model_copy(update={"out_dir": str(Path("runs") / cfg.run_name)})
+    return cfg
 
 
 def run(args: argparse.Namespace) -> int:
     cfg = build_config(args)
     if cfg.video and cfg.out_dir is None:
-        raise ConfigError("--video needs --out (the MP4 goes into the run folder)")
+        raise ConfigError("--video needs a run folder (the MP4 goes there): drop --no-out")
     from forte_torch.runner.episode import run_episode
     from forte_torch.runner.report import run_table
 

@@ -37,7 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from forte_torch.exceptions import ConfigError
 from forte_torch.runner.config import EpisodeConfig, set_path
 from forte_torch.runner.episode import run_episode
-from forte_torch.runner.records import STEPS_FILE, SUMMARY_FILE, log_digest, write_json
+from forte_torch.runner.records import CONFIG_FILE, STEPS_FILE, SUMMARY_FILE, log_digest, write_json
 from forte_torch.runner.summary import EpisodeSummary
 
 __all__ = [
@@ -190,8 +190,25 @@ def verify_run(run_dir: str | Path) -> tuple[EpisodeSummary | None, str]:
 
 
 def _done(cfg: EpisodeConfig) -> tuple[EpisodeSummary | None, str]:
+    """:func:`verify_run`, and the run folder's ``config.json`` must be this config (a
+    folder a different config finished, e.g. another planner with the same run names, is
+    run again: ``config changed``). ``threads`` is not part of the comparison."""
     assert cfg.out_dir is not None
-    return verify_run(cfg.out_dir)
+    summary, why = verify_run(cfg.out_dir)
+    if summary is None:
+        return summary, why
+    try:
+        on_disk = json.loads((Path(cfg.out_dir) / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None, "config changed"
+    want = cfg.resolved()
+    if not isinstance(on_disk, dict):
+        return None, "config changed"
+    on_disk.pop("threads", None)
+    want.pop("threads", None)
+    if on_disk != json.loads(json.dumps(want)):
+        return None, "config changed"
+    return summary, why
 
 
 def results_dir_of(configs: Sequence[EpisodeConfig]) -> Path | None:
