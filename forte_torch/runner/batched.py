@@ -169,7 +169,8 @@ class _Lockstep:
         """One batched MPPI step per compatible MPPI configuration, then each episode's
         safety layer; mirrors :meth:`ForceController.act` row by row."""
         answers: dict[int, tuple[torch.Tensor, dict[str, Any]]] = {}
-        for group in _groups(list(reqs), lambda i: _mppi_key(self.eps[i])):
+        for group in _groups(list(reqs), lambda i: (*_mppi_key(self.eps[i]), reqs[i].push,
+                                                    _set_key(reqs[i].params))):
             t0 = time.perf_counter()
             answers.update(self._act_group(group, reqs))
             share = (time.perf_counter() - t0) / len(group)
@@ -180,12 +181,19 @@ class _Lockstep:
     def _act_group(self, group: list[int], reqs: dict[int, ActRequest]) -> dict[int, Any]:
         eps = [self.eps[i] for i in group]
         ctls = [ep.controller for ep in eps]
-        for ep, ctl in zip(eps, ctls, strict=True):  # K_c, as ForceController.act refreshes it
+        c0 = ctls[0]
+        dt = c0.dtype
+        amaps: list[torch.Tensor | None] = []
+        for ep, ctl, i in zip(eps, ctls, group, strict=True):  # as ForceController.act, row by row
             if ctl._kc is None or ctl._step % ctl.config.kc_every == 0:
                 ctl._kc = task_stiffness(ep.plant.ee_jacobian(), ep.plant.mass_matrix(), ctl.osc.kp)
             ctl._step += 1
-        c0 = ctls[0]
-        dt = c0.dtype
+            r = reqs[i]
+            normal0 = r.params.normal.reshape(-1, 3)[0].to(torch.float64)
+            amaps.append(ctl.push_map(normal0) if r.push else None)
+            if r.push != ctl._pushing:  # the stored plan changes meaning: restart from the prior
+                ctl.mppi.warm_start(r.prior.to(dt).reshape(1, 1, 3).expand(1, ctl.mppi.config.horizon, 3))
+                ctl._pushing = r.push
         state = ContactState.create(
             x_ee=torch.stack([reqs[i].x_ee for i in group]),
             x_contact=torch.stack([reqs[i].x_contact for i in group]),
@@ -193,6 +201,7 @@ class _Lockstep:
             k_c=torch.stack([c._kc for c in ctls]),
             alpha=torch.tensor([c.alpha for c in ctls], dtype=torch.float64), dtype=dt)
         params = _cat_params([reqs[i].params for i in group])
+        amap = None if amaps[0] is None else torch.stack([m.to(dt) for m in amaps])  # (B, 3, 3)
         inputs = [c.mppi.prepare(state.index(j), reqs[i].params, reqs[i].prior.to(dt))
                   for j, (i, c) in enumerate(zip(group, ctls, strict=True))]
         cfg = c0.mppi.config
@@ -209,7 +218,7 @@ class _Lockstep:
                                max_offset=inputs[0].bound, num_samples=cfg.num_samples,
                                num_warm=cfg.num_warm, temperature=temperature,
                                include_nominal=cfg.include_nominal, cost_fn=c0.mppi._cost_fn,
-                               noise=noise)
+                               noise=noise, action_map=amap)
             plan = result.plan
         assert result is not None
         temps: list[float | None] = [None] * len(group)
@@ -218,29 +227,37 @@ class _Lockstep:
                 result.costs, [c.mppi.config.target_ess for c in ctls],
                 [c.mppi.config.temperature for c in ctls]))
         weighted = {name: (result.weights * term).sum(-1).tolist()
-                    for name, term in result.cost_terms._asdict().items()}
+                    for name, term in _named(result.cost_terms).items()}
         expected, ess = result.expected_cost.tolist(), result.ess.tolist()
         valid, lam = result.valid.tolist(), result.temperature.tolist()
         out = {}
         for j, (i, c) in enumerate(zip(group, ctls, strict=True)):
-            row = _row(result, j)
-            row = c.mppi.commit(row, state.index(j), reqs[i].params, inputs[j].bound,
-                                next_temperature=None if temps[j] is None else [temps[j]])
+            row_map = None if amap is None else amap[j:j + 1]
+            row = c.mppi.commit(_row(result, j), state.index(j), reqs[i].params, inputs[j].bound,
+                                next_temperature=None if temps[j] is None else [temps[j]],
+                                action_map=row_map)
             log = {"cost_terms": {name: v[j] for name, v in weighted.items()},
                    "expected_cost": expected[j], "ess": ess[j], "valid": bool(valid[j]),
-                   "temperature": float(lam[j])}
-            out[i] = _finish_act(c, row, reqs[i].params, log)
+                   "temperature": float(lam[j]), **({"push": True} if reqs[i].push else {})}
+            out[i] = _finish_act(c, row, reqs[i].params, log, amaps[j])
         return out
 
 
-def _finish_act(ctl: Any, result: MPPIResult, params: CostParams,
-                log: dict[str, Any]) -> tuple[torch.Tensor, dict[str, Any]]:
+def _named(terms: Any) -> dict[str, torch.Tensor]:
+    """The cost terms present, by name (a term may be None: not part of this cost)."""
+    named = getattr(terms, "named", None)
+    return named() if named is not None else dict(terms._asdict())
+
+
+def _finish_act(ctl: Any, result: MPPIResult, params: CostParams, log: dict[str, Any],
+                amap: torch.Tensor | None) -> tuple[torch.Tensor, dict[str, Any]]:
     """The safety layer after the MPPI, as in :meth:`ForceController.act`."""
     normal = params.normal.reshape(-1, 3)[0].to(torch.float64)
     if ctl.backing_off:
         action = ctl._backoff_action(normal)
         h = ctl.mppi.config.horizon
-        ctl.mppi.warm_start(action.to(ctl.dtype).reshape(1, 1, 3).expand(1, h, 3))
+        plan0 = action if amap is None else torch.linalg.solve(amap, action)
+        ctl.mppi.warm_start(plan0.to(ctl.dtype).reshape(1, 1, 3).expand(1, h, 3))
         log["safety_backoff"] = True
         return action, log
     action, capped = ctl._cap(result.action[0].to(torch.float64), normal)
@@ -254,7 +271,8 @@ def _row(result: MPPIResult, j: int) -> MPPIResult:
     sl = slice(j, j + 1)
     return MPPIResult(
         action=result.action[sl], plan=result.plan[sl], weights=result.weights[sl],
-        costs=result.costs[sl], cost_terms=type(result.cost_terms)(*(t[sl] for t in result.cost_terms)),
+        costs=result.costs[sl],
+        cost_terms=type(result.cost_terms)(*(None if t is None else t[sl] for t in result.cost_terms)),
         samples=result.samples[sl], expected_cost=result.expected_cost[sl], valid=result.valid[sl],
         ess=result.ess[sl], temperature=None if result.temperature is None else result.temperature[sl])
 
@@ -264,8 +282,11 @@ def _cat_params(ps: Sequence[CostParams]) -> CostParams:
     family's cost adds)."""
     if len(ps) == 1:
         return ps[0]
-    return type(ps[0])(**{f.name: torch.cat([getattr(p, f.name) for p in ps])
-                          for f in dataclasses.fields(ps[0])})
+    out = {}
+    for f in dataclasses.fields(ps[0]):
+        vals = [getattr(p, f.name) for p in ps]
+        out[f.name] = None if vals[0] is None else torch.cat(vals)
+    return type(ps[0])(**out)
 
 
 def _key(cfg: Any) -> str:
@@ -282,6 +303,11 @@ def _mppi_key(ep: Episode) -> tuple:
             c.refine_steps, c.refine_step_size, c.temperature_mode, c.compile,
             tuple(ctl.mppi.noise_factor.reshape(-1).tolist()),
             tuple(ctl.mppi._max_offset.tolist()), type(ep.family).__name__)
+
+
+def _set_key(params: CostParams) -> tuple:
+    """Which optional cost fields are present (rows of one call must agree)."""
+    return tuple(getattr(params, f.name) is None for f in dataclasses.fields(params))
 
 
 def _groups(items: list[int], key: Callable[[int], Any]) -> list[list[int]]:

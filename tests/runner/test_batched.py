@@ -102,3 +102,21 @@ def test_sweep_with_batch_matches_one_at_a_time(tmp_path, capsys):
             assert getattr(got[s.name], key) == getattr(s, key), (s.name, key)
         torch.testing.assert_close(torch.tensor(got[s.name].sigma_hat), torch.tensor(s.sigma_hat),
                                    rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_batched_box_episodes_with_pushes_equal_running_alone():
+    """foam_wall reaches the wall at about step 82 and then plans in pushes on its contact
+    set (the MPPI's action map): the batched runner must follow the same path."""
+    cfgs = [{"scene": "foam_wall", "steps": 100, "plots": False, "seed": s, "threads": 1} for s in (0, 1)]
+    alone = [run_episode(c) for c in cfgs]
+    together = run_episodes(cfgs)
+    assert any(s.first_contact_step is not None for s in alone)
+    for a, b in zip(alone, together, strict=True):
+        da, db = a.deterministic(), b.deterministic()
+        for key in EXACT:
+            assert da[key] == db[key], (a.name, key, da[key], db[key])
+        for key in CLOSE:
+            torch.testing.assert_close(torch.tensor(db[key], dtype=torch.float64),
+                                       torch.tensor(da[key], dtype=torch.float64),
+                                       rtol=1e-6, atol=1e-9, msg=f"{a.name}: {key}")
