@@ -57,7 +57,7 @@ def test_ray_sweep_matches_local_and_resumes(ray_runtime, tmp_path, capsys):
     cfgs = expand_sweep(SweepConfig(out_dir=str(ray_dir), base=TINY, grid=GRID))
     # an interrupted sweep: half of the runs finished on Ray
     first = run_sweep(cfgs[:2], engine="ray", workers=2, progress=False)
-    assert first.ran == [c.run_name for c in cfgs[:2]]
+    assert sorted(first.ran) == sorted(c.run_name for c in cfgs[:2])  # in completion order
     # the same command again, from the CLI, on Ray: only the rest runs
     spec = tmp_path / "sweep.json"
     spec.write_text(json.dumps({"out_dir": str(ray_dir), "base": TINY, "grid": GRID}))
