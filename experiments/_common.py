@@ -2,7 +2,7 @@
 
 Thin on purpose: every episode goes through the runner's public API
 (:class:`forte_torch.runner.EpisodeConfig`, :func:`forte_torch.runner.sweep.run_sweep`,
-:func:`forte_torch.runner.read_steps`). What lives here is bookkeeping: the paper's numbers,
+:func:`forte_torch.runner.read_step_records`). What lives here is bookkeeping: the paper's numbers,
 the tiny smoke-test budget, resumable run folders, and CSV / Markdown / JSON writers.
 
 Resuming: a run folder that already holds ``summary.json`` is skipped by the runner's sweep
@@ -23,7 +23,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from forte_torch.runner import EpisodeConfig, EpisodeSummary, read_steps
+from forte_torch.runner import EpisodeConfig, EpisodeSummary, read_step_records
 from forte_torch.runner.records import CONFIG_FILE, SUMMARY_FILE
 from forte_torch.runner.sweep import run_sweep
 
@@ -47,15 +47,27 @@ TINY_EPISODE: dict[str, Any] = {"steps": 30, "mppi": {"num_samples": 32, "horizo
 
 
 def add_common_args(parser: argparse.ArgumentParser, name: str) -> None:
-    """--out, --tiny, --workers, --fresh."""
-    parser.add_argument("--out", type=Path, default=Path("results") / name,
-                        help=f"output folder (default results/{name})")
+    """--out, --tiny, --workers, --fresh. Without --out, call :func:`resolve_out` after
+    parsing: the default folder names the planner and the tiny budget, so a cache or tiny
+    run never overwrites (or reuses the run folders of) the scripted results."""
+    parser.add_argument("--out", type=Path, default=None,
+                        help=f"output folder (default results/{name}, with _<planner> for a "
+                             "planner other than scripted and _tiny under --tiny)")
     parser.add_argument("--tiny", action="store_true",
                         help="smoke-test budget: one k, 30 steps, 32 MPPI samples (seconds)")
     parser.add_argument("--workers", type=int, default=1,
                         help="local worker processes for the episodes (default 1)")
     parser.add_argument("--fresh", action="store_true",
                         help="rerun every episode even if its summary.json exists")
+
+
+def resolve_out(args: argparse.Namespace, name: str) -> Path:
+    """``args.out``, or the default ``results/<name>[_<planner>][_tiny]``; sets ``args.out``."""
+    if args.out is None:
+        planner = getattr(args, "planner", "scripted")
+        suffix = ("" if planner in (None, "scripted") else f"_{planner}") + ("_tiny" if args.tiny else "")
+        args.out = Path("results") / f"{name}{suffix}"
+    return args.out
 
 
 def planner_options(name: str, *, seed: int | None = None,
@@ -122,7 +134,7 @@ def steps_of(summary: EpisodeSummary) -> list[dict[str, Any]]:
     """The step log of a finished run."""
     if summary.run_dir is None:
         raise ValueError(f"run {summary.name} has no run folder")
-    return read_steps(summary.run_dir)
+    return read_step_records(summary.run_dir)
 
 
 def press_error(s: EpisodeSummary) -> float | None:
