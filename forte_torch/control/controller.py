@@ -196,17 +196,9 @@ class ForceController:
         the back-off is the action. ``jacobian`` and ``mass_matrix`` are called only when
         K_c is due (every ``kc_every`` calls).
         """
-        if self._kc is None or self._step % self.config.kc_every == 0:
-            self._kc = task_stiffness(jacobian(), mass_matrix(), self.osc.kp)
-        self._step += 1
+        amap = self.begin_act(params, prior, push=push, jacobian=jacobian, mass_matrix=mass_matrix)
         state = ContactState.create(x_ee=x_ee, x_contact=x_contact, sigma_hat=self.sigma,
                                     k_c=self._kc, alpha=self.alpha, dtype=self.dtype)
-        normal0 = params.normal.reshape(-1, 3)[0].to(torch.float64)
-        amap = self.push_map(normal0) if push else None
-        if push != self._pushing:  # the stored plan changes meaning: restart from the prior
-            self.mppi.warm_start(prior.to(self.dtype).reshape(1, 1, 3).expand(
-                1, self.mppi.config.horizon, 3))
-            self._pushing = push
         result = self.mppi.step(state, params, prior.to(self.dtype),
                                 action_map=None if amap is None else amap.to(self.dtype).unsqueeze(0))
         w = result.weights[0]
@@ -219,6 +211,35 @@ class ForceController:
             else self.mppi.config.temperature,
             **({"push": True} if push else {}),
         }
+        return self.finish_act(result.action[0], params, log, amap)
+
+    @property
+    def controller_stiffness(self) -> torch.Tensor | None:
+        """K_c (3, 3) [N/m] in force (None before the first :meth:`act`)."""
+        return self._kc
+
+    def begin_act(self, params: CostParams, prior: torch.Tensor, *, push: bool,
+                  jacobian: Callable[[], torch.Tensor],
+                  mass_matrix: Callable[[], torch.Tensor]) -> torch.Tensor | None:
+        """The bookkeeping before one MPPI step (also what a batched runner calls per row):
+        refresh K_c when due, count the step, and return the push map (None without
+        ``push``); a switch between offsets and pushes restarts the stored plan from the
+        prior."""
+        if self._kc is None or self._step % self.config.kc_every == 0:
+            self._kc = task_stiffness(jacobian(), mass_matrix(), self.osc.kp)
+        self._step += 1
+        normal0 = params.normal.reshape(-1, 3)[0].to(torch.float64)
+        amap = self.push_map(normal0) if push else None
+        if push != self._pushing:  # the stored plan changes meaning: restart from the prior
+            self.mppi.warm_start(prior.to(self.dtype).reshape(1, 1, 3).expand(
+                1, self.mppi.config.horizon, 3))
+            self._pushing = push
+        return amap
+
+    def finish_act(self, mppi_action: torch.Tensor, params: CostParams, log: dict[str, Any],
+                   amap: torch.Tensor | None) -> tuple[torch.Tensor, dict[str, Any]]:
+        """The safety layer after the MPPI step: the back-off while it backs off (the
+        MPPI's warm start set to it), else the MPPI's action (3,), capped when latched."""
         normal = params.normal.reshape(-1, 3)[0].to(torch.float64)
         if self.backing_off:
             action = self._backoff_action(normal)
@@ -227,7 +248,7 @@ class ForceController:
             self.mppi.warm_start(plan0.to(self.dtype).reshape(1, 1, 3).expand(1, h, 3))
             log["safety_backoff"] = True
             return action, log
-        action, capped = self._cap(result.action[0].to(torch.float64), normal)
+        action, capped = self._cap(mppi_action.to(torch.float64), normal)
         if capped:
             log["safety_cap"] = True
         return action, log

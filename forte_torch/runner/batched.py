@@ -35,7 +35,6 @@ import torch
 from forte_torch.control.config import TemperatureMode
 from forte_torch.control.cost import CostParams
 from forte_torch.control.mppi import MPPIResult, adaptive_temperatures, mppi_step
-from forte_torch.control.osc import task_stiffness
 from forte_torch.control.rollout import ContactState
 from forte_torch.exceptions import ConfigError
 from forte_torch.runner.config import EpisodeConfig
@@ -185,20 +184,14 @@ class _Lockstep:
         dt = c0.dtype
         amaps: list[torch.Tensor | None] = []
         for ep, ctl, i in zip(eps, ctls, group, strict=True):  # as ForceController.act, row by row
-            if ctl._kc is None or ctl._step % ctl.config.kc_every == 0:
-                ctl._kc = task_stiffness(ep.plant.ee_jacobian(), ep.plant.mass_matrix(), ctl.osc.kp)
-            ctl._step += 1
             r = reqs[i]
-            normal0 = r.params.normal.reshape(-1, 3)[0].to(torch.float64)
-            amaps.append(ctl.push_map(normal0) if r.push else None)
-            if r.push != ctl._pushing:  # the stored plan changes meaning: restart from the prior
-                ctl.mppi.warm_start(r.prior.to(dt).reshape(1, 1, 3).expand(1, ctl.mppi.config.horizon, 3))
-                ctl._pushing = r.push
+            amaps.append(ctl.begin_act(r.params, r.prior, push=r.push, jacobian=ep.plant.ee_jacobian,
+                                       mass_matrix=ep.plant.mass_matrix))
         state = ContactState.create(
             x_ee=torch.stack([reqs[i].x_ee for i in group]),
             x_contact=torch.stack([reqs[i].x_contact for i in group]),
             sigma_hat=torch.stack([c.sigma for c in ctls]),
-            k_c=torch.stack([c._kc for c in ctls]),
+            k_c=torch.stack([c.controller_stiffness for c in ctls]),
             alpha=torch.tensor([c.alpha for c in ctls], dtype=torch.float64), dtype=dt)
         params = _cat_params([reqs[i].params for i in group])
         amap = None if amaps[0] is None else torch.stack([m.to(dt) for m in amaps])  # (B, 3, 3)
@@ -227,7 +220,7 @@ class _Lockstep:
                 result.costs, [c.mppi.config.target_ess for c in ctls],
                 [c.mppi.config.temperature for c in ctls]))
         weighted = {name: (result.weights * term).sum(-1).tolist()
-                    for name, term in _named(result.cost_terms).items()}
+                    for name, term in result.cost_terms.named().items()}
         expected, ess = result.expected_cost.tolist(), result.ess.tolist()
         valid, lam = result.valid.tolist(), result.temperature.tolist()
         out = {}
@@ -239,31 +232,8 @@ class _Lockstep:
             log = {"cost_terms": {name: v[j] for name, v in weighted.items()},
                    "expected_cost": expected[j], "ess": ess[j], "valid": bool(valid[j]),
                    "temperature": float(lam[j]), **({"push": True} if reqs[i].push else {})}
-            out[i] = _finish_act(c, row, reqs[i].params, log, amaps[j])
+            out[i] = c.finish_act(row.action[0], reqs[i].params, log, amaps[j])
         return out
-
-
-def _named(terms: Any) -> dict[str, torch.Tensor]:
-    """The cost terms present, by name (a term may be None: not part of this cost)."""
-    named = getattr(terms, "named", None)
-    return named() if named is not None else dict(terms._asdict())
-
-
-def _finish_act(ctl: Any, result: MPPIResult, params: CostParams, log: dict[str, Any],
-                amap: torch.Tensor | None) -> tuple[torch.Tensor, dict[str, Any]]:
-    """The safety layer after the MPPI, as in :meth:`ForceController.act`."""
-    normal = params.normal.reshape(-1, 3)[0].to(torch.float64)
-    if ctl.backing_off:
-        action = ctl._backoff_action(normal)
-        h = ctl.mppi.config.horizon
-        plan0 = action if amap is None else torch.linalg.solve(amap, action)
-        ctl.mppi.warm_start(plan0.to(ctl.dtype).reshape(1, 1, 3).expand(1, h, 3))
-        log["safety_backoff"] = True
-        return action, log
-    action, capped = ctl._cap(result.action[0].to(torch.float64), normal)
-    if capped:
-        log["safety_cap"] = True
-    return action, log
 
 
 def _row(result: MPPIResult, j: int) -> MPPIResult:
