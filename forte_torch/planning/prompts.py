@@ -4,6 +4,13 @@ The scene description is built from :class:`~forte_torch.types.SceneFacts` and n
 the declared stiffness, the target force it implies (F* = k d*), or a band derived from it.
 The authors' prompt leaked k; ours leaves it to the validator. The task sentence is the
 family's (:attr:`forte_torch.tasks.TaskFamily.task_prompt`).
+
+Revision prompts keep the same promise. The validated plan in force carries the validator's
+k-derived press band, so a revision prompt shows the plan *as the planner proposed it*
+(``PlanContext.proposed_plan``, before any repair), or only its phase names when there is no
+proposal; ``reveal_validated_plan=True`` opts in to showing the validated plan. What a
+revision prompt adds is measured: the monitor's reasons, recent force and depth readings,
+and the eigenvalues of the online estimate Sigma_hat.
 """
 
 from __future__ import annotations
@@ -66,7 +73,12 @@ class PlanContext:
 
     Attributes:
         facts: the scene's facts. Prompts read only what :func:`describe_scene` allows.
-        current_plan: the plan in force (revisions only).
+        current_plan: the plan in force (revisions only; validated, so the prompt does not
+            show it unless ``reveal_validated_plan``).
+        proposed_plan: the plan in force as the planner proposed it, before the validator's
+            repairs (revisions only); what the revision prompt shows.
+        reveal_validated_plan: show ``current_plan`` (with its k-derived bands) in the
+            revision prompt instead. An explicit opt-in; off by default.
         phase_index: the active phase (revisions only).
         events: monitor reasons for this revision, e.g. ``("over_force",)`` or
             ``("periodic",)``.
@@ -85,6 +97,8 @@ class PlanContext:
     image: Any = None
     n_phases: int = 3
     extra: Mapping[str, Any] = field(default_factory=dict)
+    proposed_plan: PhasePlan | None = None
+    reveal_validated_plan: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.facts, SceneFacts):
@@ -134,9 +148,15 @@ def describe_scene(facts: SceneFacts) -> str:
 def _revision_text(ctx: PlanContext) -> str:
     assert ctx.current_plan is not None
     idx = ctx.phase_index if ctx.phase_index is not None else 0
-    lines = [
-        "Revision request. The current plan is:",
-        ctx.current_plan.model_dump_json(),
+    if ctx.reveal_validated_plan:
+        lines = ["Revision request. The current plan is:", ctx.current_plan.model_dump_json()]
+    elif ctx.proposed_plan is not None:
+        lines = ["Revision request. The current plan, as you proposed it (a validator may have "
+                 "adjusted some values before it ran):", ctx.proposed_plan.model_dump_json()]
+    else:
+        names = ", ".join(p.name for p in ctx.current_plan.phases)
+        lines = [f"Revision request. The current plan has the phases: {names}."]
+    lines += [
         f"Active phase: {idx} ({ctx.current_plan.phases[idx].name}).",
         "Monitor reasons: " + (", ".join(ctx.events) if ctx.events else "none") + ".",
     ]

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import re
+from pathlib import Path
 
 from planning_helpers import spring_facts, wall_facts
 
 from forte_torch.planning import ScriptedPlanner
+from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
 
 
@@ -32,18 +35,125 @@ def test_box_prompt_has_task_band_and_budget():
 def test_revision_context():
     facts = spring_facts()
     plan = ScriptedPlanner().plan(PlanContext(facts=facts))
-    ctx = PlanContext(facts=facts, current_plan=plan, phase_index=1,
+    ctx = PlanContext(facts=facts, current_plan=plan, proposed_plan=plan, phase_index=1,
                       events=("over_force", "periodic"),
                       recent_metrics=({"step": 40, "force_n": 6.5},),
                       eigenvalues=(150.0, 180.0, 230.0))
     msgs = build_messages(ctx)
     user = msgs[1]["content"]
     assert plan.model_dump_json() in user
+    assert "as you proposed it" in user
     assert "Active phase: 1 (press)" in user
     assert "over_force, periodic" in user
     assert "force_n=6.5" in user
     assert "150.0, 180.0, 230.0" in user
     assert prompt_hash(msgs) != prompt_hash(build_messages(PlanContext(facts=facts)))
+
+
+# ---- revision prompts never carry k (issue 11): built from validated plans at several k
+
+_PLANS = Path(__file__).resolve().parents[2] / "experiments" / "plans"
+_KS = (50.0, 120.0, 200.0, 450.0, 800.0)
+
+
+def _model_raw_text() -> str:
+    raws = sorted(_PLANS.glob("spring-button-*-s0.raw.txt"))
+    assert raws, "the shipped SmolLM2 plans are missing"
+    return raws[0].read_text(encoding="utf-8")
+
+
+def _validated(k: float):
+    out = process_raw_text(_model_raw_text(), spring_facts(k), validate="full")
+    assert out.ok, out.error
+    return out
+
+
+def _k_numbers(plan) -> set[str]:
+    """The validated plan's k-derived numbers (press/hold bands and force triggers)."""
+    nums: set[str] = set()
+    for ph in plan.phases:
+        for v in ph.force_band:
+            nums.add(json.dumps(float(v)))
+    return nums
+
+
+def _revision_prompt(k: float, *, reveal: bool = False, proposed: bool = True) -> str:
+    out = _validated(k)
+    ctx = PlanContext(facts=spring_facts(k), current_plan=out.plan,
+                      proposed_plan=out.schema_plan if proposed else None,
+                      reveal_validated_plan=reveal, phase_index=1,
+                      events=("under_force", "periodic"),
+                      recent_metrics=({"step": 40, "phase": "press", "force_n": 2.25,
+                                       "in_contact": True, "depth_m": 0.011},),
+                      eigenvalues=(95.0, 140.0, 310.0))
+    return render_messages(build_messages(ctx))
+
+
+def test_validated_plans_differ_across_k_but_revision_prompts_do_not():
+    plans = {k: _validated(k).plan for k in _KS}
+    # the validator's bands depend on k (otherwise this test would prove nothing) ...
+    assert len({json.dumps([list(p.force_band) for p in plan.phases]) for plan in plans.values()}) == len(_KS)
+    # ... the revision prompts built from those validated plans do not
+    texts = {k: _revision_prompt(k) for k in _KS}
+    assert len(set(texts.values())) == 1, "the revision prompt text changes with k"
+    for k in _KS:
+        text = texts[k]
+        assert "N/m" not in text.split("Estimated stiffness")[0]
+        model_bands = {json.dumps(float(v)) for ph in _validated(k).schema_plan.phases
+                       for v in ph.force_band}
+        leaked = (_k_numbers(plans[k]) - model_bands) & set(re.findall(r"-?\d+\.\d+", text))
+        assert not leaked, f"k = {k:g}: the revision prompt carries validator bands {sorted(leaked)}"
+
+
+def test_revision_prompt_without_a_proposal_names_phases_only():
+    texts = {k: _revision_prompt(k, proposed=False) for k in _KS}
+    assert len(set(texts.values())) == 1
+    text = texts[200.0]
+    names = ", ".join(p.name for p in _validated(200.0).plan.phases)
+    assert f"The current plan has the phases: {names}." in text
+
+
+def test_reveal_validated_plan_is_an_explicit_opt_in():
+    texts = {k: _revision_prompt(k, reveal=True) for k in _KS}
+    assert len(set(texts.values())) == len(_KS)  # the validated bands show, so k leaks
+    assert _validated(800.0).plan.model_dump_json() in texts[800.0]
+
+
+def test_plan_manager_revision_prompts_identical_across_k():
+    """Through the loop's own path: the manager asks for revisions with the model's first
+    proposal, whatever the validator made of it at each k."""
+    from forte_torch.planning import PlanManager
+    from forte_torch.planning.monitor import Metrics, MonitorStepResult, RevisionDecision, RevisionMode
+    from forte_torch.planning.results import PlannerOutput
+
+    raw = _model_raw_text()
+
+    class Recorder:
+        name = "recorder"
+
+        def __init__(self):
+            self.prompts: list[str] = []
+
+        def generate(self, context):
+            msgs = build_messages(context)
+            self.prompts.append(render_messages(msgs))
+            return PlannerOutput("recorder", "recorder", raw, self.prompts[-1], prompt_hash(msgs), 0.0)
+
+    seen = {}
+    for k in _KS:
+        rec = Recorder()
+        mgr = PlanManager(rec, spring_facts(k), validate="full")
+        assert mgr.start().ok
+        due = MonitorStepResult(step=20, phase_index=0, phase_name=mgr.phase.name, advanced=False,
+                                events=(), in_band=False,
+                                revision=RevisionDecision(due=True, mode=RevisionMode.MODEL,
+                                                          reasons=("periodic",)))
+        record, plan = mgr.revise(due, Metrics(step=20, ee_to_contact_m=0.05, force_n=0.0, in_contact=False),
+                                  eigenvalues=(300.0, 300.0, 300.0),
+                                  recent=({"step": 19, "force_n": 0.0},))
+        assert record is not None and record["outcome"] == "accepted" and plan is not None
+        seen[k] = rec.prompts
+    assert len({tuple(p) for p in seen.values()}) == 1
 
 
 def test_contact_set_only_in_the_prompts_of_families_that_plan_sets():
