@@ -49,6 +49,12 @@ class PlannerConfig:
         temperature: sampling temperature, in (0, 5].
         revision_mode: ``monitor`` (the paper's policy: model revisions, then bounded rule
             edits), ``rule_only`` (every due revision is a rule edit) or ``off``.
+        sim_latency_s: a model revision lands this many simulated seconds after it was asked
+            for, while the loop keeps executing the plan in force (0: within the step that
+            asked, the paper's synchronous loop), in [0, 600].
+        reveal_validated_plan: revision prompts show the validated plan in force, whose
+            bands derive from the declared stiffness (off: they show the planner's own
+            proposal; see :mod:`forte_torch.planning.prompts`).
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = {"extra": "forbid"}
@@ -63,6 +69,8 @@ class PlannerConfig:
     max_new_tokens: int = DEFAULT_MAX_NEW_TOKENS
     temperature: float = DEFAULT_TEMPERATURE
     revision_mode: str = "monitor"
+    sim_latency_s: float = 0.0
+    reveal_validated_plan: bool = False
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS:
@@ -82,6 +90,9 @@ class PlannerConfig:
             raise ConfigError(f"planner.max_new_tokens must be an int in [16, 8192], got {self.max_new_tokens!r}")
         if not 0 < self.temperature <= 5:
             raise ConfigError(f"planner.temperature must lie in (0, 5], got {self.temperature!r}")
+        if not (isinstance(self.sim_latency_s, (int, float)) and 0 <= self.sim_latency_s <= 600):
+            raise ConfigError(f"planner.sim_latency_s must lie in [0, 600] simulated seconds, "
+                              f"got {self.sim_latency_s!r}")
         if self.revision_mode not in _REVISION_MODES:
             raise ConfigError(f"planner.revision_mode must be one of {', '.join(_REVISION_MODES)}, "
                               f"got {self.revision_mode!r}")

@@ -9,6 +9,20 @@ as one stage of the loop.
 A due revision goes to the model while its budget lasts (accepted plans are validated), then
 to the bounded rule edit (re-validated). Nothing here raises for a failed model call: it is
 counted, logged in the returned record, and the plan in force stays.
+
+Revisions are asynchronous. The model call runs in a worker with a wall-clock deadline
+(:class:`~forte_torch.planning.calls.PendingCall`); with ``latency_s = 0`` the manager
+waits for it within the step that asked (the paper's synchronous loop, reproducible), with
+``latency_s > 0`` the loop keeps executing the plan in force and the revision lands
+``latency_s`` simulated seconds after it was asked for (``revise(..., now_s=...)``), as a
+model call of that length would on a robot. A call still running at its landing time is
+waited for until its deadline, then abandoned and counted as a failure: a hung planner never
+blocks the loop for longer than ``timeout_s``. While a revision is in flight, further due
+revisions are skipped (recorded as ``outcome: "in_flight"``).
+
+Revision prompts show the plan in force *as the planner proposed it* (before the validator's
+repairs), never the validated plan, whose bands derive from the declared stiffness; with
+``reveal_validated_plan=True`` (an explicit opt-in) they show the validated plan instead.
 """
 
 from __future__ import annotations
@@ -19,7 +33,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from forte_torch.exceptions import ConfigError, ForteError
-from forte_torch.planning.calls import DEFAULT_TIMEOUT_S, PlanCall, call_planner
+from forte_torch.planning.calls import DEFAULT_TIMEOUT_S, PendingCall, PlanCall, start_call
 from forte_torch.planning.monitor import (
     Metrics,
     MonitorConfig,
@@ -50,13 +64,23 @@ class PlanManager:
         monitor: the monitor's thresholds, watchers and revision budget.
         check_feasibility: reject plans whose contact mode the robot cannot supply (False:
             forced runs).
+        latency_s: simulated seconds between asking for a model revision and its arrival
+            (0: within the same step); needs ``now_s`` in :meth:`revise`.
+        reveal_validated_plan: revision prompts show the validated plan (whose bands derive
+            from k) instead of the planner's own proposal. Off by default.
+        image_fn: called with no arguments for each planner call; its return value (a rendered
+            scene, for vision-language planners) becomes ``PlanContext.image``.
     """
 
     def __init__(self, planner: Planner, facts: SceneFacts, *, validate: bool | str = "full",
                  timeout_s: float = DEFAULT_TIMEOUT_S, n_phases: int = 3, revision_mode: str = "monitor",
-                 monitor: MonitorConfig | None = None, check_feasibility: bool = True) -> None:
+                 monitor: MonitorConfig | None = None, check_feasibility: bool = True,
+                 latency_s: float = 0.0, reveal_validated_plan: bool = False,
+                 image_fn: Any = None) -> None:
         if revision_mode not in ("monitor", "rule_only", "off"):
             raise ConfigError(f"revision_mode must be monitor, rule_only or off, got {revision_mode!r}")
+        if not (latency_s >= 0 and latency_s < float("inf")):
+            raise ConfigError(f"latency_s must be a finite number >= 0 [s], got {latency_s!r}")
         self.planner = planner
         self.facts = facts
         self.validate = validate
@@ -71,6 +95,13 @@ class PlanManager:
         self.revisions_rule = 0
         self.failures = 0
         self.planner_s = 0.0
+        self.latency_s = float(latency_s)
+        self.reveal_validated_plan = bool(reveal_validated_plan)
+        self.image_fn = image_fn
+        #: the plan in force as the planner wrote it (None for a rule-edited scripted plan)
+        self.proposed_plan: PhasePlan | None = None
+        self._pending: tuple[PendingCall, float, dict[str, Any]] | None = None
+        self.revision_delays_s: list[float] = []
 
     # ---- state
     @property
@@ -91,24 +122,45 @@ class PlanManager:
             raise ConfigError("PlanManager has no plan yet: call start() first")
         return self.monitor
 
-    def _call(self, context: PlanContext) -> PlanCall:
-        t0 = time.perf_counter()
-        call = call_planner(self.planner, context, validate=self.validate, timeout_s=self.timeout_s,
-                            check_feasibility=self.check_feasibility)
-        self.planner_s += time.perf_counter() - t0
+    def _context(self, **kw: Any) -> PlanContext:
+        image = self.image_fn() if self.image_fn is not None else None
+        return PlanContext(facts=self.facts, n_phases=self.n_phases, image=image, **kw)
+
+    def _start(self, context: PlanContext) -> PendingCall:
         self.planner_calls += 1
+        return start_call(self.planner, context, validate=self.validate, timeout_s=self.timeout_s,
+                          check_feasibility=self.check_feasibility)
+
+    def _finish(self, pending: PendingCall) -> PlanCall:
+        t0 = time.perf_counter()
+        call = pending.result(wait=True)
+        assert call is not None
+        self.planner_s += time.perf_counter() - t0
         if not call.ok:
             self.failures += 1
         return call
 
     # ---- the first plan
     def start(self) -> PlanCall:
-        """Ask for the first plan; on success the monitor starts on it."""
-        call = self._call(PlanContext(facts=self.facts, n_phases=self.n_phases))
+        """Ask for the first plan (waited for, within the deadline); on success the monitor
+        starts on it."""
+        call = self._finish(self._start(self._context()))
         if call.ok:
             assert call.plan is not None
             self.monitor = SemanticMonitor(call.plan, self.monitor_config)
+            self.proposed_plan = call.proposed
         return call
+
+    @property
+    def in_flight(self) -> bool:
+        """Whether a model revision has been asked for and has not landed yet."""
+        return self._pending is not None
+
+    def close(self) -> None:
+        """Abandon a revision still in flight (the episode ended before it landed)."""
+        if self._pending is not None:
+            self._pending = None
+            self.failures += 1
 
     # ---- every step
     def observe(self, metrics: Metrics) -> MonitorStepResult:
@@ -125,13 +177,23 @@ class PlanManager:
 
     def revise(self, result: MonitorStepResult, metrics: Metrics, *,
                eigenvalues: Sequence[float] = (), recent: Sequence[Mapping[str, Any]] = (),
-               ) -> tuple[dict[str, Any] | None, PhasePlan | None]:
-        """Make the revision ``result`` asks for, if any.
+               now_s: float = 0.0) -> tuple[dict[str, Any] | None, PhasePlan | None]:
+        """Make the revision ``result`` asks for, if any, and land one in flight whose time
+        has come.
 
         Returns ``(record, accepted)``: the log record of the revision (None when none was
-        due) and the model's new plan when one was accepted (None otherwise; a rule edit
-        changes the band of the plan in force).
+        due or landed) and the model's new plan when one was accepted (None otherwise; a
+        rule edit changes the band of the plan in force). ``now_s``: the simulated time of
+        this step [s] (only read when ``latency_s > 0``).
         """
+        if self._pending is not None:
+            landed = self._land(now_s)
+            if landed is not None:
+                return landed
+            if result.revision.due and self.revision_mode != "off":
+                return {"reasons": list(result.revision.reasons), "mode": None,
+                        "outcome": "in_flight"}, None
+            return None, None
         if not result.revision.due or self.revision_mode == "off":
             return None, None
         mode = RevisionMode.RULE if self.revision_mode == "rule_only" else result.revision.mode
@@ -139,19 +201,18 @@ class PlanManager:
                                   "mode": mode.value if mode else None}
         mon = self._monitor
         if mode is RevisionMode.MODEL:
-            ctx = PlanContext(facts=self.facts, current_plan=mon.plan, phase_index=mon.state.phase_index,
-                              events=tuple(result.revision.reasons), recent_metrics=tuple(recent),
-                              eigenvalues=tuple(float(e) for e in eigenvalues), n_phases=self.n_phases)
-            call = self._call(ctx)
-            if call.ok:
-                assert call.plan is not None
-                mon.accept_revision(call.plan, call.repairs)
-                self.revisions_model += 1
-                record.update(outcome="accepted", repairs=[r.to_dict() for r in call.repairs],
-                              resume_phase=mon.phase.name)
-                return record, call.plan
-            mon.record_failure(call.failure or "failed")
-            record.update(outcome="failed", failure=call.failure)
+            ctx = self._context(current_plan=mon.plan, phase_index=mon.state.phase_index,
+                                proposed_plan=None if self.reveal_validated_plan else self.proposed_plan,
+                                reveal_validated_plan=self.reveal_validated_plan,
+                                events=tuple(result.revision.reasons), recent_metrics=tuple(recent),
+                                eigenvalues=tuple(float(e) for e in eigenvalues))
+            self._pending = (self._start(ctx), float(now_s), record)
+            if self.latency_s > 0:
+                record.update(outcome="asked", lands_at_s=round(float(now_s) + self.latency_s, 6))
+                return dict(record), None
+            landed = self._land(now_s)
+            assert landed is not None
+            return landed
         elif mode is RevisionMode.RULE:
             before = (mon.plan, mon.state)
             try:
@@ -168,6 +229,33 @@ class PlanManager:
                 self.revisions_rule += 1
             record.update(outcome="rule_edit" if repairs else "no_change",
                           repairs=[r.to_dict() for r in repairs])
+        return record, None
+
+    def _land(self, now_s: float) -> tuple[dict[str, Any], PhasePlan | None] | None:
+        """Land the revision in flight if its simulated arrival time has come (waiting for
+        the worker within its deadline): ``(record, accepted plan or None)``; None if it is
+        not due yet."""
+        assert self._pending is not None
+        pending, asked_s, record = self._pending
+        if self.latency_s > 0 and float(now_s) + 1e-9 < asked_s + self.latency_s:
+            return None
+        self._pending = None
+        call = self._finish(pending)
+        mon = self._monitor
+        record = dict(record)
+        if self.latency_s > 0:
+            record["asked_at_s"] = round(asked_s, 6)
+            self.revision_delays_s.append(float(now_s) - asked_s)
+        if call.ok:
+            assert call.plan is not None
+            mon.accept_revision(call.plan, call.repairs)
+            self.proposed_plan = call.proposed
+            self.revisions_model += 1
+            record.update(outcome="accepted", repairs=[r.to_dict() for r in call.repairs],
+                          resume_phase=mon.phase.name)
+            return record, call.plan
+        mon.record_failure(call.failure or "failed")
+        record.update(outcome="failed", failure=call.failure)
         return record, None
 
     def counts(self) -> Counter[str]:

@@ -106,7 +106,8 @@ class Episode:
             validate=cfg.validator_rules if cfg.use_validator else False,
             timeout_s=cfg.planner.timeout_s, n_phases=cfg.planner.n_phases,
             revision_mode=cfg.planner.revision_mode, monitor=monitor,
-            check_feasibility=cfg.check_feasibility)
+            check_feasibility=cfg.check_feasibility, latency_s=cfg.planner.sim_latency_s,
+            reveal_validated_plan=cfg.planner.reveal_validated_plan)
         self.mppi_config = dataclasses.replace(
             cfg.mppi, dt=1.0 / self.plant.config.control_hz,
             max_offset=self.plant.config.osc.max_offset, seed=cfg.seed)
@@ -258,7 +259,7 @@ class Episode:
         for e in mres.events:
             self.counts[e.value] += 1
         # ---- plan / revise + validate
-        revision = self._revise(mres, task.monitor)
+        revision = self._revise(mres, task.monitor, t / self.plant.config.control_hz)
         phase_idx, phase = plans.phase_index, plans.phase
         face = self.geometry.of(phase)
         x_c = self.geometry.contact_point(face, x_ee)
@@ -291,12 +292,14 @@ class Episode:
         self.timing["loop_s"] += time.perf_counter() - ts
         return done
 
-    def _revise(self, mres: Any, metrics: Any) -> dict[str, Any] | None:
-        """Hand a due revision to the plan manager; adopt an accepted plan's prior."""
+    def _revise(self, mres: Any, metrics: Any, now_s: float) -> dict[str, Any] | None:
+        """Hand a due revision to the plan manager (and land one in flight); adopt an
+        accepted plan's prior."""
         ctl = self.controller
         assert ctl is not None
         eig = tuple(float(v) for v in torch.linalg.eigvalsh(ctl.sigma)) if mres.revision.due else ()
-        record, accepted = self.plans.revise(mres, metrics, eigenvalues=eig, recent=tuple(self.recent))
+        record, accepted = self.plans.revise(mres, metrics, eigenvalues=eig, recent=tuple(self.recent),
+                                             now_s=now_s)
         if accepted is not None:
             new_top = tuple(lvl.value for lvl in accepted.stiffness_prior)
             if not self.cfg.keep_matrix:
@@ -335,6 +338,7 @@ class Episode:
                             "in_contact": reading.in_contact, "depth_m": round(reading.depth, 5)})
 
     def _finish(self, status: str, error: str | None, steps: int, sigma: torch.Tensor) -> EpisodeSummary:
+        self.plans.close()  # a revision still in flight never lands
         self.log.close()
         self.counts.update(self.plans.counts())
         self.timing["planner_s"] += self.plans.planner_s
