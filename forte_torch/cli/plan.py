@@ -1,9 +1,11 @@
 """``forte plan``: write phase plans ahead of time into a plan cache.
 
 Example: ``forte plan --task spring_button --k 200 --planner smollm2 --seed 0 1 --out plans``.
-Each sample writes a cache entry (model id, prompt and its hash, raw text, parsed plan,
-validator repairs), the raw text as ``.raw.txt`` and the validated plan as ``.plan.json``,
-and prints the validator's repairs.
+Each sample writes a new cache entry (model id, prompt and its hash, decoding settings, raw
+text, parsed plan, the full validator's repairs and its version), the raw text as
+``.raw.txt`` and the validated plan as ``.plan.json``, and prints the validator's repairs.
+An existing entry is never overwritten: the sample is refused with a message. With
+``--planner cache`` it only prints what the cache holds.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ def _planner(args: argparse.Namespace, seed: int | None) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from forte_torch.planning.cache import write_cache_entry
+    from forte_torch.planning.cache import CacheEntryExistsError, entry_name, write_cache_entry
     from forte_torch.planning.prompts import PlanContext
     from forte_torch.planning.results import propose
     from forte_torch.sim.scenes import scene_facts
@@ -90,6 +92,21 @@ def run(args: argparse.Namespace) -> int:
     failures = 0
     seeds = args.seed or ([None] if args.planner == "cache" else [0])
     base = _planner(args, seeds[0])
+    if args.planner != "cache":
+        from forte_torch.planning.prompts import build_messages, prompt_hash
+        from forte_torch.planning.results import PlannerOutput
+
+        ph = prompt_hash(build_messages(ctx))
+        model_id = getattr(base, "model_id", args.planner) if args.planner != "scripted" else "scripted"
+        taken = [s for s in seeds
+                 if (out / entry_name(facts, PlannerOutput("", model_id, None, "", ph, 0.0,
+                                                           meta={"seed": s}))).exists()]
+        if taken:
+            print(f"refused: {out} already holds the entries of seed(s) {taken} for this prompt and "
+                  "model; entries are never overwritten (sample other seeds, or use another --out)")
+            seeds = [s for s in seeds if s not in taken]
+            if not seeds:
+                return 1
     for seed in seeds:
         # Transformers planners share one loaded model across seeds.
         planner = base.with_config(seed=seed) if hasattr(base, "with_config") else \
@@ -102,25 +119,26 @@ def run(args: argparse.Namespace) -> int:
             failures += 1
             print(f"[seed {seed}] planner failed: {prop.failure}")
             continue
-        path = out / "x.json"
-        if args.planner != "cache":
-            path = write_cache_entry(out, o, facts, validated=prop.outcome)
-        else:
+        if args.planner == "cache":
             path = out / str(o.meta.get("cache_file", "cached.json"))
-        stem = path.with_suffix("")
-        stem.with_suffix(".raw.txt").write_text(o.raw_text, encoding="utf-8")
-        print(f"[seed {seed}] {o.model_id}: {o.elapsed_s:.1f} s, "
-              f"{o.meta.get('new_tokens', '?')} tokens -> {path}")
-        print(f"  raw text: {stem.with_suffix('.raw.txt')}")
+            print(f"[seed {seed}] cached entry {path} (nothing written)")
+        else:
+            try:
+                path = write_cache_entry(out, o, facts)
+            except CacheEntryExistsError as exc:
+                failures += 1
+                print(f"[seed {seed}] refused: {exc}")
+                continue
+            print(f"[seed {seed}] {o.model_id}: {o.elapsed_s:.1f} s, "
+                  f"{o.meta.get('new_tokens', '?')} tokens -> {path}")
+            print(f"  raw text: {path.with_suffix('.raw.txt')}")
         if not prop.ok:
             failures += 1
             print(f"  REJECTED ({prop.failure}); no plan written")
             continue
         assert prop.plan is not None
-        plan_path = stem.with_suffix(".plan.json")
-        plan_path.write_text(json.dumps(prop.plan.model_dump(mode="json"), indent=1) + "\n",
-                             encoding="utf-8")
-        print(f"  validated plan: {plan_path}")
+        if args.planner != "cache":
+            print(f"  validated plan: {path.with_suffix('.plan.json')}")
         print(f"  validator repairs: {len(prop.repairs)}")
         for r in prop.repairs:
             print(f"    {r.field}: {json.dumps(r.old)} -> {json.dumps(r.new)}  ({r.reason})")

@@ -1,5 +1,14 @@
-"""The plan cache: planner outputs stored as JSON, keyed by model id, prompt and scene, and
-the planners that replay them offline (:class:`CachedPlanner`, :class:`FilePlanner`).
+"""The plan cache: planner outputs stored as JSON, and the planners that replay them offline
+(:class:`CachedPlanner`, :class:`FilePlanner`).
+
+An entry's key is the prompt hash, the model id, the decoding configuration (sampling
+settings, constraint; the seed names the sample), the scene-facts hash and the validator
+version. The raw model text is the model's and is never rewritten; the derived parts
+(schema-parsed plan, validation, ``.plan.json``) must be what the current validator makes of
+that text, which :func:`verify_cache` (``forte cache verify DIR``) checks entry by entry.
+Entries are never overwritten: :func:`write_cache_entry` refuses an existing file, and
+``forte cache refresh DIR`` is the one explicit command that re-derives the validated parts
+of existing entries after a rule change.
 """
 
 from __future__ import annotations
@@ -18,20 +27,53 @@ from forte_torch.exceptions import ConfigError, PlannerError
 from forte_torch.planning.outcome import PlanOutcome, process_raw_text
 from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
 from forte_torch.planning.results import Planner, PlannerOutput, TextPlanner
+from forte_torch.planning.validators import VALIDATOR_VERSION
 from forte_torch.types import SceneFacts
 
 __all__ = [
     "CACHE_FORMAT",
+    "DECODING_KEYS",
     "CacheEntry",
+    "CacheEntryExistsError",
+    "CacheProblem",
     "CachedPlanner",
     "FilePlanner",
     "cache_root",
+    "decoding_config",
+    "facts_from_dict",
     "facts_hash",
     "load_cache_entries",
+    "refresh_cache",
+    "verify_cache",
     "write_cache_entry",
 ]
 
 CACHE_FORMAT = 1
+
+#: The planner-output ``meta`` keys that make up the decoding configuration of the key (plus
+#: any key starting with ``decode_``); the seed is the sample's name, not part of it.
+DECODING_KEYS = ("do_sample", "temperature", "top_p", "max_new_tokens", "constrained")
+
+
+class CacheEntryExistsError(PlannerError):
+    """A cache entry with this key and seed is already stored; it is never overwritten."""
+
+
+def decoding_config(meta: Mapping[str, Any]) -> dict[str, Any]:
+    """The decoding part of a cache key, from a planner output's ``meta``."""
+    return {k: meta[k] for k in sorted(meta) if k in DECODING_KEYS or k.startswith("decode_")}
+
+
+_TUPLE_FIELDS = ("objects", "press_axis", "contact_point", "force_band")
+
+
+def facts_from_dict(data: Mapping[str, Any]) -> SceneFacts:
+    """The :class:`SceneFacts` an entry's ``facts`` record was written from."""
+    kw = dict(data)
+    for key in _TUPLE_FIELDS:
+        if kw.get(key) is not None:
+            kw[key] = tuple(kw[key])
+    return SceneFacts(**kw)
 
 
 def cache_root() -> Path:
@@ -73,21 +115,71 @@ class CacheEntry:
     def raw_text(self) -> str | None:
         return self.data.get("raw_text")
 
+    @property
+    def decoding(self) -> dict[str, Any]:
+        return decoding_config(self.data.get("meta", {}))
+
+    @property
+    def validator_version(self) -> int:
+        """The validator version of the stored validation (1: written before versions)."""
+        return int(self.data.get("validator_version", 1))
+
+    @property
+    def validator_rules(self) -> str:
+        return str(self.data.get("validator_rules", "full"))
+
+    def facts(self) -> SceneFacts:
+        return facts_from_dict(self.data["facts"])
+
 
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in text).strip("-").lower()[:40]
 
 
+def _derived(raw_text: str | None, facts: SceneFacts, rules: str) -> dict[str, Any]:
+    """The parts of an entry that the current schema and validator derive from its raw text."""
+    schema_only = process_raw_text(raw_text, facts, validate=False) if raw_text is not None else None
+    validated = process_raw_text(raw_text, facts, validate=rules) if raw_text is not None else None
+    return {
+        "validator_version": VALIDATOR_VERSION,
+        "validator_rules": rules,
+        "schema": None if schema_only is None else schema_only.summary(),
+        "parsed_plan": None if schema_only is None or schema_only.plan is None
+        else schema_only.plan.model_dump(mode="json"),
+        "validation": None if validated is None else validated.summary(),
+        "validated_plan": None if validated is None or validated.plan is None
+        else validated.plan.model_dump(mode="json"),
+    }
+
+
+def _plan_text(plan: Mapping[str, Any]) -> str:
+    return json.dumps(plan, indent=1) + "\n"
+
+
+def entry_name(facts: SceneFacts, output: PlannerOutput) -> str:
+    """The file name of an output's entry: scene, facts hash, model, prompt hash, seed."""
+    return (f"{_slug(facts.scene)}-{facts_hash(facts)[:8]}-{_slug(output.model_id)}-"
+            f"{output.prompt_hash[:8]}-s{output.meta.get('seed')}.json")
+
+
 def write_cache_entry(directory: str | Path, output: PlannerOutput, facts: SceneFacts,
-                      *, validated: PlanOutcome | None = None) -> Path:
-    """Store one planner output (and its validation) as JSON; returns the file path."""
+                      *, rules: str = "full", write_plan: bool = True) -> Path:
+    """Store one planner output as a new entry (with its ``.raw.txt`` and, when the full
+    validator accepts it, its ``.plan.json``); returns the entry's path.
+
+    The validation is derived here, with the current validator and ``rules``, so an entry
+    never holds another rule set's output under the default key. Raises
+    :class:`CacheEntryExistsError` when the entry (same key, same seed) exists: entries are
+    never overwritten.
+    """
     directory = Path(directory)
+    path = directory / entry_name(facts, output)
+    if path.exists():
+        raise CacheEntryExistsError(
+            f"plan cache entry {path.name} already exists in {directory}; entries are never "
+            "overwritten: sample another seed, or write into another folder")
     directory.mkdir(parents=True, exist_ok=True)
     fh = facts_hash(facts)
-    schema_only = process_raw_text(output.raw_text, facts, validate=False) \
-        if output.raw_text is not None else None
-    if validated is None and output.raw_text is not None:
-        validated = process_raw_text(output.raw_text, facts, validate=True)
     seed = output.meta.get("seed")
     data = {
         "format": CACHE_FORMAT,
@@ -102,19 +194,95 @@ def write_cache_entry(directory: str | Path, output: PlannerOutput, facts: Scene
         "meta": dict(output.meta),
         "elapsed_s": round(output.elapsed_s, 3),
         "error": None if output.error is None else f"{type(output.error).__name__}: {output.error}",
+        "decoding": decoding_config(output.meta),
         "raw_text": output.raw_text,
-        "schema": None if schema_only is None else schema_only.summary(),
-        "parsed_plan": None if schema_only is None or schema_only.plan is None
-        else schema_only.plan.model_dump(mode="json"),
-        "validation": None if validated is None else validated.summary(),
-        "validated_plan": None if validated is None or validated.plan is None
-        else validated.plan.model_dump(mode="json"),
+        **_derived(output.raw_text, facts, rules),
     }
-    name = (f"{_slug(facts.scene)}-{fh[:8]}-{_slug(output.model_id)}-{output.prompt_hash[:8]}"
-            f"-s{seed}.json")
-    path = directory / name
-    path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    with path.open("x", encoding="utf-8") as fh_out:  # "x": fail rather than overwrite
+        fh_out.write(json.dumps(data, indent=1) + "\n")
+    if output.raw_text is not None:
+        path.with_suffix(".raw.txt").write_text(output.raw_text, encoding="utf-8")
+    if write_plan and data["validated_plan"] is not None:
+        path.with_suffix(".plan.json").write_text(_plan_text(data["validated_plan"]), encoding="utf-8")
     return path
+
+
+@dataclass(frozen=True)
+class CacheProblem:
+    """One way an entry disagrees with what the current code derives from it."""
+
+    file: str
+    what: str
+
+    def __str__(self) -> str:
+        return f"{self.file}: {self.what}"
+
+
+def _entry_problems(entry: CacheEntry) -> list[CacheProblem]:
+    d, name, out = entry.data, entry.path.name, []
+    try:
+        facts = entry.facts()
+    except Exception as exc:  # a malformed facts record is a problem, not a crash
+        return [CacheProblem(name, f"facts do not rebuild a SceneFacts: {exc}")]
+    if facts_hash(facts) != entry.facts_hash:
+        out.append(CacheProblem(name, "facts_hash does not match its facts record"))
+    text = d.get("prompt_text")
+    n_phases = int(d.get("meta", {}).get("n_phases", 3))
+    if isinstance(text, str) and text != render_messages(build_messages(PlanContext(facts=facts, n_phases=n_phases))):
+        out.append(CacheProblem(name, "prompt_text is not the prompt the current code builds from "
+                                "its facts (the prompt changed: the entry is another prompt's)"))
+    elif prompt_hash(build_messages(PlanContext(facts=facts, n_phases=n_phases))) != entry.prompt_hash:
+        out.append(CacheProblem(name, "prompt_hash does not match the prompt"))
+    if entry.validator_version != VALIDATOR_VERSION:
+        out.append(CacheProblem(name, f"validator_version {entry.validator_version} != current "
+                                f"{VALIDATOR_VERSION}"))
+    derived = _derived(entry.raw_text, facts, entry.validator_rules)
+    for key in ("schema", "parsed_plan", "validation", "validated_plan"):
+        if d.get(key) != json.loads(json.dumps(derived[key])):
+            out.append(CacheProblem(name, f"stale {key}: the current validator ({entry.validator_rules} "
+                                    f"rules) derives something else from the raw text"))
+    raw = entry.path.with_suffix(".raw.txt")
+    if raw.exists() and entry.raw_text is not None and raw.read_text(encoding="utf-8") != entry.raw_text:
+        out.append(CacheProblem(raw.name, "differs from the entry's raw_text"))
+    plan_file = entry.path.with_suffix(".plan.json")
+    if plan_file.exists():
+        if derived["validated_plan"] is None:
+            out.append(CacheProblem(plan_file.name, "exists, but the validator rejects the plan"))
+        elif json.loads(plan_file.read_text(encoding="utf-8")) != json.loads(json.dumps(derived["validated_plan"])):
+            out.append(CacheProblem(plan_file.name, "is not the validated plan"))
+    return out
+
+
+def verify_cache(directory: str | Path) -> tuple[int, list[CacheProblem]]:
+    """Re-derive every entry of ``directory`` from its raw text and facts; returns the number
+    of entries and every disagreement (none: the cache tells the truth)."""
+    entries = load_cache_entries(directory)
+    problems: list[CacheProblem] = []
+    for e in entries:
+        problems += _entry_problems(e)
+    return len(entries), problems
+
+
+def refresh_cache(directory: str | Path) -> list[str]:
+    """Re-derive the validated parts (and ``.plan.json``) of every stale entry with the
+    current validator; the raw text, prompt and metadata are kept. Returns the files
+    rewritten. Entries whose prompt no longer matches are left alone (they are another
+    prompt's, and ``verify`` keeps reporting them)."""
+    changed = []
+    for e in load_cache_entries(directory):
+        problems = _entry_problems(e)
+        if not problems or any("prompt" in p.what or "facts" in p.what for p in problems):
+            continue
+        data = dict(e.data)
+        data.update(_derived(e.raw_text, e.facts(), e.validator_rules))
+        e.path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+        plan_file = e.path.with_suffix(".plan.json")
+        if data["validated_plan"] is not None:
+            plan_file.write_text(_plan_text(data["validated_plan"]), encoding="utf-8")
+        elif plan_file.exists():
+            plan_file.unlink()
+        changed.append(e.path.name)
+    return changed
 
 
 def load_cache_entries(directory: str | Path) -> list[CacheEntry]:
@@ -136,22 +304,32 @@ def load_cache_entries(directory: str | Path) -> list[CacheEntry]:
 class CachedPlanner(TextPlanner):
     """Replays stored plans offline, keyed by model id + prompt hash + scene-facts hash.
 
+    The key is the prompt hash, the scene-facts hash, the model id, the decoding
+    configuration and the validator version: an entry written by another validator version
+    does not hit (``forte cache refresh DIR`` re-derives it).
+
     Args:
         directory: the cache folder (e.g. ``experiments/plans``).
         model_id: which model's plans to replay (None: any).
         seed: which sample to replay (None: the first match by file name).
-        fallback: a planner to call, and store, on a miss; without one a miss raises
-            :class:`PlannerError` with the command that fills the cache.
+        decoding: the decoding configuration to match (None: any; a fallback model's own
+            when it has one).
+        fallback: a planner to call, and store, on a miss; without one a miss is a failed
+            call (a :class:`PlannerError` with the command that fills the cache).
     """
 
     name = "cache"
 
     def __init__(self, directory: str | Path, *, model_id: str | None = None,
-                 seed: int | None = None, fallback: Planner | None = None):
+                 seed: int | None = None, fallback: Planner | None = None,
+                 decoding: Mapping[str, Any] | None = None):
         self.directory = Path(directory)
         self.model_id = model_id
         self.seed = seed
         self.fallback = fallback
+        if decoding is None and fallback is not None and hasattr(fallback, "decoding"):
+            decoding = fallback.decoding
+        self.decoding = None if decoding is None else decoding_config(decoding)
 
     def lookup(self, context: PlanContext) -> CacheEntry | None:
         ph = prompt_hash(build_messages(context))
@@ -163,6 +341,10 @@ class CachedPlanner(TextPlanner):
                 continue
             if self.seed is not None and e.seed != self.seed:
                 continue
+            if self.decoding is not None and e.decoding != self.decoding:
+                continue
+            if e.validator_version != VALIDATOR_VERSION:
+                continue
             return e
         return None
 
@@ -172,8 +354,12 @@ class CachedPlanner(TextPlanner):
         if entry is None:
             if self.fallback is not None:
                 out = self.fallback.generate(context)
-                if out.raw_text is not None:
-                    write_cache_entry(self.directory, out, context.facts)
+                # first plans only: a revision prompt carries this run's measurements
+                if out.raw_text is not None and not context.is_revision:
+                    try:
+                        write_cache_entry(self.directory, out, context.facts)
+                    except CacheEntryExistsError:
+                        pass  # a stale entry of the same name stays as it is; verify reports it
                 return out
             messages = build_messages(context)
             err = PlannerError(

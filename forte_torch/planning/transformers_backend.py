@@ -314,6 +314,13 @@ class TransformersPlanner(TextPlanner):
             return self.config.model_id
         return SMOLLM2_MODEL_ID if self.config.model == "smollm2" else Path(self.config.model).name
 
+    @property
+    def decoding(self) -> dict[str, Any]:
+        """The decoding configuration recorded in (and matched by) plan-cache keys."""
+        cfg = self.config
+        return {"do_sample": cfg.do_sample, "temperature": cfg.temperature, "top_p": cfg.top_p,
+                "max_new_tokens": cfg.max_new_tokens, "constrained": cfg.constrained}
+
     def _grammar(self, n_phases: int, contact_set: bool = False) -> Any:
         key = (n_phases, contact_set)
         if key not in self._grammars:

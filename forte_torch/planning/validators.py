@@ -28,6 +28,7 @@ from forte_torch.types import SceneFacts
 __all__ = [
     "GRAVITY",
     "VALIDATOR_RULES",
+    "VALIDATOR_VERSION",
     "Feasibility",
     "InfeasibleTaskError",
     "PlanEditor",
@@ -254,6 +255,10 @@ def clip_band(ed: PlanEditor, i: int, lo_b: float, hi_b: float, why: str) -> Non
 
 # --------------------------------------------------------------------------- validators
 
+
+#: Bumped whenever a rule's output changes. Plan-cache entries record it (with the rule set),
+#: and ``forte cache verify`` re-validates every entry to catch a rule change it missed.
+VALIDATOR_VERSION = 2
 
 #: Rule sets: ``full`` (ours, with the contact-target contract) and ``paper`` (the paper's
 #: rules only, for ablations).
