@@ -1,0 +1,270 @@
+"""Plan verification: the model proposes K plans, the toolkit checks them before the robot moves.
+
+Each candidate is validated, then scored by a *surrogate episode*: the whole phase plan run
+closed loop on the torch contact model (:mod:`forte_torch.control.rollout`), with the same
+semantic monitor switching phases on the triggers, the same eq. (3) cost parameters
+(:func:`~forte_torch.tasks.geometry.phase_cost_params`) and the same Energy-Aware MPPI as the
+real loop, batched over the K candidates (one MPPI call per step for all of them). The
+environment of the surrogate is the candidate's own prior Sigma_hat (its stiffness prior
+through the estimator's prior levels): no simulator steps, and the declared stiffness is
+never read. The robot's state at the start (end-effector position, the OSC's task-space
+stiffness K_c from J and M, the contact geometry from the sensed object pose) comes from
+:func:`surrogate_start`, i.e. from what a real robot reports before it moves.
+
+What the score can and cannot see: it checks that a plan's own numbers (tracking weights,
+triggers, action prior, standoffs, band) drive the modelled hand into its band and hold it
+there, under the plan's belief about the stiffness; it cannot check that belief, since no
+k is available. Ranking (best first): success in the surrogate (``success_consecutive``
+in-band steps), then the earlier success step, then more in-band steps, then fewer
+over-force steps, then the earlier first contact. Ties keep the sampling order.
+
+    start = surrogate_start(episode_config)
+    scores = score_plans([plan_a, plan_b], start)
+    best = min(range(len(scores)), key=lambda i: scores[i].rank_key)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from forte_torch.exceptions import ConfigError
+from forte_torch.planning.monitor import Metrics, MonitorConfig, SemanticMonitor
+from forte_torch.planning.schema import PhasePlan
+
+__all__ = ["PlanScore", "SurrogateStart", "VerifyConfig", "score_plans", "select_plan", "surrogate_start"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class VerifyConfig:
+    """Settings of the surrogate episode.
+
+    Attributes:
+        steps: control steps per surrogate episode (the real budget: 200).
+        num_samples, horizon: the MPPI's N and H in the surrogate (smaller than the loop's:
+            the surrogate ranks plans, it does not control a robot).
+        success_consecutive: in-band steps in a row that count as success (20).
+        in_band_min_force_N: least force of an in-band step [N] (the monitor's 0.25).
+        band_margin: the cost aims this fraction of the band width inside each edge (0.25,
+            the loop's default).
+        seed: the MPPI noise seed (every candidate sees the same noise stream).
+    """
+
+    steps: int = 200
+    num_samples: int = 64
+    horizon: int = 12
+    success_consecutive: int = 20
+    in_band_min_force_N: float = 0.25
+    band_margin: float = 0.25
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "num_samples", "horizon", "success_consecutive"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ConfigError(f"VerifyConfig.{name} must be an int >= 1, got {v!r}")
+        if not 0 <= self.band_margin < 0.5:
+            raise ConfigError(f"VerifyConfig.band_margin must lie in [0, 0.5), got {self.band_margin!r}")
+
+
+@dataclass(frozen=True)
+class SurrogateStart:
+    """The robot's state before it moves, as the surrogate needs it.
+
+    Attributes:
+        x_ee: (3,) end-effector position [m], world.
+        k_c: (3, 3) the OSC's task-space stiffness Lambda Kp at the start pose [N/m].
+        alpha: settling fraction per control step (:func:`osc_settling_fraction`).
+        geometry: the family's contact geometry (faces, goals, contact points).
+        dt: control period [s].
+        levels: the estimator's prior levels (stiffness prior -> Sigma_hat).
+    """
+
+    x_ee: torch.Tensor
+    k_c: torch.Tensor
+    alpha: float
+    geometry: Any
+    dt: float
+    levels: Any = None
+
+
+def surrogate_start(config: Any) -> SurrogateStart:
+    """The start state of an episode configuration (an :class:`EpisodeConfig` or a mapping):
+    builds the scene and the robot at its start pose and reads what the robot reports (EE
+    position, J and M for K_c, the sensed object pose); the plant is not stepped."""
+    from forte_torch.control.osc import task_stiffness
+    from forte_torch.control.rollout import osc_settling_fraction
+    from forte_torch.runner.config import EpisodeConfig
+    from forte_torch.sim.plant import Plant
+    from forte_torch.sim.scenes import make_scene
+    from forte_torch.tasks import family_of_scene
+
+    cfg = EpisodeConfig.model_validate(config)
+    scene = make_scene(cfg.scene, **cfg.scene_params)
+    family = family_of_scene(cfg.scene)
+    plant = Plant(scene, dataclasses.replace(cfg.plant, seed=cfg.seed))
+    try:
+        facts = family.robot_facts(scene.facts, plant.config.osc)
+        obs = plant.observe()
+        tool = (plant.hand_support(facts.press_axis)
+                if family.uses_hand_support or family.plans_contact_set(facts) else 0.0)
+        geometry = family.contact_geometry(facts, obs, contact_set=cfg.control.contact_set,
+                                           tool_offset=tool)
+        k_c = task_stiffness(plant.ee_jacobian(), plant.mass_matrix(), plant.config.osc.kp)
+        dt = 1.0 / plant.config.control_hz
+        alpha = cfg.control.alpha if cfg.control.alpha is not None else osc_settling_fraction(
+            dt, kp=plant.config.osc.kp, damping_ratio=plant.config.osc.damping_ratio)
+        x_ee = torch.as_tensor(obs.ee_pos, dtype=torch.float64).clone()
+    finally:
+        close = getattr(plant, "close", None)
+        if callable(close):
+            close()
+    return SurrogateStart(x_ee=x_ee, k_c=torch.as_tensor(k_c, dtype=torch.float64), alpha=float(alpha),
+                          geometry=geometry, dt=dt, levels=cfg.estimator.levels)
+
+
+@dataclass(frozen=True)
+class PlanScore:
+    """One candidate's surrogate episode.
+
+    Attributes:
+        success: ``success_consecutive`` in-band steps in a row were reached.
+        success_step: the step of success (None: never).
+        steps_in_band: in-band steps (in a phase after the first, in contact, F in band).
+        over_force_steps: steps with the predicted force above the active band.
+        first_contact_step: the first step in contact (None: never).
+        max_force_n: the largest predicted normal force [N].
+        final_phase: the phase index at the end.
+    """
+
+    success: bool
+    success_step: int | None
+    steps_in_band: int
+    over_force_steps: int
+    first_contact_step: int | None
+    max_force_n: float
+    final_phase: int
+
+    @property
+    def rank_key(self) -> tuple:
+        """Sort key, best first (see the module docstring)."""
+        big = 10**9
+        return (not self.success, self.success_step if self.success_step is not None else big,
+                -self.steps_in_band, self.over_force_steps,
+                self.first_contact_step if self.first_contact_step is not None else big)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
+                config: VerifyConfig | None = None) -> list[PlanScore]:
+    """Run one surrogate episode per plan, batched; their scores, in order."""
+    from forte_torch.control.config import MPPIConfig
+    from forte_torch.control.config import TemperatureMode
+    from forte_torch.control.mppi import EnergyAwareMPPI, adaptive_temperatures, mppi_step
+    from forte_torch.control.rollout import ContactState, predict_step
+    from forte_torch.control.cost import penetration, predicted_force
+    from forte_torch.estimation.priors import prior_matrix
+    from forte_torch.runner.batched import _cat_params, _row
+    from forte_torch.tasks.geometry import phase_cost_params
+
+    cfg = config or VerifyConfig()
+    if not plans:
+        return []
+    b = len(plans)
+    dt_ = torch.float64
+    mcfg = MPPIConfig(num_samples=cfg.num_samples, horizon=cfg.horizon, dt=start.dt, seed=cfg.seed,
+                      dtype="float64")
+    # one controller per candidate, each with its own seeded noise stream, stepped in one
+    # batched MPPI call: a candidate's score does not depend on which others it is batched with
+    mppis = [EnergyAwareMPPI(mcfg) for _ in plans]
+    sigma = torch.stack([prior_matrix([lvl.value for lvl in p.stiffness_prior], start.levels,
+                                      dtype=dt_) for p in plans])                      # (B, 3, 3)
+    k_c = start.k_c.to(dt_).expand(b, 3, 3)
+    alpha = torch.full((b,), start.alpha, dtype=dt_)
+    monitors = [SemanticMonitor(p, MonitorConfig()) for p in plans]  # its revisions are not made
+    x = start.x_ee.to(dt_).reshape(1, 3).repeat(b, 1)
+    streak = [0] * b
+    stats = [dict(success_step=None, in_band=0, over=0, first_contact=None, max_f=0.0) for _ in range(b)]
+    geometry = start.geometry
+    for t in range(cfg.steps):
+        faces, pts, params, priors, normals = [], [], [], [], []
+        f_now = [0.0] * b
+        for i, mon in enumerate(monitors):
+            face = geometry.of(mon.phase)
+            x_c = geometry.contact_point(face, x[i])
+            n = face.normal.to(dt_).reshape(3)
+            delta = penetration(x[i].reshape(1, 3), x_c.reshape(1, 3), n.reshape(1, 3))
+            f = float(predicted_force(delta, sigma[i:i + 1], n.reshape(1, 3)).reshape(()))
+            depth = float((x[i] - x_c) @ n)
+            in_contact = depth > 0
+            f_now[i] = f
+            res = mon.step(Metrics(step=t, ee_to_contact_m=float(torch.linalg.norm(x[i] - x_c)),
+                                   force_n=f, in_contact=in_contact))
+            phase = mon.phase
+            face = geometry.of(phase)
+            x_c = geometry.contact_point(face, x[i])
+            st = stats[i]
+            lo, hi = sorted((phase.f_min, phase.f_max))
+            if in_contact and st["first_contact"] is None:
+                st["first_contact"] = t
+            st["max_f"] = max(st["max_f"], f)
+            in_band = res.phase_index > 0 and in_contact and lo <= f <= hi and f >= cfg.in_band_min_force_N
+            if f > hi and res.phase_index > 0:
+                st["over"] += 1
+            if in_band:
+                st["in_band"] += 1
+                streak[i] += 1
+                if streak[i] >= cfg.success_consecutive and st["success_step"] is None:
+                    st["success_step"] = t
+            else:
+                streak[i] = 0
+            faces.append(face)
+            pts.append(x_c.to(dt_).reshape(3))
+            normals.append(face.normal.to(dt_).reshape(3))
+            params.append(phase_cost_params(phase, face, cfg.band_margin, dt_))
+            priors.append(torch.tensor([float(v) for v in phase.action_prior], dtype=dt_))
+        x_c_all = torch.stack(pts)
+        state = ContactState.create(x_ee=x, x_contact=x_c_all, sigma_hat=sigma, k_c=k_c, alpha=alpha,
+                                    dtype=dt_)
+        inputs = [m.prepare(state.index(j), params[j], priors[j]) for j, m in enumerate(mppis)]
+        noise = torch.cat([torch.randn((1, mcfg.num_samples, mcfg.horizon, 3), generator=x.generator,
+                                       dtype=dt_) for x in inputs])
+        temperature = torch.tensor([float(x.temperature) for x in inputs], dtype=dt_)
+        result = mppi_step(torch.cat([x.plan for x in inputs]), torch.cat([x.prior for x in inputs]),
+                           state, _cat_params(params), noise_l=mppis[0].noise_factor,
+                           max_offset=inputs[0].bound, num_samples=mcfg.num_samples,
+                           num_warm=mcfg.num_warm, temperature=temperature,
+                           include_nominal=mcfg.include_nominal, noise=noise)
+        temps = adaptive_temperatures(result.costs, [mcfg.target_ess] * b, [mcfg.temperature] * b) \
+            if mcfg.temperature_mode is TemperatureMode.ADAPTIVE else [None] * b
+        for j, m in enumerate(mppis):
+            m.commit(_row(result, j), state.index(j), params[j], inputs[j].bound,
+                     next_temperature=None if temps[j] is None else [temps[j]])
+        action = result.action.reshape(b, 3)
+        x = predict_step(state, torch.stack(normals), action)
+    return [PlanScore(success=st["success_step"] is not None, success_step=st["success_step"],
+                      steps_in_band=st["in_band"], over_force_steps=st["over"],
+                      first_contact_step=st["first_contact"], max_force_n=round(st["max_f"], 6),
+                      final_phase=monitors[i].state.phase_index)
+            for i, st in enumerate(stats)]
+
+
+def select_plan(plans: Sequence[PhasePlan | None], start: SurrogateStart,
+                config: VerifyConfig | None = None) -> tuple[int | None, list[PlanScore | None]]:
+    """The index of the best candidate (None: none valid) and every candidate's score
+    (None for a candidate the validator rejected)."""
+    valid = [i for i, p in enumerate(plans) if p is not None]
+    scored = score_plans([plans[i] for i in valid], start, config)  # type: ignore[misc]
+    scores: list[PlanScore | None] = [None] * len(plans)
+    for i, s in zip(valid, scored, strict=True):
+        scores[i] = s
+    if not valid:
+        return None, scores
+    best = min(valid, key=lambda i: scores[i].rank_key)  # type: ignore[union-attr]
+    return best, scores
