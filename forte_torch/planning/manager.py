@@ -102,6 +102,7 @@ class PlanManager:
         self.proposed_plan: PhasePlan | None = None
         self._pending: tuple[PendingCall, float, dict[str, Any]] | None = None
         self.revision_delays_s: list[float] = []
+        self.not_landed = 0
 
     # ---- state
     @property
@@ -157,10 +158,11 @@ class PlanManager:
         return self._pending is not None
 
     def close(self) -> None:
-        """Abandon a revision still in flight (the episode ended before it landed)."""
+        """Drop a revision still in flight (the episode ended before it landed); counted as
+        ``revision_not_landed``, not as a planner failure."""
         if self._pending is not None:
             self._pending = None
-            self.failures += 1
+            self.not_landed += 1
 
     # ---- every step
     def observe(self, metrics: Metrics) -> MonitorStepResult:
@@ -259,5 +261,11 @@ class PlanManager:
         return record, None
 
     def counts(self) -> Counter[str]:
-        """Planner failures, for the episode's event counts."""
-        return Counter({"planner_failure": self.failures}) if self.failures else Counter()
+        """Planner failures (and revisions still in flight at the end), for the episode's
+        event counts."""
+        out: Counter[str] = Counter()
+        if self.failures:
+            out["planner_failure"] = self.failures
+        if self.not_landed:
+            out["revision_not_landed"] = self.not_landed
+        return out

@@ -65,14 +65,20 @@ def test_table2_validator_ablation_tiny(tmp_path):
                  "table2.png")
     data = json.loads((out / "table2.json").read_text(encoding="utf-8"))
     runs = data["runs"]
-    assert len(runs) == 3  # full validator, the paper's rules, none
-    full = [r for n, r in runs.items() if n.endswith("_validator")]
-    paper = [r for n, r in runs.items() if n.endswith("_paper-rules")]
-    without = [r for r in runs.values() if not r["summary"]["use_validator"]]
-    assert len(full) == len(paper) == len(without) == 1
-    assert full[0]["repairs"], "the validator repaired the real model's plan"
-    assert len(full[0]["repairs"]) > len(paper[0]["repairs"]) > 0  # the contract adds repairs
-    assert not without[0]["repairs"]
+    assert sorted(r["arm"] for r in runs.values()) == sorted(
+        ["template", "none", "paper_rules", "full_rules", "verified"])
+    by_arm = {r["arm"]: r for r in runs.values()}
+    full, paper, without = by_arm["full_rules"], by_arm["paper_rules"], by_arm["none"]
+    assert full["repairs"], "the validator repaired the real model's plan"
+    assert len(full["repairs"]) > len(paper["repairs"]) > 0  # the contract adds repairs
+    assert not without["repairs"]
+    # the model share: all of it without a validator, less with each rule set, none for the template
+    assert without["model_share"]["share"] == 1.0
+    assert full["model_share"]["share"] < paper["model_share"]["share"] < 1.0
+    assert by_arm["template"]["model_share"]["share"] == 0.0
+    assert by_arm["verified"]["candidates"] and by_arm["verified"]["candidates"][0]["score"] is not None
+    md = (out / "table2.md").read_text(encoding="utf-8")
+    assert "model share" in md and "distinct raw plans" in md
     assert "3/3" in (out / "table2.md").read_text(encoding="utf-8"), "paper's Table II beside ours"
 
 
