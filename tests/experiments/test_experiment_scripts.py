@@ -157,3 +157,16 @@ def test_feasibility_grid_tiny(tmp_path):
     text = run_script("feasibility_grid.py", "--tiny", "--out", str(out), cwd=tmp_path)
     assert "agreement:" in text
     assert_files(out, "feasibility_grid.md", "feasibility_grid.csv")
+
+
+def test_latency_sweep_tiny(tmp_path):
+    out = tmp_path / "lat"
+    run_script("latency_sweep.py", "--tiny", "--planners", "scripted", "--latencies", "0", "5",
+               "--out", str(out), cwd=tmp_path)
+    assert_files(out, "latency.csv", "latency.md", "latency.json")
+    runs = json.loads((out / "latency.json").read_text(encoding="utf-8"))["runs"]
+    by_lat = {r["latency_s"]: r for r in runs.values()}
+    # synchronous: the revision asked lands in the same step; 5 s late: it is still in flight
+    assert by_lat[0.0]["summary"]["revisions_model"] >= 1
+    assert by_lat[5.0]["summary"]["revisions_model"] == 0
+    assert by_lat[5.0]["summary"]["events"].get("revision_not_landed", 0) == 1
