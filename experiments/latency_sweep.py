@@ -3,8 +3,8 @@
 A real robot cannot stop while its language model writes a revision (SmolLM2 took 65-105 s
 a plan on 2 CPU cores). With ``planner.sim_latency_s = L`` the loop keeps executing the plan
 in force and a revision lands L simulated seconds after the monitor asked for it (the
-monitor asks every 20 steps, 1 s at 20 Hz, and on events; requests made while one is in
-flight are skipped). L = 0 is the synchronous loop (Table I's runs, when
+monitor asks every 20 steps, 1 s at 20 Hz, and on events; while one is in flight, a due
+revision is the bounded rule edit's). L = 0 is the synchronous loop (Table I's runs, when
 ``stop_on_success`` is on).
 
 spring_button at k ∈ {50, 200, 800} N/m × seeds × L ∈ {0, 5, 30} s × two planners: the

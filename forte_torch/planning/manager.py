@@ -17,8 +17,9 @@ waits for it within the step that asked (the paper's synchronous loop, reproduci
 ``latency_s`` simulated seconds after it was asked for (``revise(..., now_s=...)``), as a
 model call of that length would on a robot. A call still running at its landing time is
 waited for until its deadline, then abandoned and counted as a failure: a hung planner never
-blocks the loop for longer than ``timeout_s``. While a revision is in flight, further due
-revisions are skipped (recorded as ``outcome: "in_flight"``).
+blocks the loop for longer than ``timeout_s``. While a model revision is in flight, a due
+revision is made by the bounded rule edit instead (recorded with ``model_in_flight: true``):
+the robot keeps its quick fixes while the model thinks.
 
 Revision prompts show the plan in force *as the planner proposed it* (before the validator's
 repairs), never the validated plan, whose bands derive from the declared stiffness; with
@@ -188,19 +189,20 @@ class PlanManager:
         rule edit changes the band of the plan in force). ``now_s``: the simulated time of
         this step [s] (only read when ``latency_s > 0``).
         """
-        if self._pending is not None:
+        in_flight = self._pending is not None
+        if in_flight:
             landed = self._land(now_s)
             if landed is not None:
                 return landed
-            if result.revision.due and self.revision_mode != "off":
-                return {"reasons": list(result.revision.reasons), "mode": None,
-                        "outcome": "in_flight"}, None
-            return None, None
         if not result.revision.due or self.revision_mode == "off":
             return None, None
         mode = RevisionMode.RULE if self.revision_mode == "rule_only" else result.revision.mode
+        if in_flight and mode is RevisionMode.MODEL:
+            mode = RevisionMode.RULE  # the model is busy: the bounded rule edit acts meanwhile
         record: dict[str, Any] = {"reasons": list(result.revision.reasons),
                                   "mode": mode.value if mode else None}
+        if in_flight:
+            record["model_in_flight"] = True
         mon = self._monitor
         if mode is RevisionMode.MODEL:
             ctx = self._context(current_plan=mon.plan, phase_index=mon.state.phase_index,

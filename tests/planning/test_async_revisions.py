@@ -91,8 +91,8 @@ def test_revision_lands_after_the_simulated_latency():
     for step in range(21, 60):
         decision = _due(step, mgr.phase.name) if step == 30 else _quiet(step, mgr.phase.name)
         rec, plan = mgr.revise(decision, _metrics(step), now_s=step * dt)
-        if step == 30:  # another due revision while one is in flight is skipped
-            assert rec["outcome"] == "in_flight" and plan is None
+        if step == 30:  # a due revision while the model is busy is the rule edit's
+            assert rec["mode"] == "rule" and rec["model_in_flight"] and plan is None
         elif rec is not None:
             landed_at = step
             break
@@ -100,7 +100,7 @@ def test_revision_lands_after_the_simulated_latency():
     assert landed_at == 40, "a 1 s latency at 20 Hz lands 20 steps after the request"
     assert rec["outcome"] == "accepted" and rec["asked_at_s"] == pytest.approx(1.0)
     assert plan is not None and mgr.plan is plan
-    assert len(planner.contexts) == 2  # the skipped request never reached the planner
+    assert len(planner.contexts) == 2  # the request made while busy never reached the planner
     assert mgr.revision_delays_s == [pytest.approx(1.0)]
 
 
