@@ -12,7 +12,9 @@ scripted template (its revisions adapt the stiffness prior to the estimate) and 
 SmolLM2 plan of each k (``file``: every call replays the model's text through the full
 validator). Episodes run the whole 200-step budget (``stop_on_success=False``: 10 s
 simulated, so a 30 s revision never lands), so the in-band ratio covers the same 10 s for
-every L; success is the paper's 20 consecutive in-band steps, at any time.
+every L; success is the paper's 20 consecutive in-band steps, at any time. The summary's
+in-band count stops at success (the paper's measure), so the in-band ratios here are read
+from the step log's ``in_band`` flags: over all steps, and over the steps after success.
 
 Writes under --out: latency.csv / latency.md (per planner and L: success, steps to success,
 in-band ratio, revisions asked / landed, max F_n) and latency.json.
@@ -34,7 +36,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _common as C
 
-HEADER = ["planner", "latency [s]", "success", "steps to success (median)", "in-band ratio",
+HEADER = ["planner", "latency [s]", "success", "steps to success (median)",
+          "in-band ratio, all steps", "in-band ratio after success",
           "revisions asked", "revisions landed (model)", "still in flight at the end",
           "rule edits", "planner failures",
           "max F_n max [N]"]
@@ -85,6 +88,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     summaries = C.run_episodes(runs, args.out / "runs", workers=args.workers, fresh=args.fresh)
     groups = defaultdict(list)
     asked: dict[tuple, int] = defaultdict(int)
+    ratio_all: dict[tuple, list[float]] = defaultdict(list)
+    ratio_after: dict[tuple, list[float]] = defaultdict(list)
     per_run = {}
     for name, (planner, lat, k, seed) in meta.items():
         s = summaries[name]
@@ -94,14 +99,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                       and (r["revision"].get("outcome") in ("asked", "accepted", "failed")
                            and (lat == 0 or r["revision"].get("outcome") == "asked")))
         asked[(planner, lat)] += n_asked
-        per_run[name] = {"planner": planner, "latency_s": lat, "k": k, "seed": seed,
+        flags = [bool(r.get("in_band")) for r in steps if "in_band" in r]
+        after = flags[s.success_step + 1:] if s.success_step is not None else []
+        ratio_all[(planner, lat)].append(sum(flags) / len(flags) if flags else 0.0)
+        if after:
+            ratio_after[(planner, lat)].append(sum(after) / len(after))
+        per_run[name] = {"in_band_ratio_all": ratio_all[(planner, lat)][-1],
+                         "in_band_ratio_after_success": sum(after) / len(after) if after else None,
+                         "planner": planner, "latency_s": lat, "k": k, "seed": seed,
                          "revisions_asked": n_asked, "summary": s.to_dict()}
     rows = []
     for (planner, lat), g in groups.items():
         succ = [s.success_step for s in g if s.success_step is not None]
         rows.append([planner, f"{lat:g}", f"{sum(s.success for s in g)}/{len(g)}",
                      C.fmt(statistics.median(succ) if succ else None, "g"),
-                     C.fmt(statistics.mean(s.in_band_ratio for s in g)),
+                     C.fmt(statistics.mean(ratio_all[(planner, lat)])),
+                     C.fmt(statistics.mean(ratio_after[(planner, lat)]) if ratio_after[(planner, lat)] else None),
                      asked[(planner, lat)], sum(s.revisions_model for s in g),
                      sum(s.events.get("revision_not_landed", 0) for s in g),
                      sum(s.revisions_rule for s in g), sum(s.planner_failures for s in g),
