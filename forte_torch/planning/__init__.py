@@ -10,6 +10,20 @@ from typing import TYPE_CHECKING
 from forte_torch._lazy import lazy_exports
 
 _EXPORTS = {
+    "CacheEntryExistsError": "forte_torch.planning.cache",
+    "verify_cache": "forte_torch.planning.cache",
+    "refresh_cache": "forte_torch.planning.cache",
+    "PendingCall": "forte_torch.planning.calls",
+    "start_call": "forte_torch.planning.calls",
+    "ShareReport": "forte_torch.planning.share",
+    "cost_relevant_values": "forte_torch.planning.share",
+    "model_share": "forte_torch.planning.share",
+    "PlanScore": "forte_torch.planning.verify",
+    "SurrogateStart": "forte_torch.planning.verify",
+    "VerifyConfig": "forte_torch.planning.verify",
+    "score_plans": "forte_torch.planning.verify",
+    "select_plan": "forte_torch.planning.verify",
+    "surrogate_start": "forte_torch.planning.verify",
     "CACHE_FORMAT": "forte_torch.planning.cache",
     "CacheEntry": "forte_torch.planning.cache",
     "CachedPlanner": "forte_torch.planning.cache",
@@ -109,6 +123,7 @@ __all__ = [
     "TEXT_PATTERN",
     "VALIDATOR_RULES",
     "CacheEntry",
+    "CacheEntryExistsError",
     "CachedPlanner",
     "ContactStrategy",
     "Feasibility",
@@ -123,6 +138,7 @@ __all__ = [
     "MonitorState",
     "MonitorStepResult",
     "OutcomeStage",
+    "PendingCall",
     "Phase",
     "PhasePlan",
     "PlanCall",
@@ -130,6 +146,7 @@ __all__ = [
     "PlanEditor",
     "PlanManager",
     "PlanOutcome",
+    "PlanScore",
     "PlanValidator",
     "Planner",
     "PlannerConfig",
@@ -142,6 +159,8 @@ __all__ = [
     "RevisionPolicy",
     "ScriptedPlanner",
     "SemanticMonitor",
+    "ShareReport",
+    "SurrogateStart",
     "TaskFrame",
     "TextPlanner",
     "TransformersPlanner",
@@ -149,12 +168,14 @@ __all__ = [
     "Trigger",
     "ValidationResult",
     "ValidatorConfig",
+    "VerifyConfig",
     "build_messages",
     "cache_root",
     "call_planner",
     "check_feasibility",
     "clip_band",
     "common_rules",
+    "cost_relevant_values",
     "describe_scene",
     "extract_json",
     "face_for",
@@ -165,6 +186,7 @@ __all__ = [
     "load_cache_entries",
     "load_model",
     "make_planner",
+    "model_share",
     "monitor_step",
     "parse_plan_text",
     "plan_json_schema",
@@ -172,12 +194,18 @@ __all__ = [
     "process_raw_text",
     "prompt_hash",
     "propose",
+    "refresh_cache",
     "render_messages",
     "resume_index",
     "round6",
     "rule_edit",
+    "score_plans",
+    "select_plan",
+    "start_call",
+    "surrogate_start",
     "trigger_fired",
     "validate_plan",
+    "verify_cache",
     "write_cache_entry",
 ]
 
@@ -186,13 +214,16 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         CACHE_FORMAT,
         CachedPlanner,
         CacheEntry,
+        CacheEntryExistsError,
         FilePlanner,
         cache_root,
         facts_hash,
         load_cache_entries,
+        refresh_cache,
+        verify_cache,
         write_cache_entry,
     )
-    from forte_torch.planning.calls import PlanCall, call_planner
+    from forte_torch.planning.calls import PendingCall, PlanCall, call_planner, start_call
     from forte_torch.planning.factory import PLANNERS, PlannerConfig, RevisionPolicy, make_planner
     from forte_torch.planning.manager import PlanManager
     from forte_torch.planning.monitor import (
@@ -243,6 +274,7 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         plan_json_schema_text,
     )
     from forte_torch.planning.scripted import ScriptedPlanner, level_from_eigs
+    from forte_torch.planning.share import ShareReport, cost_relevant_values, model_share
     from forte_torch.planning.transformers_backend import (
         SMOLLM2_GGUF,
         SMOLLM2_MODEL_ID,
@@ -268,4 +300,12 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         get_validator,
         round6,
         validate_plan,
+    )
+    from forte_torch.planning.verify import (
+        PlanScore,
+        SurrogateStart,
+        VerifyConfig,
+        score_plans,
+        select_plan,
+        surrogate_start,
     )

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from forte_torch.exceptions import ConfigError, PlannerError
-from forte_torch.planning.outcome import PlanOutcome, process_raw_text
+from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
 from forte_torch.planning.results import Planner, PlannerOutput, TextPlanner
 from forte_torch.planning.validators import VALIDATOR_VERSION
@@ -180,7 +180,6 @@ def write_cache_entry(directory: str | Path, output: PlannerOutput, facts: Scene
             "overwritten: sample another seed, or write into another folder")
     directory.mkdir(parents=True, exist_ok=True)
     fh = facts_hash(facts)
-    seed = output.meta.get("seed")
     data = {
         "format": CACHE_FORMAT,
         "planner": output.planner,

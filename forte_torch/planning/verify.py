@@ -164,11 +164,10 @@ class PlanScore:
 def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
                 config: VerifyConfig | None = None) -> list[PlanScore]:
     """Run one surrogate episode per plan, batched; their scores, in order."""
-    from forte_torch.control.config import MPPIConfig
-    from forte_torch.control.config import TemperatureMode
+    from forte_torch.control.config import MPPIConfig, TemperatureMode
+    from forte_torch.control.cost import penetration, predicted_force
     from forte_torch.control.mppi import EnergyAwareMPPI, adaptive_temperatures, mppi_step
     from forte_torch.control.rollout import ContactState, predict_step
-    from forte_torch.control.cost import penetration, predicted_force
     from forte_torch.estimation.priors import prior_matrix
     from forte_torch.runner.batched import _cat_params, _row
     from forte_torch.tasks.geometry import phase_cost_params

@@ -154,7 +154,7 @@ def test_a_first_plan_that_never_comes_ends_the_episode_cleanly(tmp_path):
 
 def test_episode_revisions_land_late_with_sim_latency(tmp_path):
     """At 20 Hz a 1 s latency: the periodic revision asked at step 20 lands at step 40."""
-    summary, steps = _episode(tmp_path, Counting(), sim_latency_s=1.0)
+    _summary, steps = _episode(tmp_path, Counting(), sim_latency_s=1.0)
     revs = {s["step"]: s["revision"] for s in steps if s.get("revision")}
     asked = [t for t, r in revs.items() if r.get("outcome") == "asked"]
     landed = [t for t, r in revs.items() if r.get("outcome") == "accepted"]

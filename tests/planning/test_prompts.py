@@ -123,7 +123,12 @@ def test_plan_manager_revision_prompts_identical_across_k():
     """Through the loop's own path: the manager asks for revisions with the model's first
     proposal, whatever the validator made of it at each k."""
     from forte_torch.planning import PlanManager
-    from forte_torch.planning.monitor import Metrics, MonitorStepResult, RevisionDecision, RevisionMode
+    from forte_torch.planning.monitor import (
+        Metrics,
+        MonitorStepResult,
+        RevisionDecision,
+        RevisionMode,
+    )
     from forte_torch.planning.results import PlannerOutput
 
     raw = _model_raw_text()
