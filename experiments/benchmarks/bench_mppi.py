@@ -1,4 +1,6 @@
-"""Benchmark: one MPPI control step, ours against pytorch_mppi and the paper's scheme.
+"""Benchmark: one MPPI control step, ours against pytorch_mppi and the paper's scheme;
+our MPPI with simulator rollouts against the paper's scheme; and the pendulum swing-up of
+pytorch_mppi's own tests solved by both.
 
 Everyone plans the same problem: the task-space contact model of
 ``forte_torch.control.rollout`` (Sigma_hat = 200 I N/m, K_c = 450 I N/m, alpha from the
@@ -20,6 +22,8 @@ One thread; median of >= 50 timed calls after warm-up; ratios against the named 
 from __future__ import annotations
 
 import argparse
+import math
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -175,6 +179,125 @@ def paper_scheme_row(control_steps: int, n=128, h=12, iterations=3, substeps=25)
     return 1e3 * median_seconds(control_step, control_steps, warmup=1), model.nv
 
 
+# ---------------------------------------------------------------- simulator rollouts
+def sim_rollout_row(calls: int, timestep: float, n=128, h=24):
+    """ms per MPPI step of ours with simulator rollouts (MujocoRollout, mujoco.rollout on all
+    cores) of the reduced scene, N x H, on the same problem as the other rows (float64)."""
+    from forte_torch.control import MujocoRollout, MujocoRolloutConfig
+
+    state, params = problem(torch.float64)
+    model = MujocoRollout(MujocoRolloutConfig(dt=DT, timestep=timestep))
+    mppi = EnergyAwareMPPI(MPPIConfig(num_samples=n, horizon=h, dt=DT, noise_std=NOISE_STD,
+                                      max_offset=MAX_OFFSET, temperature=TEMPERATURE), rollout=model)
+    prior = torch.tensor([0.0, 0.0, -0.01], dtype=torch.float64)
+    ms = 1e3 * median_seconds(lambda: mppi.step(state, params, prior), calls, warmup=2)
+    return ms, model._nthread
+
+
+def sim_accuracy(timestep: float, n=128, h=24) -> float:
+    """Largest position difference [mm] of the reduced scene at ``timestep`` against 2 ms."""
+    from forte_torch.control import MujocoRollout, MujocoRolloutConfig
+
+    state, params = problem(torch.float64)
+    g = torch.Generator().manual_seed(0)
+    acts = (NOISE_STD * torch.randn(1, n, h, 3, generator=g, dtype=torch.float64) + torch.tensor([0, 0, -0.01])).clamp(
+        -MAX_OFFSET, MAX_OFFSET)
+    ref = MujocoRollout(MujocoRolloutConfig(dt=DT, timestep=0.002))(state, params, acts)
+    got = MujocoRollout(MujocoRolloutConfig(dt=DT, timestep=timestep))(state, params, acts)
+    return 1e3 * float((got.positions - ref.positions).abs().max())
+
+
+# ---------------------------------------------------------------- pendulum swing-up
+# Gym's Pendulum-v1 dynamics and the running cost of pytorch_mppi's own pendulum test
+# (tests/pendulum.py there), written out here: g = 10, m = l = 1, dt = 0.05, |u| <= 2 N m,
+# |thdot| <= 8 rad/s; cost = angle(th)^2 + 0.1 thdot^2; start hanging down, th = pi,
+# thdot = 1; K = 100 samples, T = 15, lambda = 1, noise variance 10.
+PEND_N, PEND_H, PEND_LAMBDA, PEND_VAR = 100, 15, 1.0, 10.0
+
+
+def pend_dynamics(x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """(K, 2) state [th, thdot], (K, 1) torque -> next state."""
+    th, thdot = x[:, :1], x[:, 1:2]
+    u = u.clamp(-2.0, 2.0)
+    thdot = thdot + (-3.0 * 10.0 / 2.0 * torch.sin(th + math.pi) + 3.0 * u) * 0.05
+    th = th + thdot * 0.05
+    return torch.cat([th, thdot.clamp(-8.0, 8.0)], dim=1)
+
+
+def pend_cost(x: torch.Tensor) -> torch.Tensor:
+    ang = torch.remainder(x[:, 0] + math.pi, 2 * math.pi) - math.pi
+    return ang.square() + 0.1 * x[:, 1].square()
+
+
+def pend_ours(steps: int, seed: int):
+    """Our functional MPPI core (mppi_step, action dim D = 1) with the pendulum as a user
+    cost term (eq3=False); warm start on the shifted plan; returns (costs per step, ms/step)."""
+    from forte_torch.control import CostSum, mppi_step
+
+    dt = torch.float64
+    gen = torch.Generator().manual_seed(seed)
+    noise_l = torch.tensor([[math.sqrt(PEND_VAR)]], dtype=dt)
+    bound = torch.tensor([2.0], dtype=dt)
+    plan = torch.zeros(1, PEND_H, 1, dtype=dt)
+    prior = torch.zeros(1, 1, dtype=dt)
+
+    def cost_fn(x0, _params, actions):                      # actions (1, N, H, 1)
+        x = x0.expand(actions.shape[1], 2)
+        total = torch.zeros(actions.shape[1], dtype=dt)
+        for t in range(actions.shape[2]):
+            x = pend_dynamics(x, actions[0, :, t])
+            total = total + pend_cost(x)
+        z = torch.zeros(1, actions.shape[1], dtype=dt)
+        return CostSum(z, z, z, z, z, extra={"pendulum": total.unsqueeze(0)}, eq3=False)
+
+    x = torch.tensor([[math.pi, 1.0]], dtype=dt)
+    costs, times = [], []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        r = mppi_step(plan, prior, x, None, noise_l=noise_l, max_offset=bound, num_samples=PEND_N,
+                      num_warm=PEND_N, temperature=PEND_LAMBDA, generator=gen, cost_fn=cost_fn)
+        u = r.action
+        plan = torch.cat([r.plan[:, 1:], torch.zeros(1, 1, 1, dtype=dt)], dim=1)
+        times.append(time.perf_counter() - t0)
+        x = pend_dynamics(x, u)
+        costs.append(float(pend_cost(x)[0]))
+    return costs, 1e3 * statistics.median(times)
+
+
+def pend_pytorch_mppi(steps: int, seed: int):
+    from pytorch_mppi import MPPI
+
+    torch.manual_seed(seed)  # pytorch_mppi samples from the global RNG
+    dt = torch.float64
+    ctrl = MPPI(lambda x, u: pend_dynamics(x, u), lambda x, u: pend_cost(x), 2,
+                torch.tensor([[PEND_VAR]], dtype=dt), num_samples=PEND_N, horizon=PEND_H,
+                lambda_=PEND_LAMBDA, device="cpu")
+    x = torch.tensor([[math.pi, 1.0]], dtype=dt)
+    costs, times = [], []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        u = ctrl.command(x[0])
+        times.append(time.perf_counter() - t0)
+        x = pend_dynamics(x, u.reshape(1, 1).to(dt))
+        costs.append(float(pend_cost(x)[0]))
+    return costs, 1e3 * statistics.median(times)
+
+
+def pendulum_table(steps: int, seeds: int) -> list[tuple[str, float, float, float, float]]:
+    """Per controller: (name, mean cost over the episode, cost of the last 20 steps,
+    median ms per step, seeds that end upright (|angle| < 0.2 rad over the last 20 steps)),
+    means over the seeds."""
+    out = []
+    for name, fn in (("ours (mppi_step, D = 1)", pend_ours), ("pytorch_mppi 0.9.1", pend_pytorch_mppi)):
+        runs = [fn(steps, seed) for seed in range(seeds)]
+        mean_cost = statistics.mean(statistics.mean(c) for c, _ in runs)
+        tail = statistics.mean(statistics.mean(c[-20:]) for c, _ in runs)
+        ms = statistics.median(m for _, m in runs)
+        upright = sum(max(c[-20:]) < 0.2**2 + 0.1 * 1.0 for c, _ in runs)
+        out.append((name, mean_cost, tail, ms, upright))
+    return out
+
+
 def flop_floor(n, h):
     """Arithmetic floor [ms]: counted flops of one step / measured single-thread flop rate."""
     # per (sample, step): rollout baddbmm 3x7 (42) + u-products bmm 3x7 (42) + select (3);
@@ -201,6 +324,9 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=60)
     ap.add_argument("--no-compile", action="store_true", help="skip the torch.compile rows")
     ap.add_argument("--paper-steps", type=int, default=3, help="control steps timed for the paper's scheme")
+    ap.add_argument("--sim-calls", type=int, default=5, help="MPPI steps timed with simulator rollouts")
+    ap.add_argument("--pendulum-steps", type=int, default=150, help="control steps of each pendulum episode")
+    ap.add_argument("--pendulum-seeds", type=int, default=3)
     args = ap.parse_args()
     torch.set_num_threads(1)
     calls = 5 if args.quick else max(args.calls, 50)
@@ -231,6 +357,14 @@ def main() -> None:
                     rows.append((f"ours+compile N={n} H=24", None,
                                  f"compile failed: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}"))
         rows.append(("ours N=128 H=24 + 3 refine steps", ours_row(128, calls, refine_steps=3), ""))
+    sim_calls = 1 if args.quick else args.sim_calls
+    sim_ms = {}
+    for ts in (0.01, 0.002):
+        ms, nthread = sim_rollout_row(sim_calls, ts, n=16 if args.quick else 128)
+        sim_ms[ts] = ms
+        label = (f"ours, simulator rollouts N=128 H=24 ({round(DT / ts)} x {ts * 1e3:g} ms physics)" if not args.quick
+                 else f"ours, simulator rollouts, QUICK: N=16 ({ts * 1e3:g} ms physics)")
+        rows.append((label, ms, f"MujocoRollout, mujoco.rollout on {nthread} threads, median of {sim_calls}"))
     steps = 1 if args.quick else args.paper_steps
     paper_ms, _ = paper_scheme_row(steps, n=16 if args.quick else 128)
     label = "paper's scheme (MuJoCo copies, argmin, N=128 H=12 x3 it)"
@@ -252,6 +386,23 @@ def main() -> None:
         r_anchor = f"{anchor / ms:.2f}x (same N)" if anchor and "pytorch_mppi N" not in name else ""
         r_ours = f"{ms / o128:.1f}x" if o128 else ""
         print(f"{name:<60} {ms:>10.3f} {r_anchor:>24} {r_ours:>14}  {note}")
+    for ts, ms in sim_ms.items():
+        print(f"simulator-rollout MPPI step ({ts * 1e3:g} ms physics) vs the paper's scheme in this run: "
+              f"{paper_ms / ms:.1f}x faster ({ms:.1f} ms against {paper_ms:.1f} ms)")
+    print(f"reduced scene at 10 ms physics against 2 ms: largest position difference "
+          f"{sim_accuracy(0.01, n=16 if args.quick else 128):.2f} mm over N x H")
+    p_steps = 20 if args.quick else args.pendulum_steps
+    p_seeds = 1 if args.quick else args.pendulum_seeds
+    print(f"\npendulum swing-up (pytorch_mppi's tests/pendulum.py problem: K={PEND_N}, T={PEND_H}, "
+          f"lambda={PEND_LAMBDA:g}, noise variance {PEND_VAR:g}; {p_steps} steps from th=pi, thdot=1; "
+          f"means over {p_seeds} seeds)")
+    print(f"{'controller':<28} {'mean cost/step':>15} {'last-20 cost':>13} {'ms/step':>9} {'upright seeds':>14}")
+    ptab = pendulum_table(p_steps, p_seeds)
+    for name, mean_cost, tail, ms, upright in ptab:
+        print(f"{name:<28} {mean_cost:>15.3f} {tail:>13.4f} {ms:>9.3f} {upright:>10}/{p_seeds}")
+    (_, c_ours, t_ours, ms_ours, _), (_, c_ref, t_ref, ms_ref, _) = ptab
+    print(f"ours / pytorch_mppi: mean cost {c_ours / c_ref:.3f}, last-20 cost {t_ours / max(t_ref, 1e-12):.3f}, "
+          f"time per step {ms_ours / ms_ref:.2f}")
     for n in (128, 1024):
         flops, rate, floor = flop_floor(n, 24)
         ours = table[f"ours N={n} H=24 f32"]

@@ -1,4 +1,6 @@
-"""Control: the eq. (3) cost, the task-space contact rollout and the Energy-Aware MPPI.
+"""Control: the eq. (3) cost and named cost terms, the rollout models (task-space contact
+model, MuJoCo rollouts, any nn.Module), the Energy-Aware MPPI and the differentiable
+surrogate episode.
 """
 
 from __future__ import annotations
@@ -42,23 +44,48 @@ _EXPORTS = {
     "predict_step": "forte_torch.control.rollout",
     "rollout_positions": "forte_torch.control.rollout",
     "rollout_relative": "forte_torch.control.rollout",
+    "RolloutKind": "forte_torch.control.config",
+    "make_rollout": "forte_torch.control.mppi",
+    "ContactRollout": "forte_torch.control.models",
+    "ContactStepModule": "forte_torch.control.models",
+    "ModuleRollout": "forte_torch.control.models",
+    "MujocoRollout": "forte_torch.control.models",
+    "MujocoRolloutConfig": "forte_torch.control.models",
+    "Rollout": "forte_torch.control.models",
+    "RolloutModel": "forte_torch.control.models",
+    "rollout_cost_terms": "forte_torch.control.models",
+    "CostSum": "forte_torch.control.terms",
+    "CostTerm": "forte_torch.control.terms",
+    "EQ3_TERMS": "forte_torch.control.terms",
+    "make_cost_fn": "forte_torch.control.terms",
 }
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
+    "EQ3_TERMS",
     "PANDA_TORQUE_LIMITS",
     "ContactReading",
+    "ContactRollout",
     "ContactState",
+    "ContactStepModule",
     "ControllerConfig",
     "CostParams",
+    "CostSum",
+    "CostTerm",
     "CostTerms",
     "EnergyAwareMPPI",
     "ForceController",
     "MPPIConfig",
     "MPPIResult",
+    "ModuleRollout",
+    "MujocoRollout",
+    "MujocoRolloutConfig",
     "OSCConfig",
     "OSCOutput",
+    "Rollout",
+    "RolloutKind",
+    "RolloutModel",
     "TemperatureMode",
     "adaptive_temperature",
     "clip_action",
@@ -66,6 +93,8 @@ __all__ = [
     "cost_terms",
     "horizon_cost_terms",
     "inv3",
+    "make_cost_fn",
+    "make_rollout",
     "mppi_step",
     "noise_factor",
     "orientation_error",
@@ -77,6 +106,7 @@ __all__ = [
     "predict_step",
     "predicted_force",
     "refine_plan",
+    "rollout_cost_terms",
     "rollout_positions",
     "rollout_relative",
     "sample_cost",
@@ -89,6 +119,7 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         ControllerConfig,
         MPPIConfig,
         OSCConfig,
+        RolloutKind,
         TemperatureMode,
     )
     from forte_torch.control.controller import ContactReading, ForceController
@@ -100,10 +131,21 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         penetration,
         predicted_force,
     )
+    from forte_torch.control.models import (
+        ContactRollout,
+        ContactStepModule,
+        ModuleRollout,
+        MujocoRollout,
+        MujocoRolloutConfig,
+        Rollout,
+        RolloutModel,
+        rollout_cost_terms,
+    )
     from forte_torch.control.mppi import (
         EnergyAwareMPPI,
         MPPIResult,
         adaptive_temperature,
+        make_rollout,
         mppi_step,
         noise_factor,
         refine_plan,
@@ -127,3 +169,4 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         rollout_positions,
         rollout_relative,
     )
+    from forte_torch.control.terms import EQ3_TERMS, CostSum, CostTerm, make_cost_fn

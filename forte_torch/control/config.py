@@ -20,6 +20,7 @@ __all__ = [
     "ControllerConfig",
     "MPPIConfig",
     "OSCConfig",
+    "RolloutKind",
     "TemperatureMode",
 ]
 
@@ -108,6 +109,17 @@ class OSCConfig:
         return self.kp * self.max_offset
 
 
+class RolloutKind(OptionEnum):
+    """The rollout model the MPPI plans through (:mod:`forte_torch.control.models`)."""
+
+    CONTACT = "contact"
+    MUJOCO = "mujoco"
+
+    @classmethod
+    def option_name(cls) -> str:
+        return "rollout"
+
+
 class TemperatureMode(OptionEnum):
     """How the MPPI picks its temperature lambda each step."""
 
@@ -151,6 +163,10 @@ class MPPIConfig:
         seed: seed of the controller's own torch.Generator. In an episode, the episode's
             ``seed``.
         compile: wrap the rollout + cost in torch.compile (opt-in).
+        rollout: ``contact`` (default): the task-space contact model in torch;
+            ``mujoco``: simulator rollouts of a reduced scene through ``mujoco.rollout``
+            (:class:`~forte_torch.control.models.MujocoRollout`, with Sigma_hat and K_c).
+        sim_timestep: physics step [s] of the ``mujoco`` rollouts (<= dt).
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -172,6 +188,8 @@ class MPPIConfig:
     dtype: str = "float64"
     seed: int = 0
     compile: bool = False
+    rollout: RolloutKind | str = RolloutKind.CONTACT
+    sim_timestep: float = 0.01
 
     def __post_init__(self) -> None:
         own = "mppi."
@@ -206,6 +224,13 @@ class MPPIConfig:
             from forte_torch.control.mppi import noise_factor  # torch only for a covariance
 
             noise_factor(self)  # raises on a covariance that is not PSD
+        try:
+            object.__setattr__(self, "rollout", RolloutKind.parse(self.rollout))
+        except ConfigError as exc:
+            raise ConfigError(f"{own}rollout: {exc}") from None
+        _finite("sim_timestep", self.sim_timestep, 0.0, self.dt, owner=own)
+        if self.rollout is RolloutKind.MUJOCO and (self.refine_steps or self.compile):
+            raise ConfigError(f"{own}rollout='mujoco' is not differentiable: it needs refine_steps=0 and compile=False")
 
     @property
     def num_warm(self) -> int:

@@ -22,7 +22,7 @@ import torch
 
 from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
 from forte_torch.control.cost import CostParams
-from forte_torch.control.mppi import EnergyAwareMPPI
+from forte_torch.control.mppi import EnergyAwareMPPI, make_rollout
 from forte_torch.control.osc import task_stiffness
 from forte_torch.control.rollout import ContactState, osc_settling_fraction
 from forte_torch.estimation.config import EstimatorConfig
@@ -66,7 +66,7 @@ class ForceController:
         self.estimator_config = estimator
         self.config = control
         self._update = update_function(estimator)
-        self.mppi = EnergyAwareMPPI(mppi)
+        self.mppi = EnergyAwareMPPI(mppi, rollout=make_rollout(mppi))
         self.dtype = torch.float64 if mppi.dtype == "float64" else torch.float32
         self.osc = osc
         self.alpha = control.alpha if control.alpha is not None else osc_settling_fraction(

@@ -27,8 +27,8 @@ has autograd gradients in lambda_E, rho, gamma, Q, Sigma_hat and the nominal pla
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from typing import NamedTuple
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 
@@ -43,6 +43,10 @@ from forte_torch.control.cost import (
 from forte_torch.control.rollout import ContactState, rollout_positions, rollout_relative
 from forte_torch.exceptions import ConfigError, ShapeError
 
+if TYPE_CHECKING:
+    from forte_torch.control.models import RolloutModel
+    from forte_torch.control.terms import CostTerm
+
 __all__ = [
     "EnergyAwareMPPI",
     "MPPIConfig",
@@ -50,6 +54,7 @@ __all__ = [
     "MPPIResult",
     "adaptive_temperature",
     "adaptive_temperatures",
+    "make_rollout",
     "mppi_step",
     "noise_factor",
     "refine_plan",
@@ -177,8 +182,10 @@ def mppi_step(
     """One MPPI update (pure function; the caller shifts the plan beforehand).
 
     Args:
-        plan: ``(B, H, 3)`` nominal plan [m], already shifted to this step; it is also the
-            fallback when every cost is non-finite.
+        plan: ``(B, H, D)`` nominal plan [m], already shifted to this step; it is also the
+            fallback when every cost is non-finite. D = 3 (target offsets) in the force
+            controller; the functional core takes any action dim D (``noise_l`` (D, D),
+            ``action_prior`` (B, D), ``max_offset`` (D,)), e.g. a pendulum's torque.
         action_prior: ``(B, 3)`` the phase's action prior [m per step].
         state, params: rollout inputs and eq. (3) weights (batch B).
         noise_l: ``(3, 3)`` factor of the noise covariance (``L L^T = Sigma_u``) [m].
@@ -187,7 +194,9 @@ def mppi_step(
         temperature: lambda > 0: a float, or ``(B,)`` one per problem.
         include_nominal: first sample of each group is its noise-free mean.
         generator: torch.Generator for the noise (None: the global RNG).
-        cost_fn: ``(state, params, actions (B, N, H, 3)) -> CostTerms (B, N)``.
+        cost_fn: ``(state, params, actions (B, N, H, D)) -> CostTerms (B, N)``; the state
+            and params are passed through untouched (see
+            :func:`forte_torch.control.terms.make_cost_fn` for rollout models and named terms).
         noise: optional ``(B, N, H, 3)`` standard-normal draws to use instead of sampling
             (then ``generator`` is unused); they are scaled by ``noise_l`` here.
         action_map: optional ``(B, 3, 3)`` M: the plan and the prior live in a space v and
@@ -195,16 +204,18 @@ def mppi_step(
             noise (``L eps`` in u). With ``M = k_n K_c^-1`` v is the push the hand makes
             (``K_c u = k_n v``); None: u = v.
     """
-    b, h, _ = plan.shape
+    b, h, d = plan.shape
     dt, dev = plan.dtype, plan.device
+    if noise_l.shape != (d, d):
+        raise ShapeError(f"noise_l must be ({d}, {d}) for plans of action dim D={d}, got {tuple(noise_l.shape)}")
     if noise is None:
-        eps = torch.randn((b, num_samples, h, 3), generator=generator, dtype=dt, device=dev)
-    elif noise.shape != (b, num_samples, h, 3):
-        raise ShapeError(f"noise must be ({b}, {num_samples}, {h}, 3), got {tuple(noise.shape)}")
+        eps = torch.randn((b, num_samples, h, d), generator=generator, dtype=dt, device=dev)
+    elif noise.shape != (b, num_samples, h, d):
+        raise ShapeError(f"noise must be ({b}, {num_samples}, {h}, {d}), got {tuple(noise.shape)}")
     else:
         eps = noise.to(dtype=dt, device=dev)
-    # (B, N, H, 3), a fresh tensor; one flat mm (a broadcast matmul would batch 3x3 products)
-    eps = torch.mm(eps.reshape(-1, 3), noise_l.to(dtype=dt, device=dev).T).reshape(b, num_samples, h, 3)
+    # (B, N, H, D), a fresh tensor; one flat mm (a broadcast matmul would batch DxD products)
+    eps = torch.mm(eps.reshape(-1, d), noise_l.to(dtype=dt, device=dev).T).reshape(b, num_samples, h, d)
     if action_map is not None:  # the noise stays an offset noise: v-noise = M^-1 (L eps)
         inv = torch.linalg.inv(action_map.to(dtype=dt, device=dev))
         eps = torch.einsum("bij,bnhj->bnhi", inv, eps)
@@ -214,7 +225,7 @@ def mppi_step(
         if nw < num_samples:
             eps[:, nw] = 0.0
     eps[:, :nw] += plan.unsqueeze(1)
-    eps[:, nw:] += action_prior.reshape(b, 1, 1, 3)
+    eps[:, nw:] += action_prior.reshape(b, 1, 1, d)
     bound = max_offset.to(dtype=dt, device=dev)
     if action_map is None:
         samples = torch.clamp(eps, -bound, bound)                              # (B, N, H, 3)
@@ -368,9 +379,25 @@ class EnergyAwareMPPI:
 
     The batch size B, dtype and device come from ``state``; a change of any of them (or
     :meth:`reset`) starts from a plan equal to the action prior.
+
+    Args:
+        config: the :class:`MPPIConfig`.
+        rollout: the rollout model (:class:`~forte_torch.control.models.RolloutModel`:
+            ``(state, params, actions (B, N, H, 3)) -> Rollout(positions, force)``); None is
+            the task-space contact model (:class:`~forte_torch.control.models.ContactRollout`).
+            Others: :class:`~forte_torch.control.models.MujocoRollout` (simulator rollouts),
+            :class:`~forte_torch.control.models.ModuleRollout` (any ``nn.Module``).
+        terms: named user cost terms (:class:`~forte_torch.control.terms.CostTerm`:
+            ``(rollout, actions, state, params) -> (B, N, H)``), added to eq. (3) and
+            returned beside its terms (``result.cost_terms.named()``).
+        eq3: include eq. (3)'s terms (False: the cost is the user terms alone).
+
+    With the defaults (the contact model, no user terms) the cost is the fused
+    :func:`sample_cost`, numerically what it has always been.
     """
 
-    def __init__(self, config: MPPIConfig | None = None) -> None:
+    def __init__(self, config: MPPIConfig | None = None, *, rollout: RolloutModel | None = None,
+                 terms: Mapping[str, CostTerm] | None = None, eq3: bool = True) -> None:
         self.config = config or MPPIConfig()
         self._noise_l = noise_factor(self.config)
         mo = torch.as_tensor(self.config.max_offset, dtype=torch.float64).reshape(-1).expand(3)
@@ -378,7 +405,20 @@ class EnergyAwareMPPI:
         self._generators: dict[str, torch.Generator] = {}
         self._plan: torch.Tensor | None = None
         self._next_temperature: list[float] | None = None
-        self._cost_fn: Callable = sample_cost
+        from forte_torch.control.models import ContactRollout
+        from forte_torch.control.terms import make_cost_fn
+
+        self.rollout = rollout
+        self.terms = dict(terms or {})
+        default = (rollout is None or isinstance(rollout, ContactRollout)) and not self.terms and eq3
+        differentiable = getattr(rollout, "differentiable", True) if rollout is not None else True
+        if self.config.refine_steps > 0 and not differentiable:
+            raise ConfigError(f"mppi.refine_steps needs a differentiable rollout model; {rollout!r} is not "
+                              "(use refine_steps=0)")
+        if self.config.compile and not default:
+            raise ConfigError("mppi.compile applies to the built-in contact model and eq. (3) only; "
+                              "compile a custom rollout model yourself")
+        self._cost_fn: Callable = sample_cost if default else make_cost_fn(rollout, self.terms, eq3=eq3)
         if self.config.compile:
             self._cost_fn = torch.compile(sample_cost, dynamic=False)
 
@@ -497,7 +537,8 @@ class EnergyAwareMPPI:
         cfg = self.config
         if cfg.refine_steps > 0 and action_map is None:
             refined = refine_plan(result.plan, state, params, steps=cfg.refine_steps,
-                                  step_size=cfg.refine_step_size, max_offset=bound)
+                                  step_size=cfg.refine_step_size, max_offset=bound,
+                                  cost_fn=self._cost_fn)
             result = result._replace(plan=refined, action=refined[:, 0])
         self._plan = result.plan.detach()
         if cfg.temperature_mode is TemperatureMode.ADAPTIVE:
@@ -540,6 +581,18 @@ class EnergyAwareMPPI:
         pos = rollout_positions(state, params.normal.expand(state.batch_size, 3), plan.unsqueeze(1))
         terms = cost_terms(pos, params, state.x_contact, state.sigma_hat)
         return pos[:, 0], CostTerms(*(None if t is None else t[:, 0] for t in terms))
+
+
+def make_rollout(config: MPPIConfig) -> RolloutModel | None:
+    """The rollout model ``config.rollout`` names: None for the built-in contact model (the
+    MPPI's default path), a :class:`~forte_torch.control.models.MujocoRollout` for ``mujoco``."""
+    from forte_torch.control.config import RolloutKind
+
+    if config.rollout is RolloutKind.CONTACT:
+        return None
+    from forte_torch.control.models import MujocoRollout, MujocoRolloutConfig
+
+    return MujocoRollout(MujocoRolloutConfig(dt=config.dt, timestep=config.sim_timestep))
 
 
 def _replace_seed(config: MPPIConfig, seed: int) -> MPPIConfig:

@@ -270,7 +270,7 @@ def _mppi_key(ep: Episode) -> tuple:
     assert ctl is not None
     c = ctl.mppi.config
     return (c.num_samples, c.horizon, c.num_warm, c.include_nominal, c.iterations, c.dtype,
-            c.refine_steps, c.refine_step_size, c.temperature_mode, c.compile,
+            c.refine_steps, c.refine_step_size, c.temperature_mode, c.compile, c.rollout, c.sim_timestep,
             tuple(ctl.mppi.noise_factor.reshape(-1).tolist()),
             tuple(ctl.mppi._max_offset.tolist()), type(ep.family).__name__)
 

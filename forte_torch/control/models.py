@@ -1,0 +1,420 @@
+"""Rollout models the MPPI can plan through, behind one small protocol.
+
+The protocol (:class:`RolloutModel`): a callable
+
+    model(state: ContactState, params: CostParams, actions) -> Rollout
+
+with ``actions`` ``(B, N, H, 3)`` target offsets [m] (the OSC tracks ``x_k + u_k``), and
+:class:`Rollout` holding
+
+* ``positions`` ``(B, N, H, 3)`` [m]: the predicted EE position after each action;
+* ``force`` ``(B, N, H, 3)`` [N]: the predicted force the EE exerts on the environment at
+  that position (zeros out of contact), the quantity eq. (3) predicts as ``Sigma_hat delta``.
+
+A model may also offer ``fused_cost(state, params, actions) -> CostTerms`` (B, N): the
+eq. (3) terms it can compute faster than from its :class:`Rollout` (the task-space contact
+model does, and that fused path is the MPPI's default, so the default numbers are exactly
+those of :func:`forte_torch.control.mppi.sample_cost`).
+
+Three models ship:
+
+* :class:`ContactRollout`: the task-space contact model of
+  :mod:`forte_torch.control.rollout` (the default), force ``Sigma_hat delta``;
+* :class:`MujocoRollout`: the simulator rollouts of the paper's scheme, through
+  ``mujoco.rollout`` (multithreaded, one call per control step for all B x N samples) of a
+  reduced scene: a point-mass end effector driven by the OSC's task-space spring ``K_c``
+  and damping (the arm's task-space inertia ``Lambda = K_c / Kp``), pressing a one-sided
+  spring along the contact normal whose stiffness is the controller's estimate
+  ``n^T Sigma_hat n`` (never the true k). Not differentiable;
+* :class:`ModuleRollout`: any ``torch.nn.Module`` stepping the relative position
+  ``e = x - x_c`` one control step: ``module(e (B, N, 3), u (B, N, 3), state) -> e_next`` or
+  ``(e_next, force)``; without a force the force is ``Sigma_hat delta``.
+
+:func:`rollout_cost_terms` scores any :class:`Rollout` with eq. (3) (energy as
+``delta . F``, ``F_pred = |n . F|``), so a model that predicts force its own way is scored
+by the same four terms.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+from forte_torch.control.cost import (
+    CostParams,
+    CostTerms,
+    outside_rectangle,
+    penetration,
+    push_cone_cost,
+)
+from forte_torch.control.rollout import ContactState, rollout_relative
+from forte_torch.exceptions import ConfigError, MissingDependencyError, ShapeError
+
+__all__ = [
+    "ContactRollout",
+    "ContactStepModule",
+    "ModuleRollout",
+    "MujocoRollout",
+    "MujocoRolloutConfig",
+    "Rollout",
+    "RolloutModel",
+    "check_actions",
+    "rollout_cost_terms",
+]
+
+
+class Rollout(NamedTuple):
+    """What a rollout model predicts for B problems x N samples x H steps.
+
+    Attributes:
+        positions: ``(B, N, H, 3)`` EE position after each action [m], task frame.
+        force: ``(B, N, H, 3)`` force the EE exerts on the environment there [N]
+            (zeros out of contact).
+    """
+
+    positions: torch.Tensor
+    force: torch.Tensor
+
+
+@runtime_checkable
+class RolloutModel(Protocol):
+    """``model(state, params, actions (B, N, H, 3)) -> Rollout``; see the module docstring."""
+
+    def __call__(self, state: ContactState, params: CostParams, actions: torch.Tensor) -> Rollout: ...
+
+
+def check_actions(actions: torch.Tensor, state: ContactState) -> tuple[int, int, int]:
+    """``(B, N, H)`` of ``actions``; raises ShapeError unless it is ``(B, N, H, 3)`` with the
+    state's B."""
+    if not isinstance(actions, torch.Tensor) or actions.ndim != 4 or actions.shape[-1] != 3:
+        shape = tuple(actions.shape) if isinstance(actions, torch.Tensor) else type(actions).__name__
+        raise ShapeError(f"actions must be a (B, N, H, 3) tensor of target offsets [m], got {shape}")
+    b, n, h, _ = actions.shape
+    if b != state.batch_size:
+        raise ShapeError(f"actions have batch {b}, the state has batch {state.batch_size}")
+    return b, n, h
+
+
+def face_sigma(state: ContactState, params: CostParams) -> torch.Tensor:
+    """The ``(B, 3, 3)`` stiffness the contact (set) predicts force with (see
+    :func:`forte_torch.control.mppi.face_state`)."""
+    if not params.has_set:
+        return state.sigma_hat
+    from forte_torch.control.mppi import face_state
+
+    return face_state(state, params).sigma_hat
+
+
+def rollout_cost_terms(rollout: Rollout, actions: torch.Tensor, state: ContactState,
+                       params: CostParams) -> CostTerms:
+    """Eq. (3) of any :class:`Rollout`, summed over the horizon: :class:`CostTerms` of (B, N).
+
+    ``delta`` is the penetration of the predicted positions past ``x_contact`` along the
+    normal (the cost module's definition); the energy is ``lambda_E delta . F`` (which is
+    ``lambda_E delta^T Sigma_hat delta`` for the contact model) and ``F_pred = |n . F|``.
+    With a contact set the tracking term is measured to its rectangle and the push-cone
+    term is added, as in :func:`forte_torch.control.mppi.sample_cost`.
+    """
+    pos, force = rollout.positions, rollout.force
+    b = pos.shape[0]
+    if pos.shape != actions.shape or force.shape != actions.shape:
+        raise ShapeError(f"a Rollout's positions and force must be {tuple(actions.shape)} like the actions, "
+                         f"got {tuple(pos.shape)} and {tuple(force.shape)}")
+    nrm = params.normal.expand(b, 3)
+    col = lambda t: t.expand(b).reshape(b, 1, 1)  # noqa: E731
+    delta = penetration(pos, state.x_contact, nrm)                               # (B, N, H, 3)
+    err = pos - params.goal.expand(b, 3).reshape(b, 1, 1, 3)
+    if params.has_set:
+        err = outside_rectangle(err, params)
+    tracking = (err * err * params.q.expand(b, 3).reshape(b, 1, 1, 3)).sum(-1)
+    energy = col(params.lambda_e) * (delta * force).sum(-1)
+    f_pred = (force * nrm.reshape(b, 1, 1, 3)).sum(-1).abs()
+    upper = col(params.rho) * torch.relu(f_pred - col(params.f_max)).square()
+    lower = col(params.gamma) * torch.relu(col(params.f_min) - f_pred).square()
+    if params.has_set:
+        rel = (pos - state.x_contact.reshape(b, 1, 1, 3)).transpose(1, 2)        # (B, H, N, 3)
+        cone = push_cone_cost(actions, rel, params, state.k_c)
+    else:
+        cone = torch.zeros_like(tracking[..., 0])
+    return CostTerms(tracking.sum(-1), energy.sum(-1), upper.sum(-1), lower.sum(-1), cone)
+
+
+class ContactRollout:
+    """The task-space contact model (:func:`forte_torch.control.rollout.rollout_relative`):
+    the default rollout model. Differentiable; its ``fused_cost`` is the MPPI's default
+    cost path (:func:`forte_torch.control.mppi.sample_cost`)."""
+
+    differentiable = True
+
+    def __call__(self, state: ContactState, params: CostParams, actions: torch.Tensor) -> Rollout:
+        b, _, _ = check_actions(actions, state)
+        sigma = face_sigma(state, params)
+        st = ContactState(x_ee=state.x_ee, x_contact=state.x_contact, sigma_hat=sigma,
+                          k_c=state.k_c, alpha=state.alpha)
+        rel = rollout_relative(st, params.normal.expand(b, 3), actions).transpose(1, 2)  # (B, N, H, 3)
+        pos = rel + state.x_contact.reshape(b, 1, 1, 3)
+        delta = penetration(pos, state.x_contact, params.normal.expand(b, 3))
+        force = torch.einsum("bij,bnhj->bnhi", sigma, delta)
+        return Rollout(pos, force)
+
+    def fused_cost(self, state: ContactState, params: CostParams, actions: torch.Tensor) -> CostTerms:
+        from forte_torch.control.mppi import sample_cost
+
+        return sample_cost(state, params, actions)
+
+    def __repr__(self) -> str:
+        return "ContactRollout()"
+
+
+class ContactStepModule(torch.nn.Module):
+    """The contact model's one control step as an ``nn.Module`` (for :class:`ModuleRollout`
+    and as the template of a learned model): ``forward(e (B, N, 3), u (B, N, 3), state) ->
+    e_next`` with the state's Sigma_hat, K_c and alpha."""
+
+    def forward(self, e: torch.Tensor, u: torch.Tensor, state: ContactState,
+                normal: torch.Tensor) -> torch.Tensor:
+        from forte_torch.control.rollout import contact_step_matrices
+
+        m, g = contact_step_matrices(state.sigma_hat, state.k_c, state.alpha)
+        a = state.alpha.reshape(-1, 1, 1)
+        contact = ((e + u) * normal.unsqueeze(1)).sum(-1, keepdim=True) > 0      # (B, N, 1)
+        inside = e @ m.transpose(-1, -2) + u @ g.transpose(-1, -2)
+        return torch.where(contact, inside, e + a * u)
+
+
+class ModuleRollout(torch.nn.Module):
+    """Any ``torch.nn.Module`` as a rollout model.
+
+    ``module(e, u, state, normal)`` steps the relative position ``e = x - x_c`` ``(B, N, 3)``
+    [m] under the action ``u`` ``(B, N, 3)`` [m] one control step (``state`` is the
+    :class:`ContactState`, ``normal`` ``(B, 3)``) and returns ``e_next`` or
+    ``(e_next, force)`` with ``force`` ``(B, N, 3)`` [N]; without a force, the force is
+    ``Sigma_hat delta`` of the predicted penetration. Differentiable wherever the module is.
+    The module's parameters are this module's, so ``.to()`` and optimisers see them.
+    """
+
+    differentiable = True
+
+    def __init__(self, module: torch.nn.Module) -> None:
+        super().__init__()
+        if not isinstance(module, torch.nn.Module):
+            raise ConfigError(f"ModuleRollout needs a torch.nn.Module, got {type(module).__name__}")
+        self.module = module
+
+    def forward(self, state: ContactState, params: CostParams, actions: torch.Tensor) -> Rollout:
+        b, n, h = check_actions(actions, state)
+        nrm = params.normal.expand(b, 3).to(actions.dtype)
+        sigma = face_sigma(state, params)
+        e = (state.x_ee - state.x_contact).unsqueeze(1).expand(b, n, 3)
+        pos, forces = [], []
+        for k in range(h):
+            out = self.module(e, actions[:, :, k], state, nrm)
+            if isinstance(out, tuple):
+                e, f = out
+            else:
+                e, f = out, None
+            if e.shape != (b, n, 3) or (f is not None and f.shape != (b, n, 3)):
+                raise ShapeError(f"the module must return e_next (and force) of shape ({b}, {n}, 3), got "
+                                 f"{tuple(e.shape)}" + ("" if f is None else f" and {tuple(f.shape)}"))
+            if f is None:
+                depth = (e * nrm.unsqueeze(1)).sum(-1, keepdim=True)
+                f = torch.einsum("bij,bnj->bni", sigma, e * (depth > 0).to(e.dtype))
+            pos.append(e)
+            forces.append(f)
+        rel = torch.stack(pos, dim=2)                                            # (B, N, H, 3)
+        return Rollout(rel + state.x_contact.reshape(b, 1, 1, 3), torch.stack(forces, dim=2))
+
+
+# ---------------------------------------------------------------- MuJoCo rollouts
+@dataclass(frozen=True, kw_only=True)
+class MujocoRolloutConfig:
+    """The reduced scene and its integration.
+
+    Attributes:
+        dt: control period [s] (one action is held this long).
+        timestep: physics step [s]; ``round(dt / timestep)`` physics steps per control step.
+            0.01 s (5 steps) by default: the reduced scene has no contact solver and no
+            light bodies (its stiffest mode is the environment spring on the arm's
+            task-space inertia, ~16 rad/s at 800 N/m), so this integrates it to within
+            a fraction of a millimetre of the plant's 0.002 s (``bench_mppi.py`` prints the
+            difference); 0.002 s gives the plant's and the paper's 25 steps.
+        nthread: worker threads of ``mujoco.rollout`` (None: the cores this process may use).
+        damping_ratio: the OSC's damping ratio zeta (Kp and Kd follow from alpha with it).
+    """
+
+    dt: float = 0.05
+    timestep: float = 0.01
+    nthread: int | None = None
+    damping_ratio: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "timestep", "damping_ratio"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"MujocoRolloutConfig.{name} must be a finite number > 0, got {v!r}")
+        if self.timestep > self.dt:
+            raise ConfigError(f"MujocoRolloutConfig.timestep ({self.timestep}) must be <= dt ({self.dt})")
+        if self.nthread is not None and (not isinstance(self.nthread, int) or self.nthread < 1):
+            raise ConfigError(f"MujocoRolloutConfig.nthread must be an int >= 1 or None, got {self.nthread!r}")
+
+    @property
+    def substeps(self) -> int:
+        return max(1, round(self.dt / self.timestep))
+
+
+def _reduced_mjcf(cfg: MujocoRolloutConfig) -> str:
+    joints = "\n".join(f'      <joint name="a{i}" type="slide" axis="{" ".join("1" if j == i else "0" for j in range(3))}" '
+                       'armature="1"/>' for i in range(3))
+    coefs = "".join(f'<joint joint="a{i}" coef="0"/>' for i in range(3))
+    acts = "\n".join(f'    <position name="p{i}" joint="a{i}" kp="1" kv="1"/>' for i in range(3))
+    return f"""
+<mujoco model="forte_reduced_contact">
+  <option timestep="{cfg.timestep}" gravity="0 0 0" integrator="implicitfast"/>
+  <worldbody>
+    <body name="ee" pos="0 0 0">
+{joints}
+      <geom name="ee" type="sphere" size="0.005" mass="1e-6" contype="0" conaffinity="0"/>
+    </body>
+  </worldbody>
+  <tendon>
+    <fixed name="depth" stiffness="200" springlength="-1e6 0">{coefs}</fixed>
+  </tendon>
+  <actuator>
+{acts}
+  </actuator>
+</mujoco>
+"""
+
+
+class MujocoRollout:
+    """Simulator rollouts through ``mujoco.rollout`` of a reduced scene (see the module
+    docstring), one multithreaded call per control step for all B x N samples.
+
+    Per problem b: the EE is a point mass on three slide joints along the eigenvectors of
+    ``K_c`` (so the full SPD ``K_c`` acts), with position actuators of stiffness its
+    eigenvalues, damping ``Lambda Kd`` and the inertia ``Lambda = K_c / Kp`` as joint
+    armature (``Kp``, ``Kd`` from ``alpha`` and zeta: ``alpha = 1 - exp(-dt Kp / Kd)``). The
+    OSC target ``x_k + u_k`` is set at the start of each control step and held for
+    ``dt / timestep`` physics steps; the EE starts at rest. The environment is a fixed
+    tendon measuring the depth ``n . (x - x_c)`` with a one-sided spring of stiffness
+    ``k_n = n^T Sigma_hat n`` (MuJoCo's spring dead band: no force while the depth is
+    negative), i.e. a spring button along n with the controller's estimate, no contact
+    solver; the force is ``k_n max(depth, 0) n``. Lateral stiffness is not modelled (the
+    face of a contact set in :func:`~forte_torch.control.mppi.face_state`). Not
+    differentiable: the returned tensors carry no graph.
+    """
+
+    differentiable = False
+
+    def __init__(self, config: MujocoRolloutConfig | None = None) -> None:
+        try:
+            import mujoco
+            from mujoco import rollout as mj_rollout
+        except ImportError as exc:  # pragma: no cover - mujoco is a core dependency
+            raise MissingDependencyError("MujocoRollout needs mujoco >= 3.2: pip install mujoco") from exc
+        self.config = config or MujocoRolloutConfig()
+        self._mj = mujoco
+        self._base = mujoco.MjModel.from_xml_string(_reduced_mjcf(self.config))
+        self._models: list[Any] = []
+        nthread = self.config.nthread
+        if nthread is None:
+            import os
+
+            nthread = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        self._nthread = max(1, nthread)
+        self._datas = [mujoco.MjData(self._base) for _ in range(self._nthread)]
+        self._pool = mj_rollout.Rollout(nthread=self._nthread) if self._nthread > 1 else None
+        self._finalizer = weakref.finalize(self, self._pool.close) if self._pool is not None else (lambda: None)
+        self._rollout_fn = mj_rollout.rollout
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._nstate = mujoco.mj_stateSize(self._base, self._spec)
+        self._wrap = int(self._base.tendon_adr[0])
+
+    def close(self) -> None:
+        """Shut the thread pool down (also done when the object is collected)."""
+        self._finalizer()
+        self._pool = None
+
+    def _model(self, b: int):
+        import copy
+
+        while len(self._models) <= b:
+            self._models.append(copy.deepcopy(self._base))
+        return self._models[b]
+
+    def _configure(self, b: int, sigma: np.ndarray, k_c: np.ndarray, alpha: float,
+                   normal: np.ndarray) -> tuple[Any, np.ndarray, float]:
+        """Set problem b's model; returns (model, V (3, 3) joint axes as columns, k_n)."""
+        mj, cfg = self._mj, self.config
+        m = self._model(b)
+        lam, vec = np.linalg.eigh(0.5 * (k_c + k_c.T))
+        lam = np.clip(lam, 1e-6, None)
+        rate = -math.log(max(1.0 - alpha, 1e-12)) / cfg.dt                       # Kp / Kd [1/s]
+        kp = (2.0 * cfg.damping_ratio * rate) ** 2                                # Kd = 2 zeta sqrt(Kp)
+        kd = 2.0 * cfg.damping_ratio * math.sqrt(kp)
+        k_n = max(float(normal @ sigma @ normal), 0.0)
+        for i in range(3):
+            m.jnt_axis[i] = vec[:, i]
+            mass = lam[i] / kp
+            m.dof_armature[i] = mass
+            m.actuator_gainprm[i, 0] = lam[i]
+            m.actuator_biasprm[i, 1] = -lam[i]
+            m.actuator_biasprm[i, 2] = -mass * kd
+            m.wrap_prm[self._wrap + i] = float(normal @ vec[:, i])                # depth = n . V q
+        m.tendon_stiffness[0] = k_n
+        mj.mj_setConst(m, self._datas[0])
+        return m, vec, k_n
+
+    def __call__(self, state: ContactState, params: CostParams, actions: torch.Tensor) -> Rollout:
+        b, n, h = check_actions(actions, state)
+        mj, cfg = self._mj, self.config
+        dt, dev = actions.dtype, actions.device
+        sig = face_sigma(state, params).detach().cpu().double().numpy()
+        kc = state.k_c.detach().cpu().double().numpy()
+        al = state.alpha.detach().cpu().double().numpy()
+        nrm = params.normal.expand(b, 3).detach().cpu().double().numpy()
+        nrm = nrm / np.linalg.norm(nrm, axis=-1, keepdims=True)
+        rel0 = (state.x_ee - state.x_contact).detach().cpu().double().numpy()
+        act = actions.detach().cpu().double().numpy()                             # (B, N, H, 3)
+        models, axes, kns = [], [], []
+        init = np.empty((b, self._nstate))
+        d = self._datas[0]
+        for i in range(b):
+            m, vec, k_n = self._configure(i, sig[i], kc[i], float(al[i]), nrm[i])
+            models.append(m)
+            axes.append(vec)
+            kns.append(k_n)
+            mj.mj_resetData(m, d)
+            d.qpos[:3] = vec.T @ rel0[i]
+            mj.mj_getState(m, d, init[i], self._spec)
+        model_arg = models[0] if b == 1 else [m for m in models for _ in range(n)]
+        v = np.stack(axes)                                                       # (B, 3, 3)
+        state_now = np.repeat(init, n, axis=0)                                   # (B N, nstate)
+        q = np.repeat(np.einsum("bji,bj->bi", v, rel0), n, axis=0)               # joint coords (B N, 3)
+        u_j = np.einsum("bji,bnhj->bnhi", v, act).reshape(b * n, h, 3)            # V^T u
+        pos = np.empty((b * n, h, 3))
+        sub = cfg.substeps
+        ctrl = np.empty((b * n, 1, 3))
+        for k in range(h):
+            ctrl[:, 0] = q + u_j[:, k]                                           # the OSC target x_k + u_k
+            if self._pool is not None:
+                out, _ = self._pool.rollout(model_arg, self._datas, state_now, ctrl, nstep=sub)
+            else:
+                out, _ = self._rollout_fn(model_arg, self._datas, state_now, ctrl, nstep=sub)
+            state_now = out[:, -1]
+            q = state_now[:, 1:4]
+            pos[:, k] = q
+        rel = np.einsum("bij,bnhj->bnhi", v, pos.reshape(b, n, h, 3))            # x - x_c, task frame
+        depth = np.clip(np.einsum("bnhi,bi->bnh", rel, nrm), 0.0, None)
+        force = (np.asarray(kns).reshape(b, 1, 1) * depth)[..., None] * nrm.reshape(b, 1, 1, 3)
+        xc = state.x_contact.detach().cpu().double().numpy().reshape(b, 1, 1, 3)
+        return Rollout(torch.as_tensor(rel + xc, dtype=dt, device=dev),
+                       torch.as_tensor(force, dtype=dt, device=dev))
+
+    def __repr__(self) -> str:
+        return f"MujocoRollout({self.config})"
