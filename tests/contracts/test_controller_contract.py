@@ -71,7 +71,13 @@ def _mlp_module():
 
 
 def _rollout_models():
-    from forte_torch.control import ContactRollout, ContactStepModule, ModuleRollout, MujocoRollout, MujocoRolloutConfig
+    from forte_torch.control import (
+        ContactRollout,
+        ContactStepModule,
+        ModuleRollout,
+        MujocoRollout,
+        MujocoRolloutConfig,
+    )
 
     return {
         "contact": ContactRollout,
@@ -189,7 +195,7 @@ def test_rollout_and_term_errors_name_what_is_accepted():
         EnergyAwareMPPI(MPPIConfig(), terms={"energy": lambda *a: 0})
     with pytest.raises(ConfigError, match="differentiable"):
         EnergyAwareMPPI(MPPIConfig(refine_steps=2), rollout=MujocoRollout())
-    with pytest.raises(ConfigError, match="nn.Module"):
+    with pytest.raises(ConfigError, match=r"nn\.Module"):
         ModuleRollout(lambda e, u, s, n: e)
     st, p, _ = _inputs(1, torch.float64)
     with pytest.raises(ShapeError, match=r"\(B, N, H, 3\)"):
