@@ -1,4 +1,4 @@
-"""The ``forte`` command: ``run``, ``sweep``, ``report``, ``plan`` and ``show``.
+"""The ``forte`` command: ``run``, ``sweep``, ``report``, ``plan``, ``show`` and ``tune``.
 
 Each subcommand is one module of this package exposing ``HELP`` (one line),
 ``add_arguments(parser)`` and ``run(args) -> int``; adding one is a line in
@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, str] = {
     "report": "forte_torch.cli.report",
     "plan": "forte_torch.cli.plan",
     "show": "forte_torch.cli.show",
+    "tune": "forte_torch.cli.tune",
 }
 
 #: One line per subcommand for ``forte --help`` (no module import needed).
@@ -35,6 +36,7 @@ _SUMMARIES: dict[str, str] = {
     "report": "print tables of finished runs (run or sweep folders)",
     "plan": "write validated phase plans (and the raw model text) into a plan cache",
     "show": "render a scene to a PNG (and optionally an MP4)",
+    "tune": "tune the controller by gradient through the surrogate episode, validate in MuJoCo",
 }
 
 

@@ -274,6 +274,10 @@ class ControllerConfig:
         safety_cap: cap the push from the first step, not only after an over-force. Off by
             default: it bounds the peak force but slows every press (the MPPI relies on
             offsets larger than the equilibrium one to move a soft spring within a step).
+        cost_weights: optional ``(lambda_E, rho, gamma)`` that replace the plan's eq. (3)
+            weights in the phases that regulate force (those whose plan has rho > 0 or
+            gamma > 0; an approach phase keeps its zeros); None: the plan's weights. What
+            ``forte tune`` sets.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -289,9 +293,16 @@ class ControllerConfig:
     safety_factor: float = 1.2
     safety_steps: int = 1
     safety_cap: bool = False
+    cost_weights: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         own = "control."
+        if self.cost_weights is not None:
+            w = tuple(self.cost_weights)
+            if len(w) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) and v >= 0 for v in w):
+                raise ConfigError(f"{own}cost_weights must be three finite numbers >= 0 (lambda_E, rho, gamma), "
+                                  f"got {self.cost_weights!r}")
+            object.__setattr__(self, "cost_weights", tuple(float(v) for v in w))
         _finite("safety_factor", self.safety_factor, 1.0, 10.0, lo_open=False, owner=own)
         if not isinstance(self.safety_steps, int) or not 1 <= self.safety_steps <= 100:
             raise ConfigError(f"{own}safety_steps must be an int in [1, 100], got {self.safety_steps!r}")

@@ -14,6 +14,7 @@ Jacobian and mass matrix the caller provides.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -196,6 +197,7 @@ class ForceController:
         the back-off is the action. ``jacobian`` and ``mass_matrix`` are called only when
         K_c is due (every ``kc_every`` calls).
         """
+        params = self.apply_weights(params)
         amap = self.begin_act(params, prior, push=push, jacobian=jacobian, mass_matrix=mass_matrix)
         state = ContactState.create(x_ee=x_ee, x_contact=x_contact, sigma_hat=self.sigma,
                                     k_c=self._kc, alpha=self.alpha, dtype=self.dtype)
@@ -212,6 +214,22 @@ class ForceController:
             **({"push": True} if push else {}),
         }
         return self.finish_act(result.action[0], params, log, amap)
+
+    def apply_weights(self, params: CostParams) -> CostParams:
+        """``params`` with ``control.cost_weights`` (lambda_E, rho, gamma) in place of the
+        plan's, where the plan regulates force (rho > 0 or gamma > 0); unchanged without."""
+        w = self.config.cost_weights
+        if w is None:
+            return params
+        regulates = (params.rho > 0) | (params.gamma > 0)
+        if not bool(regulates.any()):
+            return params
+        dt = params.rho.dtype
+        return dataclasses.replace(
+            params,
+            lambda_e=torch.where(regulates, torch.tensor(w[0], dtype=dt), params.lambda_e),
+            rho=torch.where(regulates, torch.tensor(w[1], dtype=dt), params.rho),
+            gamma=torch.where(regulates, torch.tensor(w[2], dtype=dt), params.gamma))
 
     @property
     def controller_stiffness(self) -> torch.Tensor | None:

@@ -193,7 +193,7 @@ class _Lockstep:
             sigma_hat=torch.stack([c.sigma for c in ctls]),
             k_c=torch.stack([c.controller_stiffness for c in ctls]),
             alpha=torch.tensor([c.alpha for c in ctls], dtype=torch.float64), dtype=dt)
-        params = _cat_params([reqs[i].params for i in group])
+        params = _cat_params([c.apply_weights(reqs[i].params) for i, c in zip(group, ctls, strict=True)])
         amap = None if amaps[0] is None else torch.stack([m.to(dt) for m in amaps])  # (B, 3, 3)
         inputs = [c.mppi.prepare(state.index(j), reqs[i].params, reqs[i].prior.to(dt))
                   for j, (i, c) in enumerate(zip(group, ctls, strict=True))]

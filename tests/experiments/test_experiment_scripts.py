@@ -151,3 +151,15 @@ def test_feasibility_grid_tiny(tmp_path):
     text = run_script("feasibility_grid.py", "--tiny", "--out", str(out), cwd=tmp_path)
     assert "agreement:" in text
     assert_files(out, "feasibility_grid.md", "feasibility_grid.csv")
+
+
+def test_tuning_ablation_tiny(tmp_path):
+    out = tmp_path / "tune"
+    text = run_script("tuning_ablation.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert_files(out, "tuning_ablation.json", "tuning_ablation.csv", "tuning_ablation.md")
+    data = json.loads((out / "tuning_ablation.json").read_text())
+    arms = [r["arm"] for r in data["rows"]]
+    assert arms[:3] == ["hand-set defaults (forte run)", "gradient", "grid"]
+    budgets = {r["arm"]: r["surrogate_episodes"] for r in data["rows"]}
+    assert budgets["grid"] == budgets["gradient"] > 0       # the same surrogate budget
+    assert "| gradient |" in text
