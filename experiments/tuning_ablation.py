@@ -30,7 +30,12 @@ from pathlib import Path
 
 import torch
 
-from forte_torch.control.surrogate import SurrogateConfig, SurrogateParams, surrogate_episode, surrogate_noise
+from forte_torch.control.surrogate import (
+    SurrogateConfig,
+    SurrogateParams,
+    surrogate_episode,
+    surrogate_noise,
+)
 from forte_torch.control.tuning import (
     episode_overrides,
     gradient_tune,

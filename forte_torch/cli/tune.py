@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         rows = validate_in_mujoco(res.params, hold_k, hold_seeds, steps=mj_steps)
         print(f"{'k':>7} {'seed':>5} {'success':>8} {'steps':>6} {'in-band':>8} {'max F_n':>8}")
         for r in rows:
-            print(f"{r['k']:>7g} {r['seed']:>5} {str(r['success']):>8} {r['steps']:>6} "
+            print(f"{r['k']:>7g} {r['seed']:>5} {r['success']!s:>8} {r['steps']:>6} "
                   f"{r['in_band_ratio']:>8.2f} {r['max_force_n']:>8.2f}")
     if args.out:
         out = Path(args.out)

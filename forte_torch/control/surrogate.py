@@ -299,7 +299,7 @@ def surrogate_episode(params: SurrogateParams, k: torch.Tensor, config: Surrogat
         over = over + torch.relu(f_n - hi) / f_star
         ttc = ttc + no_contact_yet
         no_contact_yet = no_contact_yet * (1 - c_soft)
-        bands.append(((f_n >= lo) & (f_n <= hi) & (f_n > cfg.contact_force_N)))
+        bands.append((f_n >= lo) & (f_n <= hi) & (f_n > cfg.contact_force_N))
         # ---- the phase: approach until the first contact force, then press
         c_sharp = torch.sigmoid((f_n - cfg.contact_force_N) / 0.05)
         hit = _st(f_n > cfg.contact_force_N, c_sharp) if st else c_sharp

@@ -43,8 +43,8 @@ __all__ = [
     "SEARCH_BOX",
     "TuneResult",
     "episode_overrides",
-    "grid_search",
     "gradient_tune",
+    "grid_search",
     "optuna_search",
     "validate_in_mujoco",
 ]

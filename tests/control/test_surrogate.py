@@ -42,7 +42,7 @@ def test_gradients_match_finite_differences():
             step = torch.zeros(6, dtype=D)
             step[i] = eps
             fd[i] = (loss(theta + step) - loss(theta - step)) / (2 * eps)
-    assert bool((grad.abs() > 0).sum() >= 4), f"most parameters must move the loss: {dict(zip(PARAM_NAMES, grad.tolist()))}"
+    assert bool((grad.abs() > 0).sum() >= 4), f"most parameters must move the loss: {dict(zip(PARAM_NAMES, grad.tolist(), strict=True))}"
     assert_close(grad, fd, rtol=1e-4, atol=1e-7)
 
 

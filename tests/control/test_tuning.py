@@ -40,7 +40,13 @@ def test_overrides_are_a_valid_episode_config():
 
 
 def test_cost_weights_replace_the_plan_weights_only_where_the_plan_regulates_force():
-    from forte_torch.control import ControllerConfig, CostParams, ForceController, MPPIConfig, OSCConfig
+    from forte_torch.control import (
+        ControllerConfig,
+        CostParams,
+        ForceController,
+        MPPIConfig,
+        OSCConfig,
+    )
     from forte_torch.estimation import EstimatorConfig
 
     ctl = ForceController(estimator=EstimatorConfig(), mppi=MPPIConfig(), osc=OSCConfig(),
