@@ -163,3 +163,13 @@ def test_tuning_ablation_tiny(tmp_path):
     budgets = {r["arm"]: r["surrogate_episodes"] for r in data["rows"]}
     assert budgets["grid"] == budgets["gradient"] > 0       # the same surrogate budget
     assert "| gradient |" in text
+
+
+def test_rollout_ablation_tiny(tmp_path):
+    out = tmp_path / "ra"
+    text = run_script("rollout_ablation.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert_files(out, "rollout_ablation.json", "rollout_ablation.md")
+    runs = json.loads((out / "rollout_ablation.json").read_text())["runs"]
+    assert {r["rollout"] for r in runs} == {"contact", "mujoco"}
+    assert all(r["steps"] == 15 and r["mppi_ms_per_step"] > 0 for r in runs)
+    assert "| mujoco |" in text
