@@ -6,6 +6,8 @@ MPPI temperature: ``forte_torch.control.tuning.SEARCH_BOX``) on the same trainin
 of the differentiable surrogate (``forte_torch.control.surrogate``: train k x noise seeds).
 Gradient tuning runs ``--iterations`` Adam steps; grid search and Optuna get the same number
 of surrogate episodes (each evaluation of a parameter set runs every training episode once).
+A full-factorial grid (``--full-grid-levels`` L: L^6 points, 3 by default) is run as well, at
+whatever budget it takes, as the wall-time anchor of the "x full-grid wall" column.
 The hand-set defaults are what ``forte run`` runs (adaptive MPPI temperature, the plan's
 weights, eta0 = 0.5, band margin 0.25); the tuned arms run with a fixed temperature and
 ``control.cost_weights``. Every arm is then run on the MuJoCo plant at the held-back k values
@@ -56,7 +58,10 @@ def main() -> None:
     ap.add_argument("--holdout-k", type=float, nargs="+", default=[100.0, 400.0, 600.0])
     ap.add_argument("--holdout-seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--iterations", type=int, default=20)
-    ap.add_argument("--lr", type=float, default=0.1)
+    ap.add_argument("--lr", type=float, default=0.3)
+    ap.add_argument("--full-grid-levels", type=int, default=3,
+                    help="also run a full-factorial grid with this many levels per parameter (L^6 points, "
+                         "any budget; 0: off) to compare wall times against")
     ap.add_argument("--no-optuna", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -76,6 +81,9 @@ def main() -> None:
     budget = grad.episodes
     results["gradient"] = grad
     results["grid"] = grid_search(train_k, seeds, cfg, budget=budget)
+    if args.full_grid_levels >= 2 and not args.tiny:
+        n_pts = args.full_grid_levels ** 6
+        results[f"grid, full {args.full_grid_levels}^6"] = grid_search(train_k, seeds, cfg, budget=n_pts * len(seeds) * len(train_k))
     optuna_note = ""
     if not args.no_optuna:
         try:
@@ -115,8 +123,10 @@ def main() -> None:
             "overrides": episode_overrides(params),
             "runs": runs,
         })
-    grid_wall = results["grid"].wall_s
-    header = ["arm", "surrogate loss", "surrogate episodes", "tuning wall [s]", "x grid wall",
+    full = [r for n, r in results.items() if n.startswith("grid, full")]
+    grid_wall = (full[0] if full else results["grid"]).wall_s
+    header = ["arm", "surrogate loss", "surrogate episodes", "tuning wall [s]",
+              "x full-grid wall" if full else "x grid wall",
               "ESS / N", "MuJoCo success", "steps to success (median)", "in-band ratio (mean)",
               "max F_n [N]", "params"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

@@ -288,8 +288,11 @@ def pendulum_table(steps: int, seeds: int) -> list[tuple[str, float, float, floa
     median ms per step, seeds that end upright (|angle| < 0.2 rad over the last 20 steps)),
     means over the seeds."""
     out = []
-    for name, fn in (("ours (mppi_step, D = 1)", pend_ours), ("pytorch_mppi 0.9.1", pend_pytorch_mppi)):
-        runs = [fn(steps, seed) for seed in range(seeds)]
+    both: dict[str, list] = {"ours (mppi_step, D = 1)": [], "pytorch_mppi 0.9.1": []}
+    for seed in range(seeds):  # interleaved, so a change of machine load hits both alike
+        both["ours (mppi_step, D = 1)"].append(pend_ours(steps, seed))
+        both["pytorch_mppi 0.9.1"].append(pend_pytorch_mppi(steps, seed))
+    for name, runs in both.items():
         mean_cost = statistics.mean(statistics.mean(c) for c, _ in runs)
         tail = statistics.mean(statistics.mean(c[-20:]) for c, _ in runs)
         ms = statistics.median(m for _, m in runs)

@@ -35,7 +35,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="stiffnesses of the MuJoCo validation episodes [N/m] (none: skip validation)")
     ap.add_argument("--holdout-seeds", type=int, nargs="+", default=[0], help="seeds of the validation episodes")
     ap.add_argument("--iterations", type=int, default=20, help="Adam steps (one batched surrogate run each)")
-    ap.add_argument("--lr", type=float, default=0.1, help="Adam learning rate on the log-parameters")
+    ap.add_argument("--lr", type=float, default=0.3, help="Adam learning rate on the log-parameters")
     ap.add_argument("--steps", type=int, default=60, help="control steps per surrogate episode")
     ap.add_argument("--samples", type=int, default=64, help="MPPI samples N in the surrogate")
     ap.add_argument("--horizon", type=int, default=12, help="MPPI horizon H in the surrogate")

@@ -103,7 +103,7 @@ def _finish(method, params, k, noise, cfg, episodes, t0, history) -> TuneResult:
 
 
 def gradient_tune(train_k: Sequence[float], seeds: Sequence[int], config: SurrogateConfig | None = None, *,
-                  iterations: int = 20, lr: float = 0.1, init: dict[str, float] | None = None) -> TuneResult:
+                  iterations: int = 20, lr: float = 0.3, init: dict[str, float] | None = None) -> TuneResult:
     """Adam on ``SurrogateParams.vector()`` by backpropagation through the surrogate; each
     iteration is one batched run of every (k, seed) training episode. Returns the best
     parameters seen (their loss was measured, not extrapolated)."""
