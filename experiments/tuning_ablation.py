@@ -35,6 +35,7 @@ import torch
 from forte_torch.control.surrogate import (
     SurrogateConfig,
     SurrogateParams,
+    plant_controller_stiffness,
     surrogate_episode,
     surrogate_noise,
 )
@@ -63,6 +64,8 @@ def main() -> None:
                     help="also run a full-factorial grid with this many levels per parameter (L^6 points, "
                          "any budget; 0: off) to compare wall times against")
     ap.add_argument("--no-optuna", action="store_true")
+    ap.add_argument("--isotropic-kc", action="store_true",
+                    help="surrogate K_c = 450 I N/m instead of the plant's at the start pose")
     args = ap.parse_args()
     torch.set_num_threads(1)
     out = args.out or Path("results") / ("tuning_ablation_tiny" if args.tiny else "tuning_ablation")
@@ -72,7 +75,9 @@ def main() -> None:
         train_k, seeds, iters = args.train_k[:2], args.seeds[:1], 2
         hold_k, hold_seeds, mj_steps = args.holdout_k[:1], args.holdout_seeds[:1], 20
     else:
-        cfg = SurrogateConfig()
+        # the surrogate's K_c is the plant's at the start pose (anisotropic: ~924 N/m along z)
+        cfg = SurrogateConfig(k_c=plant_controller_stiffness("spring_button", k=200.0) if not args.isotropic_kc
+                              else 450.0)
         train_k, seeds, iters = args.train_k, args.seeds, args.iterations
         hold_k, hold_seeds, mj_steps = args.holdout_k, args.holdout_seeds, 200
 
@@ -141,8 +146,10 @@ def main() -> None:
                 f"{r['in_band_ratio_mean']:.3f}", f"{r['max_force_n']:.2f}", ptxt]
         lines.append("| " + " | ".join(vals) + " |")
         csv_rows.append(dict(zip(header, vals, strict=True)))
+    kc_txt = "450 I" if not isinstance(cfg.k_c, tuple) else f"of the plant, zz = {cfg.k_c[2][2]:.0f} N/m"
     note = (f"training: k = {train_k} x seeds {seeds} ({len(pairs)} surrogate episodes per evaluation, "
-            f"{cfg.steps} steps, N = {cfg.num_samples}, H = {cfg.horizon}); held-back MuJoCo: k = {hold_k} x seeds "
+            f"{cfg.steps} steps, N = {cfg.num_samples}, H = {cfg.horizon}, K_c "
+            f"{kc_txt}); held-back MuJoCo: k = {hold_k} x seeds "
             f"{hold_seeds}, {mj_steps}-step budget; gradient: {iters} Adam steps, lr {args.lr}")
     table = "\n".join(lines)
     print(table)

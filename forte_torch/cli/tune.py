@@ -7,6 +7,7 @@ Examples::
     forte tune --train-k 50 800 --holdout-k 300 --iterations 30 --out tuned/
     forte tune --tiny                            # seconds: a smoke run
 
+The surrogate's controller stiffness K_c is the plant's at the spring button's start pose.
 The tuned values are printed, with the surrogate loss per iteration, the MPPI's effective
 sample size at the tuned temperature and one MuJoCo episode per held-back k and seed
 (success, steps, in-band ratio, max F_n). ``--out DIR`` writes ``tuned.json``: the
@@ -46,6 +47,11 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="a smoke run: 2 iterations of 12-step episodes, one 30-step MuJoCo episode")
 
 
+def train_k_mid(ks: list[float]) -> float:
+    """The median training k (the scene whose start pose gives the surrogate's K_c)."""
+    return sorted(ks)[len(ks) // 2]
+
+
 def run(args: argparse.Namespace) -> int:
     if args.iterations < 1 or args.steps < 1 or args.samples < 2 or args.horizon < 1:
         raise ConfigError("--iterations, --steps and --horizon must be >= 1 and --samples >= 2")
@@ -55,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("every k must be > 0 N/m")
     import torch
 
-    from forte_torch.control.surrogate import SurrogateConfig
+    from forte_torch.control.surrogate import SurrogateConfig, plant_controller_stiffness
     from forte_torch.control.tuning import episode_overrides, gradient_tune, validate_in_mujoco
 
     torch.set_num_threads(args.threads)
@@ -64,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
         train_k, seeds, iters = args.train_k[:2], args.seeds[:1], 2
         hold_k, hold_seeds, mj_steps = args.holdout_k[:1], args.holdout_seeds[:1], 30
     else:
-        cfg = SurrogateConfig(steps=args.steps, num_samples=args.samples, horizon=args.horizon)
+        cfg = SurrogateConfig(steps=args.steps, num_samples=args.samples, horizon=args.horizon,
+                              k_c=plant_controller_stiffness("spring_button", k=float(train_k_mid(args.train_k))))
         train_k, seeds, iters = args.train_k, args.seeds, args.iterations
         hold_k, hold_seeds, mj_steps = args.holdout_k, args.holdout_seeds, args.mujoco_steps
     res = gradient_tune(train_k, seeds, cfg, iterations=iters, lr=args.lr)

@@ -45,8 +45,10 @@ __all__ = [
     "SurrogateConfig",
     "SurrogateOutput",
     "SurrogateParams",
+    "plant_controller_stiffness",
     "spring_band",
     "surrogate_episode",
+    "surrogate_noise",
 ]
 
 #: The tuned parameters, in the order of :meth:`SurrogateParams.vector`.
@@ -69,7 +71,8 @@ class SurrogateConfig:
         steps: control steps per episode.
         num_samples, horizon: the MPPI's N and H.
         noise_std: action noise std [m]; max_offset: action bound [m].
-        k_c: controller stiffness along every axis [N/m] (Lambda Kp, isotropic here).
+        k_c: controller stiffness Lambda Kp [N/m]: a number (isotropic) or a 3x3 matrix
+            (:func:`plant_controller_stiffness` reads the plant's at the scene's start pose).
         alpha: settling fraction per control step (0.264 at Kp = 150, 20 Hz).
         prior: initial Sigma_hat [N/m] (MEDIUM: 200 I).
         start_height: EE height above the surface at the start [m].
@@ -92,7 +95,7 @@ class SurrogateConfig:
     horizon: int = 12
     noise_std: float = 0.01
     max_offset: float = 0.05
-    k_c: float = 450.0
+    k_c: float | tuple[tuple[float, float, float], ...] = 450.0
     alpha: float = 0.264
     prior: float = 200.0
     start_height: float = 0.03
@@ -119,7 +122,16 @@ class SurrogateConfig:
                 raise ConfigError(f"SurrogateConfig.{name} must be an int >= 1, got {v!r}")
         if self.num_samples < 2:
             raise ConfigError("SurrogateConfig.num_samples must be >= 2")
-        for name in ("noise_std", "max_offset", "k_c", "prior", "start_height", "d_target", "smooth"):
+        kc = torch.as_tensor(self.k_c, dtype=torch.float64)
+        if kc.shape not in ((), (3, 3)) or not bool(torch.isfinite(kc).all()):
+            raise ConfigError(f"SurrogateConfig.k_c must be a number or a 3x3 matrix [N/m], got {self.k_c!r}")
+        if kc.shape == (3, 3):
+            if not bool(torch.linalg.eigvalsh(0.5 * (kc + kc.T)).min() > 0):
+                raise ConfigError("SurrogateConfig.k_c must be symmetric positive definite")
+            object.__setattr__(self, "k_c", tuple(tuple(float(v) for v in row) for row in kc.tolist()))
+        elif not float(kc) > 0:
+            raise ConfigError(f"SurrogateConfig.k_c must be > 0 N/m, got {self.k_c!r}")
+        for name in ("noise_std", "max_offset", "prior", "start_height", "d_target", "smooth"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"SurrogateConfig.{name} must be a finite number > 0, got {v!r}")
@@ -251,7 +263,8 @@ def surrogate_episode(params: SurrogateParams, k: torch.Tensor, config: Surrogat
     eye = torch.eye(3, dtype=dt, device=dev)
     nn_t = torch.outer(normal[0], normal[0])
     sigma_true = k.reshape(b, 1, 1) * nn_t                                        # (B, 3, 3)
-    k_c = (cfg.k_c * eye).expand(b, 3, 3)
+    kc = torch.as_tensor(cfg.k_c, dtype=dt, device=dev)
+    k_c = (kc * eye if kc.ndim == 0 else kc).expand(b, 3, 3)
     alpha = torch.full((b,), cfg.alpha, dtype=dt, device=dev)
     x_c = torch.zeros(b, 3, dtype=dt, device=dev)
     goal = x_c + cfg.goal_depth * normal
@@ -332,6 +345,15 @@ def surrogate_episode(params: SurrogateParams, k: torch.Tensor, config: Surrogat
     return SurrogateOutput(loss=per.mean(), per_episode=per, terms=terms, force=torch.stack(forces, 1),
                            in_band=in_band, ess=torch.stack(esss, 1), sigma_n=sigma_n,
                            success_step=_success_step(in_band, cfg.success_consecutive))
+
+
+def plant_controller_stiffness(scene: str = "spring_button", **scene_params) -> tuple[tuple[float, ...], ...]:
+    """The MuJoCo plant's controller stiffness Lambda Kp (3x3) [N/m] at the scene's start
+    pose, for :attr:`SurrogateConfig.k_c` (loads the scene once)."""
+    from forte_torch.sim import Plant, make_scene
+
+    kc = Plant(make_scene(scene, **scene_params)).controller_stiffness()
+    return tuple(tuple(float(v) for v in row) for row in kc.tolist())
 
 
 def _success_step(in_band: torch.Tensor, need: int) -> torch.Tensor:
