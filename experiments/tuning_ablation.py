@@ -124,6 +124,8 @@ def main() -> None:
             "steps_to_success_median": statistics.median(r["steps"] for r in succ) if succ else None,
             "in_band_ratio_mean": statistics.mean(r["in_band_ratio"] for r in runs),
             "max_force_n": max(r["max_force_n"] for r in runs),
+            "mujoco_ess_mean": statistics.mean(r["ess_mean"] for r in runs if r["ess_mean"] is not None)
+            if any(r["ess_mean"] is not None for r in runs) else None,
             "mujoco_wall_s": mj_wall,
             "overrides": episode_overrides(params),
             "runs": runs,
@@ -132,7 +134,7 @@ def main() -> None:
     grid_wall = (full[0] if full else results["grid"]).wall_s
     header = ["arm", "surrogate loss", "surrogate episodes", "tuning wall [s]",
               "x full-grid wall" if full else "x grid wall",
-              "ESS / N", "MuJoCo success", "steps to success (median)", "in-band ratio (mean)",
+              "ESS / N (surrogate)", "ESS (MuJoCo, mean)", "MuJoCo success", "steps to success (median)", "in-band ratio (mean)",
               "max F_n [N]", "params"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     csv_rows = []
@@ -141,7 +143,8 @@ def main() -> None:
         ptxt = "defaults" if "config" in p else ", ".join(f"{k}={v:.3g}" for k, v in p.items())
         vals = [r["arm"], f"{r['surrogate_loss']:.4f}", str(r["surrogate_episodes"]), f"{r['tune_wall_s']:.1f}",
                 f"{r['tune_wall_s'] / grid_wall:.2f}" if grid_wall > 0 else "-",
-                f"{r['ess_fraction']:.1%}", r["success"],
+                f"{r['ess_fraction']:.1%}",
+                "-" if r["mujoco_ess_mean"] is None else f"{r['mujoco_ess_mean']:.1f}", r["success"],
                 "-" if r["steps_to_success_median"] is None else f"{r['steps_to_success_median']:g}",
                 f"{r['in_band_ratio_mean']:.3f}", f"{r['max_force_n']:.2f}", ptxt]
         lines.append("| " + " | ".join(vals) + " |")

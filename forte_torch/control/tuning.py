@@ -228,17 +228,25 @@ def validate_in_mujoco(params: dict[str, float] | None, ks: Sequence[float], see
                        steps: int = 200, base: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Run the spring-button episode on the MuJoCo plant for every k x seed with ``params``
     (None: the defaults) and return one row per run: k, seed, success, steps, success_step,
-    in_band_ratio, max_force_n, wall_s."""
-    from forte_torch.runner import run_episode
+    in_band_ratio, max_force_n, ess_mean (the MPPI's mean effective sample size over the
+    steps it ran, from the step log), wall_s."""
+    import tempfile
+
+    from forte_torch.runner import read_step_records, run_episode
 
     rows = []
-    for k, seed in itertools.product(ks, seeds):
-        cfg = _merge({"scene": "spring_button", "scene_params": {"k": float(k)}, "seed": int(seed),
-                      "steps": int(steps), "plots": False}, base or {})
-        cfg = _merge(cfg, episode_overrides(params))
-        t0 = time.perf_counter()
-        s = run_episode(cfg)
-        rows.append({"k": float(k), "seed": int(seed), "success": bool(s.success), "steps": int(s.steps),
-                     "success_step": s.success_step, "in_band_ratio": float(s.in_band_ratio),
-                     "max_force_n": float(s.max_force_n), "wall_s": time.perf_counter() - t0})
+    with tempfile.TemporaryDirectory(prefix="forte_validate_") as tmp:
+        for k, seed in itertools.product(ks, seeds):
+            run_dir = f"{tmp}/k{float(k):g}_s{int(seed)}"
+            cfg = _merge({"scene": "spring_button", "scene_params": {"k": float(k)}, "seed": int(seed),
+                          "steps": int(steps), "plots": False, "out_dir": run_dir}, base or {})
+            cfg = _merge(cfg, episode_overrides(params))
+            t0 = time.perf_counter()
+            s = run_episode(cfg)
+            wall = time.perf_counter() - t0
+            ess = [r["ess"] for r in read_step_records(run_dir) if r.get("ess") is not None]
+            rows.append({"k": float(k), "seed": int(seed), "success": bool(s.success), "steps": int(s.steps),
+                         "success_step": s.success_step, "in_band_ratio": float(s.in_band_ratio),
+                         "max_force_n": float(s.max_force_n),
+                         "ess_mean": sum(ess) / len(ess) if ess else None, "wall_s": wall})
     return rows
