@@ -2,7 +2,7 @@
 Optuna, each validated in the MuJoCo loop on held-back k values.
 
 The three searches tune the same six parameters (eta0, lambda_E, rho, gamma, band margin,
-MPPI temperature: ``forte_torch.control.tuning.SEARCH_BOX``) on the same training episodes
+MPPI temperature: ``forte_torch.tuning.SEARCH_BOX``) on the same training episodes
 of the differentiable surrogate (``forte_torch.control.surrogate``: train k x noise seeds).
 Gradient tuning runs ``--iterations`` Adam steps; grid search and Optuna get the same number
 of surrogate episodes (each evaluation of a parameter set runs every training episode once).
@@ -35,15 +35,15 @@ import torch
 from forte_torch.control.surrogate import (
     SurrogateConfig,
     SurrogateParams,
-    plant_controller_stiffness,
     surrogate_episode,
     surrogate_noise,
 )
-from forte_torch.control.tuning import (
+from forte_torch.tuning import (
     episode_overrides,
     gradient_tune,
     grid_search,
     optuna_search,
+    plant_controller_stiffness,
     validate_in_mujoco,
 )
 

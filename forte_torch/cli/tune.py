@@ -61,8 +61,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("every k must be > 0 N/m")
     import torch
 
-    from forte_torch.control.surrogate import SurrogateConfig, plant_controller_stiffness
-    from forte_torch.control.tuning import episode_overrides, gradient_tune, validate_in_mujoco
+    from forte_torch.control.surrogate import SurrogateConfig
+    from forte_torch.tuning import (
+        episode_overrides,
+        gradient_tune,
+        plant_controller_stiffness,
+        validate_in_mujoco,
+    )
 
     torch.set_num_threads(args.threads)
     if args.tiny:

@@ -45,7 +45,6 @@ __all__ = [
     "SurrogateConfig",
     "SurrogateOutput",
     "SurrogateParams",
-    "plant_controller_stiffness",
     "spring_band",
     "surrogate_episode",
     "surrogate_noise",
@@ -72,7 +71,8 @@ class SurrogateConfig:
         num_samples, horizon: the MPPI's N and H.
         noise_std: action noise std [m]; max_offset: action bound [m].
         k_c: controller stiffness Lambda Kp [N/m]: a number (isotropic) or a 3x3 matrix
-            (:func:`plant_controller_stiffness` reads the plant's at the scene's start pose).
+            (:func:`forte_torch.tuning.plant_controller_stiffness` reads the plant's at the
+            scene's start pose).
         alpha: settling fraction per control step (0.264 at Kp = 150, 20 Hz).
         prior: initial Sigma_hat [N/m] (MEDIUM: 200 I).
         start_height: EE height above the surface at the start [m].
@@ -345,15 +345,6 @@ def surrogate_episode(params: SurrogateParams, k: torch.Tensor, config: Surrogat
     return SurrogateOutput(loss=per.mean(), per_episode=per, terms=terms, force=torch.stack(forces, 1),
                            in_band=in_band, ess=torch.stack(esss, 1), sigma_n=sigma_n,
                            success_step=_success_step(in_band, cfg.success_consecutive))
-
-
-def plant_controller_stiffness(scene: str = "spring_button", **scene_params) -> tuple[tuple[float, ...], ...]:
-    """The MuJoCo plant's controller stiffness Lambda Kp (3x3) [N/m] at the scene's start
-    pose, for :attr:`SurrogateConfig.k_c` (loads the scene once)."""
-    from forte_torch.sim import Plant, make_scene
-
-    kc = Plant(make_scene(scene, **scene_params)).controller_stiffness()
-    return tuple(tuple(float(v) for v in row) for row in kc.tolist())
 
 
 def _success_step(in_band: torch.Tensor, need: int) -> torch.Tensor:

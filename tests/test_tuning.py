@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from forte_torch.control.surrogate import SurrogateConfig
-from forte_torch.control.tuning import SEARCH_BOX, episode_overrides, gradient_tune, grid_search
 from forte_torch.exceptions import ConfigError
 from forte_torch.runner import EpisodeConfig
+from forte_torch.tuning import SEARCH_BOX, episode_overrides, gradient_tune, grid_search
 
 SMALL = SurrogateConfig(steps=12, num_samples=8, horizon=4, start_height=0.006, success_consecutive=3)
 

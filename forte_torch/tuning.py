@@ -17,6 +17,9 @@ counted in surrogate episodes:
 :func:`episode_overrides` turns parameters into the episode configuration fields they set
 (``estimator.eta0``, ``control.cost_weights``, ``control.band_margin``, a fixed
 ``mppi.temperature``), and :func:`validate_in_mujoco` runs them on the MuJoCo plant.
+
+Layering: this module sits above the runner (it runs episodes), beside the CLI; the
+surrogate itself (:mod:`forte_torch.control.surrogate`) needs neither MuJoCo nor the runner.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ __all__ = [
     "gradient_tune",
     "grid_search",
     "optuna_search",
+    "plant_controller_stiffness",
     "validate_in_mujoco",
 ]
 
@@ -203,6 +207,15 @@ def optuna_search(train_k: Sequence[float], seeds: Sequence[int], config: Surrog
     study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=seed))
     study.optimize(objective, n_trials=trials)
     return _finish("optuna", dict(study.best_params), k, noise, cfg, trials * len(sd), t0, history)
+
+
+def plant_controller_stiffness(scene: str = "spring_button", **scene_params) -> tuple[tuple[float, ...], ...]:
+    """The MuJoCo plant's controller stiffness Lambda Kp (3x3) [N/m] at the scene's start
+    pose, for :attr:`SurrogateConfig.k_c` (loads the scene once)."""
+    from forte_torch.sim import Plant, make_scene
+
+    kc = Plant(make_scene(scene, **scene_params)).controller_stiffness()
+    return tuple(tuple(float(v) for v in row) for row in kc.tolist())
 
 
 def episode_overrides(params: dict[str, float] | None) -> dict[str, Any]:
