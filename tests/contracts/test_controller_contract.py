@@ -219,3 +219,15 @@ def test_differentiable_rollout_models_give_finite_gradients():
         r = EnergyAwareMPPI(MPPIConfig(num_samples=16, horizon=5), rollout=rollout, terms=terms).step(st, p, prior)
         (g,) = torch.autograd.grad(r.expected_cost.sum(), lam)
         assert bool(torch.isfinite(g))
+
+
+@pytest.mark.parametrize("kind", ROLLOUTS)
+def test_rollout_models_settle_at_the_quasi_static_push(kind):
+    """Held long enough, a constant push u along n presses until the environment returns
+    the controller's K_c u (the target is re-set to x + u every step): F_n -> n^T K_c u."""
+    model = _rollout_models()[kind]()
+    st, p, _ = _inputs(3, torch.float64)          # problem 2: Sigma_hat = 800 I, fast to settle
+    u = torch.zeros(3, 1, 80, 3, dtype=torch.float64)
+    u[..., 2] = -0.01
+    f_n = (model(st, p, u).force[2, 0, -1] * p.normal[0]).sum()
+    assert_close(f_n, torch.tensor(450.0 * 0.01, dtype=torch.float64), rtol=0.02, atol=0.0)
