@@ -61,6 +61,7 @@ def test_cost_weights_replace_the_plan_weights_only_where_the_plan_regulates_for
     assert ctl.apply_weights(approach) is approach
 
 
+@pytest.mark.slow
 def test_forte_tune_tiny(tmp_path, capsys):
     from forte_torch.cli import main
 

@@ -153,6 +153,7 @@ def test_feasibility_grid_tiny(tmp_path):
     assert_files(out, "feasibility_grid.md", "feasibility_grid.csv")
 
 
+@pytest.mark.slow
 def test_tuning_ablation_tiny(tmp_path):
     out = tmp_path / "tune"
     text = run_script("tuning_ablation.py", "--tiny", "--out", str(out), cwd=tmp_path)
@@ -165,6 +166,7 @@ def test_tuning_ablation_tiny(tmp_path):
     assert "| gradient |" in text
 
 
+@pytest.mark.slow
 def test_rollout_ablation_tiny(tmp_path):
     out = tmp_path / "ra"
     text = run_script("rollout_ablation.py", "--tiny", "--out", str(out), cwd=tmp_path)
