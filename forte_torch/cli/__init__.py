@@ -1,4 +1,4 @@
-"""The ``forte`` command: ``run``, ``sweep``, ``report``, ``plan``, ``show`` and ``cache``.
+"""The ``forte`` command: ``run``, ``sweep``, ``report``, ``plan``, ``show``, ``cache`` and ``tune``.
 
 Each subcommand is one module of this package exposing ``HELP`` (one line),
 ``add_arguments(parser)`` and ``run(args) -> int``; adding one is a line in
@@ -27,6 +27,7 @@ SUBCOMMANDS: dict[str, str] = {
     "plan": "forte_torch.cli.plan",
     "show": "forte_torch.cli.show",
     "cache": "forte_torch.cli.cache",
+    "tune": "forte_torch.cli.tune",
 }
 
 #: One line per subcommand for ``forte --help`` (no module import needed).
@@ -37,6 +38,7 @@ _SUMMARIES: dict[str, str] = {
     "plan": "write validated phase plans (and the raw model text) into a plan cache",
     "show": "render a scene to a PNG (and optionally an MP4)",
     "cache": "verify a plan cache against the current validator (verify), re-derive it (refresh), list it",
+    "tune": "tune the controller by gradient through the surrogate episode, validate in MuJoCo",
 }
 
 

@@ -170,3 +170,27 @@ def test_latency_sweep_tiny(tmp_path):
     assert by_lat[0.0]["summary"]["revisions_model"] >= 1
     assert by_lat[5.0]["summary"]["revisions_model"] == 0
     assert by_lat[5.0]["summary"]["events"].get("revision_not_landed", 0) == 1
+
+
+@pytest.mark.slow
+def test_tuning_ablation_tiny(tmp_path):
+    out = tmp_path / "tune"
+    text = run_script("tuning_ablation.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert_files(out, "tuning_ablation.json", "tuning_ablation.csv", "tuning_ablation.md")
+    data = json.loads((out / "tuning_ablation.json").read_text())
+    arms = [r["arm"] for r in data["rows"]]
+    assert arms[:3] == ["hand-set defaults (forte run)", "gradient", "grid"]
+    budgets = {r["arm"]: r["surrogate_episodes"] for r in data["rows"]}
+    assert budgets["grid"] == budgets["gradient"] > 0       # the same surrogate budget
+    assert "| gradient |" in text
+
+
+@pytest.mark.slow
+def test_rollout_ablation_tiny(tmp_path):
+    out = tmp_path / "ra"
+    text = run_script("rollout_ablation.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert_files(out, "rollout_ablation.json", "rollout_ablation.md")
+    runs = json.loads((out / "rollout_ablation.json").read_text())["runs"]
+    assert {r["rollout"] for r in runs} == {"contact", "mujoco"}
+    assert all(r["steps"] == 15 and r["mppi_ms_per_step"] > 0 for r in runs)
+    assert "| mujoco |" in text
