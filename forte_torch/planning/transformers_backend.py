@@ -32,11 +32,18 @@ from forte_torch.exceptions import (
 )
 from forte_torch.planning.cache import cache_root
 from forte_torch.planning.calls import DEFAULT_TIMEOUT_S
+from forte_torch.planning.compact import (
+    build_compact_messages,
+    check_prompt_style,
+    compact_json_schema,
+    expand_compact_text,
+)
 from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
 from forte_torch.planning.results import PlannerOutput, TextPlanner
 from forte_torch.planning.schema import plan_json_schema
 
 __all__ = [
+    "DECODERS",
     "SMOLLM2_GGUF",
     "SMOLLM2_MODEL_ID",
     "LoadedModel",
@@ -48,6 +55,9 @@ __all__ = [
 #: Decoding defaults, shared with :class:`~forte_torch.planning.PlannerConfig`.
 DEFAULT_MAX_NEW_TOKENS = 1024
 DEFAULT_TEMPERATURE = 0.7
+
+#: Decoding loops of :class:`TransformersPlannerConfig`.
+DECODERS = ("generate", "jump_forward")
 
 SMOLLM2_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
 SMOLLM2_MODEL_ID = "HuggingFaceTB/SmolLM2-135M-Instruct:Q4_1"
@@ -125,6 +135,13 @@ class TransformersPlannerConfig:
         num_threads: torch threads during generation (restored after); None leaves them.
         cache_dir: where GGUF models are converted to safetensors (default :func:`cache_root`).
         convert_gguf: convert once and reload the safetensors copy.
+        prompt_style: ``"default"`` (the prompt the plan cache is keyed by) or ``"compact"``
+            (:mod:`~forte_torch.planning.compact`: short keys, no schema text in the prompt;
+            the plan is expanded to full JSON before parsing).
+        decoder: ``"generate"`` (``model.generate`` with xgrammar's logits processor) or
+            ``"jump_forward"`` (:func:`~forte_torch.planning.fast_decode.constrained_decode`:
+            grammar-forced tokens are fed without sampling, several per forward pass).
+            Needs ``constrained=True``.
     """
 
     model: str = "smollm2"
@@ -141,8 +158,16 @@ class TransformersPlannerConfig:
     num_threads: int | None = 1
     cache_dir: str | None = None
     convert_gguf: bool = True
+    prompt_style: str = "default"
+    decoder: str = "generate"
 
     def __post_init__(self) -> None:
+        check_prompt_style(self.prompt_style)
+        if self.decoder not in DECODERS:
+            raise ConfigError(f"unknown decoder {self.decoder!r}; accepted: {', '.join(DECODERS)}")
+        if self.decoder == "jump_forward" and not self.constrained:
+            raise ConfigError("decoder 'jump_forward' needs constrained=True (it follows the "
+                              "grammar); use decoder='generate' for unconstrained decoding")
         if self.max_new_tokens < 1:
             raise ConfigError(f"max_new_tokens must be >= 1, got {self.max_new_tokens}")
         if not self.timeout_s > 0:
@@ -290,7 +315,7 @@ class TransformersPlanner(TextPlanner):
                  loaded: LoadedModel | None = None):
         self.config = config or TransformersPlannerConfig()
         self._loaded = loaded
-        self._grammars: dict[tuple[int, bool], Any] = {}
+        self._grammars: dict[tuple[int, bool, str], Any] = {}
 
     def with_config(self, **changes: Any) -> TransformersPlanner:
         """A planner with some settings changed (e.g. ``seed``) sharing the loaded model."""
@@ -315,14 +340,21 @@ class TransformersPlanner(TextPlanner):
         return SMOLLM2_MODEL_ID if self.config.model == "smollm2" else Path(self.config.model).name
 
     def _grammar(self, n_phases: int, contact_set: bool = False) -> Any:
-        key = (n_phases, contact_set)
+        style = self.config.prompt_style
+        key = (n_phases, contact_set, style)
         if key not in self._grammars:
             xgr = _require_xgrammar()
             lm = self.loaded
             info = xgr.TokenizerInfo.from_huggingface(lm.tokenizer, vocab_size=_vocab_size(lm.model))
             compiler = xgr.GrammarCompiler(info)
-            self._grammars[key] = compiler.compile_json_schema(
-                json.dumps(plan_json_schema(n_phases, contact_set=contact_set)), any_whitespace=False)
+            if style == "compact":  # no spaces after separators either
+                self._grammars[key] = compiler.compile_json_schema(
+                    json.dumps(compact_json_schema(n_phases, contact_set=contact_set)),
+                    any_whitespace=False, separators=(",", ":"))
+            else:
+                self._grammars[key] = compiler.compile_json_schema(
+                    json.dumps(plan_json_schema(n_phases, contact_set=contact_set)),
+                    any_whitespace=False)
         return self._grammars[key]
 
     def _inputs(self, lm: LoadedModel, messages: list[dict[str, str]], image: Any) -> Any:
@@ -340,17 +372,39 @@ class TransformersPlanner(TextPlanner):
         return lm.tokenizer.apply_chat_template(messages, add_generation_prompt=True,
                                                 return_tensors="pt", return_dict=True)
 
+    def _jump_forward(self, lm: LoadedModel, inputs: Any, n_phases: int, with_set: bool,
+                      meta: dict[str, Any]) -> Any:
+        import torch
+
+        from forte_torch.planning.fast_decode import constrained_decode
+
+        cfg = self.config
+        eos = lm.tokenizer.eos_token_id
+        res = constrained_decode(
+            lm.model, dict(inputs), self._grammar(n_phases, with_set), _vocab_size(lm.model),
+            max_new_tokens=cfg.max_new_tokens, max_time=cfg.timeout_s, do_sample=cfg.do_sample,
+            temperature=cfg.temperature, top_p=cfg.top_p, seed=cfg.seed,
+            stop_token_ids=() if eos is None else (int(eos),))
+        meta.update(prompt_tokens=res.prompt_tokens, sampled_tokens=res.sampled,
+                    forced_tokens=res.forced, forward_passes=res.forwards,
+                    prefill_s=round(res.prefill_s, 3), grammar_s=round(res.mask_s, 3),
+                    stopped=res.stopped)
+        return torch.tensor(res.tokens, dtype=torch.long)
+
     def generate(self, context: PlanContext) -> PlannerOutput:
         import torch
 
         cfg = self.config
-        messages = build_messages(context)
+        messages = (build_compact_messages(context) if cfg.prompt_style == "compact"
+                    else build_messages(context))
         ptext, phash = render_messages(messages), prompt_hash(messages)
         meta: dict[str, Any] = {
             "seed": cfg.seed, "do_sample": cfg.do_sample, "temperature": cfg.temperature,
             "top_p": cfg.top_p, "max_new_tokens": cfg.max_new_tokens,
             "constrained": cfg.constrained, "n_phases": context.n_phases,
         }
+        if cfg.prompt_style != "default" or cfg.decoder != "generate":
+            meta.update(prompt_style=cfg.prompt_style, decoder=cfg.decoder)
         t0 = time.perf_counter()
         try:
             lm = self.loaded
@@ -376,19 +430,28 @@ class TransformersPlanner(TextPlanner):
             }
             if cfg.do_sample:
                 kwargs.update(temperature=cfg.temperature, top_p=cfg.top_p, top_k=0)
-            if cfg.constrained:
-                xgr = _require_xgrammar()
-                kwargs["logits_processor"] = [xgr.contrib.hf.LogitsProcessor(
-                    self._grammar(context.n_phases, _registry.get_family(
-                        context.facts.task_family).plans_contact_set(context.facts)))]
             tok = lm.tokenizer
-            pad = tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id
-            n_in = int(inputs["input_ids"].shape[1])
-            with torch.random.fork_rng(devices=[]), torch.inference_mode():
-                torch.manual_seed(cfg.seed)
-                out = lm.model.generate(**inputs, pad_token_id=pad, **kwargs)
-            new = out[0, n_in:]
+            with_set = _registry.get_family(context.facts.task_family).plans_contact_set(
+                context.facts)
+            if cfg.decoder == "jump_forward":
+                new = self._jump_forward(lm, inputs, context.n_phases, with_set, meta)
+            else:
+                if cfg.constrained:
+                    xgr = _require_xgrammar()
+                    kwargs["logits_processor"] = [xgr.contrib.hf.LogitsProcessor(
+                        self._grammar(context.n_phases, with_set))]
+                pad = tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id
+                n_in = int(inputs["input_ids"].shape[1])
+                with torch.random.fork_rng(devices=[]), torch.inference_mode():
+                    torch.manual_seed(cfg.seed)
+                    out = lm.model.generate(**inputs, pad_token_id=pad, **kwargs)
+                new = out[0, n_in:]
             text = tok.decode(new, skip_special_tokens=True)
+            if cfg.prompt_style == "compact":
+                meta["compact_text"] = text
+                expanded = expand_compact_text(text)
+                if expanded is not None:  # else the parse stage reports the model's text
+                    text = expanded
         except MissingDependencyError:
             raise
         except ForteError as exc:

@@ -87,3 +87,80 @@ def test_vision_path_feeds_the_rendered_image(tiny_vlm_dir, spring200):
     # Without an image a vision planner refuses, as a recorded failure.
     missing = propose(planner, PlanContext(facts=spring200, n_phases=1))
     assert not missing.ok and "image" in missing.failure
+
+
+def test_decode_loop_without_jump_forward_matches_generate(tiny_llama_dir, spring200):
+    """The jump-forward loop, with jump-forward off and greedy decoding, emits exactly the
+    tokens of model.generate under xgrammar's logits processor."""
+    import torch
+    import xgrammar as xgr
+    import xgrammar.contrib.hf
+
+    from forte_torch.planning.fast_decode import constrained_decode
+    from forte_torch.planning.prompts import build_messages
+    from forte_torch.planning.transformers_backend import _vocab_size
+
+    planner = TransformersPlanner(_cfg(tiny_llama_dir))
+    lm = planner.loaded
+    inputs = lm.tokenizer.apply_chat_template(build_messages(PlanContext(facts=spring200, n_phases=1)),
+                                              add_generation_prompt=True, return_tensors="pt",
+                                              return_dict=True)
+    grammar = planner._grammar(1)
+    n_new = 120
+    with torch.inference_mode():
+        ref = lm.model.generate(**inputs, max_new_tokens=n_new, do_sample=False,
+                                pad_token_id=lm.tokenizer.pad_token_id,
+                                logits_processor=[xgr.contrib.hf.LogitsProcessor(grammar)])
+    ref_tokens = ref[0, inputs["input_ids"].shape[1]:].tolist()
+    res = constrained_decode(lm.model, dict(inputs), grammar, _vocab_size(lm.model),
+                             max_new_tokens=n_new, max_time=120.0, do_sample=False,
+                             jump_forward=False)
+    assert list(res.tokens) == ref_tokens
+    assert len(res.tokens) == n_new and res.forced == 0 and res.stopped == "max_new_tokens"
+    jumped = constrained_decode(lm.model, dict(inputs), grammar, _vocab_size(lm.model),
+                                max_new_tokens=n_new, max_time=120.0, do_sample=False)
+    assert jumped.forced > 0 and jumped.forwards < jumped.sampled + jumped.forced
+
+
+@pytest.mark.parametrize("style", ["default", "compact"])
+def test_jump_forward_decoding_gives_schema_valid_plans(tiny_llama_dir, spring200, style):
+    planner = TransformersPlanner(_cfg(tiny_llama_dir, prompt_style=style, decoder="jump_forward"))
+    ctx = PlanContext(facts=spring200, n_phases=1)
+    prop = propose(planner, ctx, validate=False)
+    assert prop.ok, (prop.failure, prop.output.raw_text)
+    assert isinstance(prop.plan, PhasePlan)
+    meta = prop.output.meta
+    assert meta["decoder"] == "jump_forward" and meta["prompt_style"] == style
+    assert meta["stopped"] == "grammar"
+    assert meta["new_tokens"] == meta["sampled_tokens"] + meta["forced_tokens"]
+    assert meta["forced_tokens"] > 0
+    if style == "compact":
+        # the stored raw text is the expanded full JSON; the model's own text is kept too
+        assert PhasePlan.model_validate_json(prop.output.raw_text) == prop.plan
+        assert '"ph":[' in meta["compact_text"] and '"phases"' not in meta["compact_text"]
+    again = propose(planner.with_config(seed=0), ctx, validate=False)
+    assert again.output.raw_text == prop.output.raw_text
+
+
+def test_default_style_prompt_is_the_cache_key_prompt(tiny_llama_dir, spring200):
+    from forte_torch.planning.compact import build_compact_messages
+    from forte_torch.planning.prompts import build_messages, prompt_hash
+
+    ctx = PlanContext(facts=spring200, n_phases=1)
+    base = TransformersPlanner(_cfg(tiny_llama_dir, max_new_tokens=4, constrained=False))
+    out = base.generate(ctx)
+    assert out.prompt_hash == prompt_hash(build_messages(ctx))
+    assert "prompt_style" not in out.meta and "decoder" not in out.meta
+    compact = base.with_config(prompt_style="compact").generate(ctx)
+    assert compact.prompt_hash == prompt_hash(build_compact_messages(ctx)) != out.prompt_hash
+
+
+def test_decoder_settings_are_checked():
+    from forte_torch.exceptions import ConfigError
+
+    with pytest.raises(ConfigError, match="unknown decoder 'beam'; accepted: generate, jump_forward"):
+        TransformersPlannerConfig(decoder="beam")
+    with pytest.raises(ConfigError, match="needs constrained=True"):
+        TransformersPlannerConfig(decoder="jump_forward", constrained=False)
+    with pytest.raises(ConfigError, match="accepted: default, compact"):
+        TransformersPlannerConfig(prompt_style="short")
