@@ -36,7 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", type=_param, action="append", default=[],
                    metavar="NAME=VALUE", help="other scene parameter (repeatable)")
     p.add_argument("--planner", default="smollm2",
-                   help="scripted, smollm2, transformers or cache (default smollm2)")
+                   help="scripted, smollm2, transformers, cache or hf:<local folder or model "
+                        "id> (default smollm2)")
     p.add_argument("--model", default=None, help="local model folder (planner transformers)")
     p.add_argument("--seed", type=int, nargs="+", default=None,
                    help="sampling seed(s) (default 0; for --planner cache: any stored one)")
@@ -47,6 +48,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=180.0, help="seconds per plan")
     p.add_argument("--threads", type=int, default=1, help="torch threads while generating")
     p.add_argument("--out", default="plans", help="output folder (the plan cache)")
+    p.add_argument("--prompt-style", choices=("default", "compact"), default="default",
+                   help="model planners: compact asks for short keys and integer units (fewer "
+                        "tokens; a different prompt, so separate cache entries)")
+    p.add_argument("--decoder", choices=("generate", "jump_forward"), default="generate",
+                   help="model planners: jump_forward feeds grammar-forced tokens unsampled")
     p.add_argument("--cache-dir", default=None,
                    help="where GGUF models are converted (default $FORTE_TORCH_CACHE or "
                         "~/.cache/forte_torch)")
@@ -57,13 +63,14 @@ def _planner(args: argparse.Namespace, seed: int | None) -> Any:
 
     if args.planner == "cache":
         return make_planner("cache", directory=args.out, seed=seed)
-    if args.planner in ("smollm2", "transformers"):
+    if args.planner in ("smollm2", "transformers") or args.planner.startswith("hf:"):
         if args.planner == "transformers" and not args.model:
             raise ConfigError("--planner transformers needs --model <local folder>")
         kw: dict[str, Any] = dict(
             seed=seed or 0, do_sample=not args.greedy, temperature=args.temperature,
             n_phases=args.n_phases, max_new_tokens=args.max_new_tokens,
-            timeout_s=args.timeout, num_threads=args.threads, cache_dir=args.cache_dir)
+            timeout_s=args.timeout, num_threads=args.threads, cache_dir=args.cache_dir,
+            prompt_style=args.prompt_style, decoder=args.decoder)
         if args.planner == "transformers":
             kw["model"] = args.model
         return make_planner(args.planner, **kw)

@@ -32,10 +32,20 @@ def _kv(text: str) -> tuple[str, Any]:
     return key, value
 
 
+def _planner_name(raw: str) -> str:
+    """An argparse type: the planners ``forte run`` offers, or ``hf:<folder or model id>``."""
+    if raw in ("scripted", "smollm2", "cache", "file") or (raw.startswith("hf:") and raw[3:]):
+        return raw
+    raise argparse.ArgumentTypeError(
+        f"unknown planner {raw!r}; accepted: scripted, smollm2, cache, file, "
+        "hf:<local folder or model id>")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", nargs="?", default=None, help="scene name (default spring_button)")
     p.add_argument("--k", type=float, default=None, help="scene stiffness k [N/m]")
-    p.add_argument("--planner", choices=("scripted", "smollm2", "cache", "file"), default=None)
+    p.add_argument("--planner", type=_planner_name, default=None,
+                   help="scripted, smollm2, cache, file, or hf:<local folder or model id>")
     p.add_argument("--plans", default=None,
                    help="plan cache folder (planner cache/smollm2; cache default: the "
                         "repository's experiments/plans)")

@@ -3,7 +3,8 @@ from a :class:`PlannerConfig` (the planner section of an episode config).
 
 Names: ``scripted`` (the family templates), ``smollm2`` (the installed SmolLM2 weights),
 ``transformers`` (any local model folder), ``cache`` (replay a plan cache) and ``file``
-(replay one stored plan).
+(replay one stored plan). ``hf:<folder or model id>`` is the ``transformers`` planner on
+that model (a model id resolves from the local Hugging Face cache only, never the hub).
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ class PlannerConfig:
     revision_mode: str = "monitor"
 
     def __post_init__(self) -> None:
-        if self.name not in PLANNERS:
+        if self.name not in PLANNERS and not (is_hf_spec(self.name) and hf_model(self.name)):
             raise ConfigError("planner.name: " + _unknown(self.name))
         if self.name == "cache" and not self.cache_dir:
             raise ConfigError("planner 'cache' needs the plan cache folder: planner.cache_dir "
@@ -88,7 +89,26 @@ class PlannerConfig:
 
 
 def _unknown(name: str) -> str:
-    return f"unknown planner {name!r}{did_you_mean(name, list(PLANNERS))}; available: {', '.join(PLANNERS)}"
+    return (f"unknown planner {name!r}{did_you_mean(name, list(PLANNERS))}; available: "
+            f"{', '.join(PLANNERS)}, {HF_PREFIX}<local folder or model id>")
+
+
+#: Prefix of a planner name that names a local model: ``hf:/path/to/folder``, ``hf:org/name``.
+HF_PREFIX = "hf:"
+
+
+def is_hf_spec(name: object) -> bool:
+    """Whether ``name`` is an ``hf:<folder or model id>`` planner name."""
+    return isinstance(name, str) and name.startswith(HF_PREFIX)
+
+
+def hf_model(name: str) -> str:
+    """The folder or model id of an ``hf:`` planner name; a :class:`ConfigError` if empty."""
+    model = name[len(HF_PREFIX):].strip()
+    if not model:
+        raise ConfigError(f"planner {name!r} names no model; write {HF_PREFIX}<local folder> or "
+                          f"{HF_PREFIX}<org/name> (a model in the local Hugging Face cache)")
+    return model
 
 
 def _from_config(cfg: PlannerConfig) -> Any:
@@ -109,7 +129,8 @@ def _from_config(cfg: PlannerConfig) -> Any:
         raise ConfigError("planner 'transformers' needs a model folder: "
                           "make_planner('transformers', model=FOLDER)")
     model = TransformersPlanner(TransformersPlannerConfig(
-        model="smollm2", seed=cfg.seed or 0, timeout_s=cfg.timeout_s,
+        model=hf_model(cfg.name) if is_hf_spec(cfg.name) else "smollm2",
+        seed=cfg.seed or 0, timeout_s=cfg.timeout_s,
         max_new_tokens=cfg.max_new_tokens, temperature=cfg.temperature, n_phases=cfg.n_phases))
     if cfg.cache_dir:
         return CachedPlanner(cfg.cache_dir, model_id=model.model_id, seed=cfg.seed or 0,
@@ -148,7 +169,8 @@ def make_planner(spec: str | PlannerConfig = "scripted", /, **kwargs: Any) -> An
     """Build a planner.
 
     Args:
-        spec: a planner name (:data:`PLANNERS`) or a :class:`PlannerConfig`.
+        spec: a planner name (:data:`PLANNERS`), ``hf:<local folder or model id>`` (the
+            ``transformers`` planner on that model), or a :class:`PlannerConfig`.
         **kwargs: with a name, the planner's own settings: ``directory``, ``model_id``,
             ``seed``, ``fallback`` (``cache``); ``path`` (``file``); the
             :class:`~forte_torch.planning.TransformersPlannerConfig` fields (``smollm2``,
@@ -160,6 +182,18 @@ def make_planner(spec: str | PlannerConfig = "scripted", /, **kwargs: Any) -> An
         if kwargs:
             raise ConfigError("make_planner(PlannerConfig) takes no keywords; put them in the config")
         return _from_config(spec)
+    if is_hf_spec(spec):
+        from forte_torch.planning.transformers_backend import (
+            TransformersPlanner,
+            TransformersPlannerConfig,
+        )
+
+        if "model" in kwargs:
+            raise ConfigError(f"planner {spec!r} names its model; drop model={kwargs['model']!r}")
+        try:
+            return TransformersPlanner(TransformersPlannerConfig(model=hf_model(spec), **kwargs))
+        except TypeError as exc:
+            raise ConfigError(f"planner {spec!r}: {exc}") from None
     if spec not in PLANNERS:
         raise ConfigError(_unknown(spec))
     return _by_name(spec, kwargs)
