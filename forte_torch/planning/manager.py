@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from forte_torch.exceptions import ConfigError, ForteError
@@ -50,17 +50,21 @@ class PlanManager:
         monitor: the monitor's thresholds, watchers and revision budget.
         check_feasibility: reject plans whose contact mode the robot cannot supply (False:
             forced runs).
+        image_fn: called for each planner call's ``PlanContext.image`` (the rendered scene,
+            for vision-language planners); None: no image.
     """
 
     def __init__(self, planner: Planner, facts: SceneFacts, *, validate: bool | str = "full",
                  timeout_s: float = DEFAULT_TIMEOUT_S, n_phases: int = 3, revision_mode: str = "monitor",
-                 monitor: MonitorConfig | None = None, check_feasibility: bool = True) -> None:
+                 monitor: MonitorConfig | None = None, check_feasibility: bool = True,
+                 image_fn: Callable[[], Any] | None = None) -> None:
         if revision_mode not in ("monitor", "rule_only", "off"):
             raise ConfigError(f"revision_mode must be monitor, rule_only or off, got {revision_mode!r}")
         self.planner = planner
         self.facts = facts
         self.validate = validate
         self.check_feasibility = check_feasibility
+        self.image_fn = image_fn
         self.timeout_s = timeout_s
         self.n_phases = n_phases
         self.revision_mode = revision_mode
@@ -104,7 +108,8 @@ class PlanManager:
     # ---- the first plan
     def start(self) -> PlanCall:
         """Ask for the first plan; on success the monitor starts on it."""
-        call = self._call(PlanContext(facts=self.facts, n_phases=self.n_phases))
+        call = self._call(PlanContext(facts=self.facts, n_phases=self.n_phases,
+                                      image=self.image_fn() if self.image_fn else None))
         if call.ok:
             assert call.plan is not None
             self.monitor = SemanticMonitor(call.plan, self.monitor_config)
@@ -141,7 +146,8 @@ class PlanManager:
         if mode is RevisionMode.MODEL:
             ctx = PlanContext(facts=self.facts, current_plan=mon.plan, phase_index=mon.state.phase_index,
                               events=tuple(result.revision.reasons), recent_metrics=tuple(recent),
-                              eigenvalues=tuple(float(e) for e in eigenvalues), n_phases=self.n_phases)
+                              eigenvalues=tuple(float(e) for e in eigenvalues), n_phases=self.n_phases,
+                              image=self.image_fn() if self.image_fn else None)
             call = self._call(ctx)
             if call.ok:
                 assert call.plan is not None

@@ -34,6 +34,7 @@ from forte_torch.planning.manager import PlanManager
 from forte_torch.planning.results import Planner
 from forte_torch.runner.config import EpisodeConfig
 from forte_torch.runner.records import CONFIG_FILE, STEPS_FILE, SUMMARY_FILE, StepLog, write_json
+from forte_torch.runner.scene_image import SceneImager, planner_needs_image
 from forte_torch.runner.summary import EpisodeStats, EpisodeSummary, finish_episode, round_record
 from forte_torch.runner.video import VideoRecorder
 from forte_torch.sim.plant import Plant
@@ -101,12 +102,14 @@ class Episode:
         monitor = cfg.monitor
         if monitor.watchers is None:
             monitor = dataclasses.replace(monitor, watchers=self.family.watchers)
+        planner = planner if planner is not None else make_planner(cfg.planner)
         self.plans = PlanManager(
-            planner if planner is not None else make_planner(cfg.planner), self.facts,
+            planner, self.facts,
             validate=cfg.validator_rules if cfg.use_validator else False,
             timeout_s=cfg.planner.timeout_s, n_phases=cfg.planner.n_phases,
             revision_mode=cfg.planner.revision_mode, monitor=monitor,
-            check_feasibility=cfg.check_feasibility)
+            check_feasibility=cfg.check_feasibility,
+            image_fn=SceneImager(self.plant) if planner_needs_image(planner) else None)
         self.mppi_config = dataclasses.replace(
             cfg.mppi, dt=1.0 / self.plant.config.control_hz,
             max_offset=self.plant.config.osc.max_offset, seed=cfg.seed)
