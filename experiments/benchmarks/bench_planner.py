@@ -4,10 +4,15 @@ Reads the shipped plan cache (default experiments/plans) and reports:
 - schema validity of the stored raw model text (parse -> schema, no validator);
 - how many plans needed each validator repair kind (per k and overall);
 - cached replay time (CachedPlanner: lookup + parse + schema + validator);
-- with --cold: a cold SmolLM2 plan (GGUF load + conversion into a fresh temporary cache dir,
-  then one generation) and the warm reload time from that safetensors copy.
+- with --cold: SmolLM2 plan time. The first-ever GGUF load + conversion (into a fresh
+  temporary cache folder), then each arm (default: the cache-keyed prompt decoded with
+  model.generate; compact: the compact prompt style with the jump-forward decoder) in a
+  fresh process: load from the converted copy + the first plan (cold), then one plan per
+  further seed (warm). Tokens per plan, tok/s, seconds, schema and validator outcomes.
+  One torch thread unless --threads says otherwise.
 
-Usage: python experiments/benchmarks/bench_planner.py [--cache DIR] [--cold] [--out FILE]
+Usage: python experiments/benchmarks/bench_planner.py [--cache DIR] [--cold]
+       [--arms default compact] [--seeds 0 1 2 3 4] [--threads 1] [--out FILE]
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ import collections
 import json
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -97,37 +104,161 @@ def cache_report(cache: Path, replays: int) -> dict:
     }
 
 
-def cold_report() -> dict:
-    facts = scene_facts("spring_button", k=200.0)
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg = TransformersPlannerConfig(model="smollm2", cache_dir=tmp, seed=0, num_threads=1)
-        t0 = time.perf_counter()
-        planner = TransformersPlanner(cfg)
-        prop = propose(planner, PlanContext(facts=facts))
-        cold = time.perf_counter() - t0
+#: Model arms: (prompt_style, decoder, draft_tokens). "default" is the prompt the plan cache
+#: is keyed by, decoded as the shipped plans were; "compact" is the fast path; "compact_spec"
+#: adds prompt-lookup speculation; the other two separate the prompt from the decoder.
+ARMS = {
+    "default": ("default", "generate", 0),
+    "compact": ("compact", "jump_forward", 0),
+    "compact_spec": ("compact", "jump_forward", 16),
+    "default_jf": ("default", "jump_forward", 0),
+    "compact_generate": ("compact", "generate", 0),
+}
+
+
+def convert_report(cache_dir: str, threads: int) -> dict:
+    """First-ever GGUF load + conversion into an empty cache folder (this process)."""
+    import torch
+
+    torch.set_num_threads(threads)
+    cfg = TransformersPlannerConfig(model="smollm2", cache_dir=cache_dir, num_threads=threads)
+    t0 = time.perf_counter()
+    lm = load_model(cfg)
+    return {"gguf_load_and_convert_s": time.perf_counter() - t0, "source": lm.source}
+
+
+def arm_report(arm: str, seeds: list[int], threads: int, cache_dir: str, scene: str) -> dict:
+    """One arm in a fresh process: load from the converted copy, then one plan per seed.
+
+    Cold = load + the first plan (grammar compilation included); warm = the later plans.
+    """
+    import torch
+
+    torch.set_num_threads(threads)
+    style, decoder, draft = ARMS[arm]
+    facts = scene_facts(scene, k=200.0) if scene in ("spring_button", "tilted_spring") \
+        else scene_facts(scene)
+    from forte_torch.sim.config import PlantConfig
+    from forte_torch.tasks import family_of_scene
+
+    facts = family_of_scene(scene).robot_facts(facts, PlantConfig().osc)
+    cfg = TransformersPlannerConfig(model="smollm2", cache_dir=cache_dir, seed=seeds[0],
+                                    num_threads=threads, prompt_style=style, decoder=decoder,
+                                    draft_tokens=draft)
+    planner = TransformersPlanner(cfg)
+    t0 = time.perf_counter()
+    lm = planner.loaded
+    load_s = time.perf_counter() - t0
+    plans = []
+    for seed in seeds:
         t1 = time.perf_counter()
-        warm = load_model(cfg)
-        reload_s = time.perf_counter() - t1
-    return {"cold_plan_s": cold, "gguf_load_and_convert_s": planner.loaded.load_s,
-            "note": "cold_plan_s = GGUF load + conversion + generation, one call",
-            "generate_s": prop.output.elapsed_s, "new_tokens": prop.output.meta.get("new_tokens"),
-            "safetensors_reload_s": reload_s, "reload_source": warm.source,
-            "schema_valid": prop.outcome is not None and prop.outcome.schema_plan is not None,
-            "threads": 1, "cpu_count": os.cpu_count()}
+        prop = propose(planner.with_config(seed=seed), PlanContext(facts=facts))
+        wall = time.perf_counter() - t1
+        m = prop.output.meta
+        out = prop.outcome
+        plans.append({
+            "seed": seed, "wall_s": wall, "generate_s": prop.output.elapsed_s,
+            "new_tokens": m.get("new_tokens"), "tokens_per_s": m.get("tokens_per_s"),
+            "prompt_tokens": m.get("prompt_tokens"), "sampled_tokens": m.get("sampled_tokens"),
+            "forced_tokens": m.get("forced_tokens"), "forward_passes": m.get("forward_passes"),
+            "prefill_s": m.get("prefill_s"), "grammar_s": m.get("grammar_s"),
+            "draft_accepted": m.get("draft_accepted"),
+            "schema_valid": out is not None and out.schema_plan is not None,
+            "validated_ok": prop.ok, "repairs": len(prop.repairs),
+            "failure": prop.failure,
+        })
+    first, rest = plans[0], plans[1:]
+    return {
+        "arm": arm, "prompt_style": style, "decoder": decoder, "draft_tokens": draft,
+        "scene": scene,
+        "threads": threads, "load_s": load_s, "load_source": lm.source,
+        "cold_s": load_s + first["wall_s"], "cold_plan_s": first["wall_s"],
+        "warm_plan_s": statistics.mean(p["wall_s"] for p in rest) if rest else None,
+        "tokens_per_plan": statistics.mean(p["new_tokens"] or 0 for p in plans),
+        "tokens_per_s": statistics.mean(p["tokens_per_s"] or 0 for p in plans),
+        "schema_valid": sum(p["schema_valid"] for p in plans),
+        "validated_ok": sum(p["validated_ok"] for p in plans), "plans": plans,
+    }
+
+
+def _child(args: list[str]) -> dict:
+    """Run this script in a fresh process (cold means fresh) and read its JSON reply."""
+    res = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True,
+                         check=False)
+    if res.returncode != 0:
+        raise RuntimeError(f"child {' '.join(args)} failed:\n{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def model_report(arms: list[str], seeds: list[int], threads: int, scene: str) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        conv = _child(["--child-convert", tmp, "--threads", str(threads)])
+        rows = [_child(["--child-arm", arm, tmp, "--seeds", *map(str, seeds),
+                        "--threads", str(threads), "--scene", scene]) for arm in arms]
+    return {"conversion": conv, "arms": rows, "cpu_count": os.cpu_count(),
+            "note": "cold_s = load from the converted safetensors copy + the first plan "
+                    "(grammar compilation included), in a fresh process; warm_plan_s = mean of "
+                    "the later plans; the first-ever GGUF conversion is conversion."}
+
+
+def _fmt(v, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def print_table(rep: dict) -> None:
+    conv = rep["conversion"]
+    print(f"first-ever GGUF load + conversion: {conv['gguf_load_and_convert_s']:.1f} s")
+    head = ("arm", "threads", "load_s", "cold_s", "warm_s", "tok/plan", "tok/s",
+            "prompt_tok", "fwd/plan", "schema_ok", "valid_ok")
+    print(" | ".join(head))
+    for r in rep["arms"]:
+        fwd = [p["forward_passes"] for p in r["plans"] if p["forward_passes"] is not None]
+        print(" | ".join([
+            r["arm"], str(r["threads"]), _fmt(r["load_s"], ".1f"), _fmt(r["cold_s"], ".1f"),
+            _fmt(r["warm_plan_s"], ".1f"), _fmt(r["tokens_per_plan"], ".0f"),
+            _fmt(r["tokens_per_s"], ".1f"),
+            _fmt(r["plans"][0]["prompt_tokens"], "d") if r["plans"][0]["prompt_tokens"] else "-",
+            _fmt(statistics.mean(fwd), ".0f") if fwd else "-",
+            f"{r['schema_valid']}/{len(r['plans'])}", f"{r['validated_ok']}/{len(r['plans'])}"]))
 
 
 def main() -> None:
+    argv = sys.argv[1:]
+    if argv[:1] == ["--child-convert"]:
+        threads = int(argv[argv.index("--threads") + 1])
+        print(json.dumps(convert_report(argv[1], threads)))
+        return
+    if argv[:1] == ["--child-arm"]:
+        ap = argparse.ArgumentParser()
+        ap.add_argument("--child-arm", nargs=2)
+        ap.add_argument("--seeds", type=int, nargs="+")
+        ap.add_argument("--threads", type=int)
+        ap.add_argument("--scene")
+        a = ap.parse_args(argv)
+        print(json.dumps(arm_report(a.child_arm[0], a.seeds, a.threads, a.child_arm[1], a.scene)))
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", default=str(Path(__file__).resolve().parents[1] / "plans"))
     ap.add_argument("--replays", type=int, default=5)
-    ap.add_argument("--cold", action="store_true")
+    ap.add_argument("--cold", action="store_true",
+                    help="run SmolLM2: conversion, then each arm cold and warm")
+    ap.add_argument("--arms", nargs="+", default=["default", "compact"], choices=list(ARMS))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
+                    help="one plan per seed and arm; the first is the cold plan")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    ap.add_argument("--scene", default="spring_button")
+    ap.add_argument("--no-cache-report", action="store_true")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
-    report = {"cache": cache_report(Path(args.cache), args.replays)}
+    report: dict = {}
+    if not args.no_cache_report:
+        report["cache"] = cache_report(Path(args.cache), args.replays)
     if args.cold:
-        report["cold"] = cold_report()
+        report["model"] = model_report(args.arms, args.seeds, args.threads, args.scene)
     text = json.dumps(report, indent=1)
     print(text)
+    if args.cold:
+        print_table(report["model"])
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text + "\n")

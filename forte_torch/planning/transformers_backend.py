@@ -143,6 +143,8 @@ class TransformersPlannerConfig:
             ``"jump_forward"`` (:func:`~forte_torch.planning.fast_decode.constrained_decode`:
             grammar-forced tokens are fed without sampling, several per forward pass).
             Needs ``constrained=True``.
+        draft_tokens: ``jump_forward`` only: prompt-lookup speculation, up to this many
+            drafted tokens verified per forward pass (exact; 0: off).
     """
 
     model: str = "smollm2"
@@ -161,11 +163,17 @@ class TransformersPlannerConfig:
     convert_gguf: bool = True
     prompt_style: str = "default"
     decoder: str = "generate"
+    draft_tokens: int = 0
 
     def __post_init__(self) -> None:
         check_prompt_style(self.prompt_style)
         if self.decoder not in DECODERS:
             raise ConfigError(f"unknown decoder {self.decoder!r}; accepted: {', '.join(DECODERS)}")
+        if not 0 <= self.draft_tokens <= 64:
+            raise ConfigError(f"draft_tokens must be in [0, 64], got {self.draft_tokens}")
+        if self.draft_tokens and self.decoder != "jump_forward":
+            raise ConfigError("draft_tokens needs decoder='jump_forward' (the generate decoder "
+                              "does not speculate)")
         if self.decoder == "jump_forward" and not self.constrained:
             raise ConfigError("decoder 'jump_forward' needs constrained=True (it follows the "
                               "grammar); use decoder='generate' for unconstrained decoding")
@@ -440,9 +448,11 @@ class TransformersPlanner(TextPlanner):
             lm.model, dict(inputs), self._grammar(n_phases, with_set), _vocab_size(lm.model),
             max_new_tokens=cfg.max_new_tokens, max_time=cfg.timeout_s, do_sample=cfg.do_sample,
             temperature=cfg.temperature, top_p=cfg.top_p, seed=cfg.seed,
-            stop_token_ids=() if eos is None else (int(eos),))
+            stop_token_ids=() if eos is None else (int(eos),), draft_tokens=cfg.draft_tokens)
         meta.update(prompt_tokens=res.prompt_tokens, sampled_tokens=res.sampled,
                     forced_tokens=res.forced, forward_passes=res.forwards,
+                    subset_head_passes=res.subset_passes, draft_tokens=res.drafted,
+                    draft_accepted=res.accepted,
                     prefill_s=round(res.prefill_s, 3), grammar_s=round(res.mask_s, 3),
                     stopped=res.stopped)
         return torch.tensor(res.tokens, dtype=torch.long)
@@ -461,6 +471,8 @@ class TransformersPlanner(TextPlanner):
         }
         if cfg.prompt_style != "default" or cfg.decoder != "generate":
             meta.update(prompt_style=cfg.prompt_style, decoder=cfg.decoder)
+        if cfg.draft_tokens:
+            meta["draft_tokens_max"] = cfg.draft_tokens
         t0 = time.perf_counter()
         try:
             lm = self.loaded

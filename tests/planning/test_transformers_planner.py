@@ -114,9 +114,22 @@ def test_decode_loop_without_jump_forward_matches_generate(tiny_llama_dir, sprin
     ref_tokens = ref[0, inputs["input_ids"].shape[1]:].tolist()
     res = constrained_decode(lm.model, dict(inputs), grammar, _vocab_size(lm.model),
                              max_new_tokens=n_new, max_time=120.0, do_sample=False,
-                             jump_forward=False)
+                             jump_forward=False, subset_head=False)
     assert list(res.tokens) == ref_tokens
     assert len(res.tokens) == n_new and res.forced == 0 and res.stopped == "max_new_tokens"
+    # the allowed-token head picks the same greedy tokens as the full head
+    sub = constrained_decode(lm.model, dict(inputs), grammar, _vocab_size(lm.model),
+                             max_new_tokens=n_new, max_time=120.0, do_sample=False,
+                             jump_forward=False)
+    assert list(sub.tokens) == ref_tokens
+    assert 0 < sub.subset_passes <= sub.forwards and res.subset_passes == 0
+    # prompt-lookup speculation is exact under greedy decoding
+    spec = constrained_decode(lm.model, dict(inputs), grammar, _vocab_size(lm.model),
+                              max_new_tokens=n_new, max_time=120.0, do_sample=False,
+                              jump_forward=False, subset_head=False, draft_tokens=8)
+    assert list(spec.tokens) == ref_tokens
+    assert spec.drafted > 0 and spec.forwards < n_new
+    assert spec.sampled + spec.accepted == n_new
     jumped = constrained_decode(lm.model, dict(inputs), grammar, _vocab_size(lm.model),
                                 max_new_tokens=n_new, max_time=120.0, do_sample=False)
     assert jumped.forced > 0 and jumped.forwards < jumped.sampled + jumped.forced
