@@ -127,7 +127,8 @@ def convert_report(cache_dir: str, threads: int) -> dict:
     return {"gguf_load_and_convert_s": time.perf_counter() - t0, "source": lm.source}
 
 
-def arm_report(arm: str, seeds: list[int], threads: int, cache_dir: str, scene: str) -> dict:
+def arm_report(arm: str, seeds: list[int], threads: int, cache_dir: str, scene: str,
+               model: str = "smollm2") -> dict:
     """One arm in a fresh process: load from the converted copy, then one plan per seed.
 
     Cold = load + the first plan (grammar compilation included); warm = the later plans.
@@ -142,7 +143,7 @@ def arm_report(arm: str, seeds: list[int], threads: int, cache_dir: str, scene: 
     from forte_torch.tasks import family_of_scene
 
     facts = family_of_scene(scene).robot_facts(facts, PlantConfig().osc)
-    cfg = TransformersPlannerConfig(model="smollm2", cache_dir=cache_dir, seed=seeds[0],
+    cfg = TransformersPlannerConfig(model=model, cache_dir=cache_dir, seed=seeds[0],
                                     num_threads=threads, prompt_style=style, decoder=decoder,
                                     draft_tokens=draft)
     planner = TransformersPlanner(cfg)
@@ -190,11 +191,14 @@ def _child(args: list[str]) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def model_report(arms: list[str], seeds: list[int], threads: int, scene: str) -> dict:
+def model_report(arms: list[str], seeds: list[int], threads: int, scene: str,
+                 model: str = "smollm2") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        conv = _child(["--child-convert", tmp, "--threads", str(threads)])
+        conv = (_child(["--child-convert", tmp, "--threads", str(threads)])
+                if model == "smollm2" else {"gguf_load_and_convert_s": None, "source": None})
         rows = [_child(["--child-arm", arm, tmp, "--seeds", *map(str, seeds),
-                        "--threads", str(threads), "--scene", scene]) for arm in arms]
+                        "--threads", str(threads), "--scene", scene, "--model", model])
+                for arm in arms]
     return {"conversion": conv, "arms": rows, "cpu_count": os.cpu_count(),
             "note": "cold_s = load from the converted safetensors copy + the first plan "
                     "(grammar compilation included), in a fresh process; warm_plan_s = mean of "
@@ -207,7 +211,7 @@ def _fmt(v, spec: str) -> str:
 
 def print_table(rep: dict) -> None:
     conv = rep["conversion"]
-    print(f"first-ever GGUF load + conversion: {conv['gguf_load_and_convert_s']:.1f} s")
+    print(f"first-ever GGUF load + conversion: {_fmt(conv['gguf_load_and_convert_s'], '.1f')} s")
     head = ("arm", "threads", "load_s", "cold_s", "warm_s", "tok/plan", "tok/s",
             "prompt_tok", "fwd/plan", "schema_ok", "valid_ok")
     print(" | ".join(head))
@@ -234,8 +238,10 @@ def main() -> None:
         ap.add_argument("--seeds", type=int, nargs="+")
         ap.add_argument("--threads", type=int)
         ap.add_argument("--scene")
+        ap.add_argument("--model")
         a = ap.parse_args(argv)
-        print(json.dumps(arm_report(a.child_arm[0], a.seeds, a.threads, a.child_arm[1], a.scene)))
+        print(json.dumps(arm_report(a.child_arm[0], a.seeds, a.threads, a.child_arm[1], a.scene,
+                                    a.model)))
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", default=str(Path(__file__).resolve().parents[1] / "plans"))
@@ -247,6 +253,8 @@ def main() -> None:
                     help="one plan per seed and arm; the first is the cold plan")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ap.add_argument("--scene", default="spring_button")
+    ap.add_argument("--model", default="smollm2",
+                    help="smollm2 (default) or a local model folder (the smoke test's tiny one)")
     ap.add_argument("--no-cache-report", action="store_true")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -254,7 +262,8 @@ def main() -> None:
     if not args.no_cache_report:
         report["cache"] = cache_report(Path(args.cache), args.replays)
     if args.cold:
-        report["model"] = model_report(args.arms, args.seeds, args.threads, args.scene)
+        report["model"] = model_report(args.arms, args.seeds, args.threads, args.scene,
+                                       args.model)
     text = json.dumps(report, indent=1)
     print(text)
     if args.cold:
