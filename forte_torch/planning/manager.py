@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from forte_torch.exceptions import ConfigError, ForteError
@@ -77,7 +77,7 @@ class PlanManager:
                  timeout_s: float = DEFAULT_TIMEOUT_S, n_phases: int = 3, revision_mode: str = "monitor",
                  monitor: MonitorConfig | None = None, check_feasibility: bool = True,
                  latency_s: float = 0.0, reveal_validated_plan: bool = False,
-                 image_fn: Any = None) -> None:
+                 image_fn: Callable[[], Any] | None = None) -> None:
         if revision_mode not in ("monitor", "rule_only", "off"):
             raise ConfigError(f"revision_mode must be monitor, rule_only or off, got {revision_mode!r}")
         if not (latency_s >= 0 and latency_s < float("inf")):
