@@ -15,7 +15,12 @@ from typing import Any, ClassVar
 
 from forte_torch.exceptions import ConfigError, did_you_mean
 from forte_torch.planning.calls import DEFAULT_TIMEOUT_S
-from forte_torch.planning.transformers_backend import DEFAULT_MAX_NEW_TOKENS, DEFAULT_TEMPERATURE
+from forte_torch.planning.compact import check_prompt_style
+from forte_torch.planning.transformers_backend import (
+    DECODERS,
+    DEFAULT_MAX_NEW_TOKENS,
+    DEFAULT_TEMPERATURE,
+)
 
 __all__ = ["PLANNERS", "PlannerConfig", "RevisionPolicy", "make_planner"]
 
@@ -56,6 +61,10 @@ class PlannerConfig:
         reveal_validated_plan: revision prompts show the validated plan in force, whose
             bands derive from the declared stiffness (off: they show the planner's own
             proposal; see :mod:`forte_torch.planning.prompts`).
+        prompt_style: model planners: ``default`` (the prompt the shipped plan cache is keyed
+            by) or ``compact`` (short keys, expanded to full JSON before parsing).
+        decoder: model planners: ``generate`` or ``jump_forward`` (grammar-forced tokens fed
+            without sampling; needs constrained decoding).
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = {"extra": "forbid"}
@@ -72,6 +81,8 @@ class PlannerConfig:
     revision_mode: str = "monitor"
     sim_latency_s: float = 0.0
     reveal_validated_plan: bool = False
+    prompt_style: str = "default"
+    decoder: str = "generate"
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS and not (is_hf_spec(self.name) and hf_model(self.name)):
@@ -94,6 +105,9 @@ class PlannerConfig:
         if not (isinstance(self.sim_latency_s, (int, float)) and 0 <= self.sim_latency_s <= 600):
             raise ConfigError(f"planner.sim_latency_s must lie in [0, 600] simulated seconds, "
                               f"got {self.sim_latency_s!r}")
+        check_prompt_style(self.prompt_style)
+        if self.decoder not in DECODERS:
+            raise ConfigError(f"planner.decoder must be one of {', '.join(DECODERS)}, got {self.decoder!r}")
         if self.revision_mode not in _REVISION_MODES:
             raise ConfigError(f"planner.revision_mode must be one of {', '.join(_REVISION_MODES)}, "
                               f"got {self.revision_mode!r}")
@@ -142,7 +156,8 @@ def _from_config(cfg: PlannerConfig) -> Any:
     model = TransformersPlanner(TransformersPlannerConfig(
         model=hf_model(cfg.name) if is_hf_spec(cfg.name) else "smollm2",
         seed=cfg.seed or 0, timeout_s=cfg.timeout_s,
-        max_new_tokens=cfg.max_new_tokens, temperature=cfg.temperature, n_phases=cfg.n_phases))
+        max_new_tokens=cfg.max_new_tokens, temperature=cfg.temperature, n_phases=cfg.n_phases,
+        prompt_style=cfg.prompt_style, decoder=cfg.decoder))
     if cfg.cache_dir:
         return CachedPlanner(cfg.cache_dir, model_id=model.model_id, seed=cfg.seed or 0,
                              fallback=model)

@@ -160,7 +160,9 @@ class EpisodeConfig(BaseModel):
             if isinstance(val, float) and val.is_integer():
                 val = int(val)
             parts.append(f"{key}={val}")
-        parts += [self.planner.name, self.estimator.kind.value, f"seed={self.seed}"]  # type: ignore[union-attr]
+        # an hf:<folder or org/name> planner must not turn the run name into nested folders
+        planner = self.planner.name.replace(":", "-").replace("/", "-").replace("\\", "-")  # type: ignore[union-attr]
+        parts += [planner, self.estimator.kind.value, f"seed={self.seed}"]  # type: ignore[union-attr]
         return "_".join(str(p) for p in parts).replace(" ", "").replace("(", "").replace(")", "").replace(",", "-")
 
     def resolved(self) -> dict[str, Any]:

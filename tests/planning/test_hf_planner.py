@@ -23,10 +23,13 @@ def test_hf_names_build_the_transformers_planner(tiny_llama_dir):
     assert isinstance(by_name, TransformersPlanner)
     assert by_name.config.model == str(tiny_llama_dir)
     assert by_name.config.seed == 3 and by_name.config.prompt_style == "compact"
-    by_config = make_planner(PlannerConfig(name=spec, seed=2, n_phases=1, timeout_s=60.0))
+    by_config = make_planner(PlannerConfig(name=spec, seed=2, n_phases=1, timeout_s=60.0,
+                                           prompt_style="compact", decoder="jump_forward"))
     assert isinstance(by_config, TransformersPlanner)
     assert by_config.config.model == str(tiny_llama_dir)
     assert (by_config.config.seed, by_config.config.n_phases, by_config.config.timeout_s) == (2, 1, 60.0)
+    assert (by_config.config.prompt_style, by_config.config.decoder) == ("compact", "jump_forward")
+    assert make_planner(PlannerConfig(name=spec)).config.prompt_style == "default"
     assert by_config.model_id == tiny_llama_dir.name
 
 
@@ -41,6 +44,23 @@ def test_bad_hf_names_say_what_is_accepted(tiny_llama_dir):
         make_planner(f"hf:{tiny_llama_dir}", temprature=0.5)
     with pytest.raises(ConfigError, match=r"hf:<local folder or model id>"):
         PlannerConfig(name="hugging")
+    with pytest.raises(ConfigError, match="unknown prompt_style 'short'; accepted: default, compact"):
+        PlannerConfig(name="smollm2", prompt_style="short")
+    with pytest.raises(ConfigError, match=r"planner\.decoder must be one of generate, jump_forward"):
+        PlannerConfig(name="smollm2", decoder="greedy")
+
+
+def test_hf_run_names_stay_one_folder():
+    from forte_torch.runner.config import EpisodeConfig
+
+    for name in ("hf:org/name", "hf:/models/tiny", "hf:C:\\models\\tiny"):
+        run_name = EpisodeConfig.model_validate({"planner": {"name": name}}).run_name
+        assert "/" not in run_name and ":" not in run_name and "\\" not in run_name, run_name
+        assert "org-name" in run_name or "models-tiny" in run_name, run_name
+    # the shipped planners' run names are unchanged
+    assert EpisodeConfig().run_name == EpisodeConfig.model_validate(
+        {"planner": {"name": "scripted"}}).run_name
+    assert "_scripted_" in EpisodeConfig().run_name
 
 
 def _fake_hub_cache(root, model_id: str, folder) -> None:
