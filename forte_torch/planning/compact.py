@@ -251,11 +251,15 @@ def expand_compact_text(text: str) -> str | None:
 
 
 def _compact_revision_text(ctx: PlanContext) -> str:
-    """The default revision text with the plan in force written in compact keys."""
+    """The default revision text with the plan it shows (the planner's own proposal, or the
+    validated plan in force when ``reveal_validated_plan``) written in compact keys."""
     assert ctx.current_plan is not None
     text = _revision_text(ctx)
-    short = json.dumps(_compact_view(ctx.current_plan), separators=(",", ":"))
-    return text.replace(ctx.current_plan.model_dump_json(), short)
+    shown = ctx.current_plan if ctx.reveal_validated_plan else ctx.proposed_plan
+    if shown is None:
+        return text  # no plan JSON in the text: only the phase names
+    short = json.dumps(_compact_view(shown), separators=(",", ":"))
+    return text.replace(shown.model_dump_json(), short)
 
 
 def _compact_view(plan: PhasePlan) -> Any:

@@ -179,14 +179,21 @@ def test_compact_prompt_is_short_and_default_prompt_unchanged(spring200):
 
 def test_compact_revision_shows_the_plan_in_compact_keys(spring200):
     plan = ScriptedPlanner().plan(PlanContext(facts=spring200))
+    for kw in ({"proposed_plan": plan}, {"reveal_validated_plan": True}):
+        ctx = PlanContext(facts=spring200, current_plan=plan, phase_index=1,
+                          events=("over_force",), **kw)
+        user = build_compact_messages(ctx)[1]["content"]
+        assert plan.model_dump_json() not in user
+        assert '"ph":[{"n":"approach"' in user and '"fN":0.5' in user
+        assert "Monitor reasons: over_force." in user
+        full_user = build_messages(ctx)[1]["content"]
+        assert plan.model_dump_json() in full_user
+        assert full_user.replace(plan.model_dump_json(), "") == user.replace(
+            json.dumps(_view_of(user), separators=(",", ":")), "")
+    # no proposal to show (a rule-edited scripted plan): phase names only, in both styles
     ctx = PlanContext(facts=spring200, current_plan=plan, phase_index=1, events=("over_force",))
-    user = build_compact_messages(ctx)[1]["content"]
-    assert plan.model_dump_json() not in user
-    assert '"ph":[{"n":"approach"' in user and '"fN":0.5' in user
-    assert "Monitor reasons: over_force." in user
-    full_user = build_messages(ctx)[1]["content"]
-    assert full_user.replace(plan.model_dump_json(), "") == user.replace(
-        json.dumps(_view_of(user), separators=(",", ":")), "")
+    assert build_compact_messages(ctx)[1] == build_messages(ctx)[1]
+    assert '"ph"' not in build_compact_messages(ctx)[1]["content"]
 
 
 def _view_of(user: str):

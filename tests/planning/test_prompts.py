@@ -6,6 +6,7 @@ import json
 import re
 from pathlib import Path
 
+import pytest
 from planning_helpers import spring_facts, wall_facts
 
 from forte_torch.planning import ScriptedPlanner
@@ -77,7 +78,8 @@ def _k_numbers(plan) -> set[str]:
     return nums
 
 
-def _revision_prompt(k: float, *, reveal: bool = False, proposed: bool = True) -> str:
+def _revision_prompt(k: float, *, reveal: bool = False, proposed: bool = True,
+                     style: str = "default") -> str:
     out = _validated(k)
     ctx = PlanContext(facts=spring_facts(k), current_plan=out.plan,
                       proposed_plan=out.schema_plan if proposed else None,
@@ -86,15 +88,20 @@ def _revision_prompt(k: float, *, reveal: bool = False, proposed: bool = True) -
                       recent_metrics=({"step": 40, "phase": "press", "force_n": 2.25,
                                        "in_contact": True, "depth_m": 0.011},),
                       eigenvalues=(95.0, 140.0, 310.0))
+    if style == "compact":
+        from forte_torch.planning.compact import build_compact_messages
+
+        return render_messages(build_compact_messages(ctx))
     return render_messages(build_messages(ctx))
 
 
-def test_validated_plans_differ_across_k_but_revision_prompts_do_not():
+@pytest.mark.parametrize("style", ["default", "compact"])
+def test_validated_plans_differ_across_k_but_revision_prompts_do_not(style):
     plans = {k: _validated(k).plan for k in _KS}
     # the validator's bands depend on k (otherwise this test would prove nothing) ...
     assert len({json.dumps([list(p.force_band) for p in plan.phases]) for plan in plans.values()}) == len(_KS)
     # ... the revision prompts built from those validated plans do not
-    texts = {k: _revision_prompt(k) for k in _KS}
+    texts = {k: _revision_prompt(k, style=style) for k in _KS}
     assert len(set(texts.values())) == 1, "the revision prompt text changes with k"
     for k in _KS:
         text = texts[k]
