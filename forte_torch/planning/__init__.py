@@ -57,6 +57,10 @@ _EXPORTS = {
     "extract_json": "forte_torch.planning.outcome",
     "parse_plan_text": "forte_torch.planning.outcome",
     "process_raw_text": "forte_torch.planning.outcome",
+    "PROMPT_STYLES": "forte_torch.planning.compact",
+    "build_compact_messages": "forte_torch.planning.compact",
+    "check_prompt_style": "forte_torch.planning.compact",
+    "expand_compact_text": "forte_torch.planning.compact",
     "PROMPT_VERSION": "forte_torch.planning.prompts",
     "PlanContext": "forte_torch.planning.prompts",
     "build_messages": "forte_torch.planning.prompts",
@@ -117,6 +121,7 @@ __all__ = [
     "MAX_PHASES",
     "NAME_PATTERN",
     "PLANNERS",
+    "PROMPT_STYLES",
     "PROMPT_VERSION",
     "SMOLLM2_GGUF",
     "SMOLLM2_MODEL_ID",
@@ -169,14 +174,17 @@ __all__ = [
     "ValidationResult",
     "ValidatorConfig",
     "VerifyConfig",
+    "build_compact_messages",
     "build_messages",
     "cache_root",
     "call_planner",
     "check_feasibility",
+    "check_prompt_style",
     "clip_band",
     "common_rules",
     "cost_relevant_values",
     "describe_scene",
+    "expand_compact_text",
     "extract_json",
     "face_for",
     "facts_hash",
@@ -224,6 +232,12 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         write_cache_entry,
     )
     from forte_torch.planning.calls import PendingCall, PlanCall, call_planner, start_call
+    from forte_torch.planning.compact import (
+        PROMPT_STYLES,
+        build_compact_messages,
+        check_prompt_style,
+        expand_compact_text,
+    )
     from forte_torch.planning.factory import PLANNERS, PlannerConfig, RevisionPolicy, make_planner
     from forte_torch.planning.manager import PlanManager
     from forte_torch.planning.monitor import (
