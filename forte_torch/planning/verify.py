@@ -25,6 +25,7 @@ over-force steps, then the earlier first contact. Ties keep the sampling order.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,9 +35,10 @@ import torch
 
 from forte_torch.exceptions import ConfigError
 from forte_torch.planning.monitor import Metrics, MonitorConfig, SemanticMonitor
-from forte_torch.planning.schema import PhasePlan
+from forte_torch.planning.schema import Phase, PhasePlan
 
-__all__ = ["PlanScore", "SurrogateStart", "VerifyConfig", "score_plans", "select_plan", "surrogate_start"]
+__all__ = ["PlanScore", "SurrogateStart", "VerifyConfig", "push_body", "score_plans", "select_plan",
+           "surrogate_start"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -82,6 +84,9 @@ class SurrogateStart:
         geometry: the family's contact geometry (faces, goals, contact points).
         dt: control period [s].
         levels: the estimator's prior levels (stiffness prior -> Sigma_hat).
+        push: the family plans pushes on a contact set (``TaskFamily.push_prior``): while
+            the hand is on a set face (in contact, or a set not in ``press`` mode) the MPPI
+            samples pushes ``v`` with offsets ``u = k_n K_c^-1 v``, as the loop does.
     """
 
     x_ee: torch.Tensor
@@ -90,6 +95,7 @@ class SurrogateStart:
     geometry: Any
     dt: float
     levels: Any = None
+    push: bool = False
 
 
 def surrogate_start(config: Any) -> SurrogateStart:
@@ -124,7 +130,8 @@ def surrogate_start(config: Any) -> SurrogateStart:
         if callable(close):
             close()
     return SurrogateStart(x_ee=x_ee, k_c=torch.as_tensor(k_c, dtype=torch.float64), alpha=float(alpha),
-                          geometry=geometry, dt=dt, levels=cfg.estimator.levels)
+                          geometry=geometry, dt=dt, levels=cfg.estimator.levels,
+                          push=bool(family.push_prior))
 
 
 @dataclass(frozen=True)
@@ -190,21 +197,27 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
     x = start.x_ee.to(dt_).reshape(1, 3).repeat(b, 1)
     streak = [0] * b
     stats = [dict(success_step=None, in_band=0, over=0, first_contact=None, max_f=0.0) for _ in range(b)]
-    geometry = start.geometry
+    # each candidate moves its own copy of the object (a contact set follows the pushed body)
+    geometries = [copy.deepcopy(start.geometry) for _ in plans]
+    pushing = [False] * b
+    eye = torch.eye(3, dtype=dt_)
     for t in range(cfg.steps):
-        faces, pts, params, priors, normals = [], [], [], [], []
-        f_now = [0.0] * b
+        faces, pts, params, priors, normals, maps = [], [], [], [], [], []
         for i, mon in enumerate(monitors):
-            face = geometry.of(mon.phase)
+            geometry = geometries[i]
+            face = push_body(geometry, mon.phase, x[i])
             x_c = geometry.contact_point(face, x[i])
             n = face.normal.to(dt_).reshape(3)
             delta = penetration(x[i].reshape(1, 3), x_c.reshape(1, 3), n.reshape(1, 3))
             f = float(predicted_force(delta, sigma[i:i + 1], n.reshape(1, 3)).reshape(()))
             depth = float((x[i] - x_c) @ n)
             in_contact = depth > 0
-            f_now[i] = f
-            res = mon.step(Metrics(step=t, ee_to_contact_m=float(torch.linalg.norm(x[i] - x_c)),
-                                   force_n=f, in_contact=in_contact))
+            # the monitor reads what the loop's family metrics give it: the distance to the
+            # next proximity target (the contact set's rectangle), the force and contact
+            res = mon.step(Metrics(
+                step=t, ee_to_contact_m=geometry.proximity_distance(mon.plan, mon.state.phase_index,
+                                                                    x[i], face),
+                force_n=f, in_contact=in_contact))
             phase = mon.phase
             face = geometry.of(phase)
             x_c = geometry.contact_point(face, x[i])
@@ -228,6 +241,16 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
             normals.append(face.normal.to(dt_).reshape(3))
             params.append(phase_cost_params(phase, face, cfg.band_margin, dt_))
             priors.append(torch.tensor([float(v) for v in phase.action_prior], dtype=dt_))
+            push = start.push and face.is_set and (in_contact or face.mode != "press")
+            if push != pushing[i]:  # the stored plan changes meaning: restart from the prior
+                mppis[i].warm_start(priors[-1].reshape(1, 1, 3).expand(1, mcfg.horizon, 3))
+                pushing[i] = push
+            if push:
+                n_f = face.normal.to(dt_).reshape(3)
+                kc = start.k_c.to(dt_)
+                maps.append(float(n_f @ kc @ n_f) * torch.linalg.inv(kc))
+            else:
+                maps.append(eye)
         x_c_all = torch.stack(pts)
         state = ContactState.create(x_ee=x, x_contact=x_c_all, sigma_hat=sigma, k_c=k_c, alpha=alpha,
                                     dtype=dt_)
@@ -235,16 +258,18 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
         noise = torch.cat([torch.randn((1, mcfg.num_samples, mcfg.horizon, 3), generator=x.generator,
                                        dtype=dt_) for x in inputs])
         temperature = torch.tensor([float(x.temperature) for x in inputs], dtype=dt_)
+        amap = torch.stack(maps) if any(pushing) else None  # None: the offsets path, exactly
         result = mppi_step(torch.cat([x.plan for x in inputs]), torch.cat([x.prior for x in inputs]),
                            state, _cat_params(params), noise_l=mppis[0].noise_factor,
                            max_offset=inputs[0].bound, num_samples=mcfg.num_samples,
                            num_warm=mcfg.num_warm, temperature=temperature,
-                           include_nominal=mcfg.include_nominal, noise=noise)
+                           include_nominal=mcfg.include_nominal, noise=noise, action_map=amap)
         temps = adaptive_temperatures(result.costs, [mcfg.target_ess] * b, [mcfg.temperature] * b) \
             if mcfg.temperature_mode is TemperatureMode.ADAPTIVE else [None] * b
         for j, m in enumerate(mppis):
             m.commit(_row(result, j), state.index(j), params[j], inputs[j].bound,
-                     next_temperature=None if temps[j] is None else [temps[j]])
+                     next_temperature=None if temps[j] is None else [temps[j]],
+                     action_map=None if amap is None else amap[j:j + 1])
         action = result.action.reshape(b, 3)
         x = predict_step(state, torch.stack(normals), action)
     return [PlanScore(success=st["success_step"] is not None, success_step=st["success_step"],
@@ -252,6 +277,29 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
                       first_contact_step=st["first_contact"], max_force_n=round(st["max_f"], 6),
                       final_phase=monitors[i].state.phase_index)
             for i, st in enumerate(stats)]
+
+
+def push_body(geometry: Any, phase: Phase, x_ee: torch.Tensor) -> Any:
+    """The surrogate's model of a pushed body: the face ``phase`` names, after moving the
+    object (for a contact set pressed in ``press`` mode) ahead of the hand.
+
+    A body whose pressed face is not yet at its declared reaction surface (a box short of
+    the wall) slides along the face normal with the hand, without resistance, until that
+    face reaches the reaction surface; from there on the hand presses through it into the
+    reaction surface (the force the prior Sigma_hat predicts). Friction while sliding, tilt
+    and lift are not modelled. Other faces are returned as they are."""
+    face = geometry.of(phase)
+    if not (face.is_set and face.surface is not None and face.mode == "press"
+            and geometry.now_pos is not None):
+        return face
+    n = face.normal.to(torch.float64)
+    room = float((face.point - face.surface) @ n)       # how far the body can still slide [m]
+    ahead = float((x_ee.to(torch.float64) - face.surface) @ n)  # hand past the face [m]
+    shift = min(ahead, room)
+    if shift <= 0:
+        return face
+    geometry.update(geometry.now_pos + shift * n, geometry.now_rot)
+    return geometry.of(phase)
 
 
 def select_plan(plans: Sequence[PhasePlan | None], start: SurrogateStart,

@@ -94,3 +94,58 @@ def test_select_plan_prefers_the_plan_that_reaches_its_band(start):
     assert best == 2 and scores[0] is None
     assert scores[2].steps_in_band > scores[1].steps_in_band == 0
     assert scores[2].first_contact_step is not None
+
+
+def _box_template():
+    from forte_torch.sim.plant import PlantConfig
+    from forte_torch.sim.scenes import scene_facts
+    from forte_torch.tasks import family_of_scene
+
+    facts = family_of_scene("foam_wall").robot_facts(scene_facts("foam_wall"), PlantConfig().osc)
+    return process_raw_text(ScriptedPlanner().generate(PlanContext(facts=facts)).raw_text, facts).plan
+
+
+@pytest.fixture(scope="module")
+def box_start():
+    return surrogate_start({"scene": "foam_wall"})
+
+
+def test_the_pushed_box_slides_to_its_reaction_surface_and_no_further(box_start):
+    import copy
+
+    import torch
+
+    from forte_torch.planning.verify import push_body
+
+    plan = _box_template()
+    phase = plan.phases[1]  # push: a contact set on the box's near face
+    g = copy.deepcopy(box_start.geometry)
+    face = g.of(phase)
+    n = face.normal
+    room = float((face.point - face.surface) @ n)
+    assert room > 0.1 and box_start.push  # the box starts short of the wall; the family pushes
+    start_pos = g.now_pos.clone()
+    # a hand short of the face moves nothing
+    assert push_body(g, phase, face.surface - 0.01 * n).surface.tolist() == face.surface.tolist()
+    # a hand 3 cm past the face carries it (and the box) 3 cm
+    moved = push_body(g, phase, face.surface + 0.03 * n)
+    torch.testing.assert_close(moved.surface, face.surface + 0.03 * n)
+    torch.testing.assert_close(g.now_pos, start_pos + 0.03 * n)
+    # far past the reaction surface: the face stops there, the penetration is measured from it
+    stopped = push_body(g, phase, face.point + 0.05 * n)
+    torch.testing.assert_close(stopped.surface, face.point)
+    torch.testing.assert_close(stopped.point, face.point)
+    # the original geometry (every candidate's start) is untouched
+    torch.testing.assert_close(box_start.geometry.now_pos, start_pos)
+
+
+def test_the_surrogate_ranks_box_plans(box_start):
+    cfg = VerifyConfig(steps=160, num_samples=32, horizon=8)
+    good = _box_template()
+    never = _edit(_edit(good, 1, force_band=[40.0, 45.0]), 2, force_band=[40.0, 45.0])
+    best, scores = select_plan([never, good], box_start, cfg)
+    assert best == 1
+    # the template pushes the box to the wall and holds its band (MuJoCo: 9/10, Table III)
+    assert scores[1].success and scores[1].final_phase == 2
+    assert scores[1].first_contact_step is not None and scores[1].steps_in_band >= 20
+    assert not scores[0].success and scores[0].steps_in_band == 0
