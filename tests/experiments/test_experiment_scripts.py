@@ -172,6 +172,21 @@ def test_latency_sweep_tiny(tmp_path):
     assert by_lat[5.0]["summary"]["events"].get("revision_not_landed", 0) == 1
 
 
+def test_plan_verification_box_tiny(tmp_path):
+    out = tmp_path / "vbox"
+    run_script("plan_verification_box.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert_files(out, "verify_box.csv", "verify_box.md", "runs.csv", "verify_box.json")
+    runs = json.loads((out / "verify_box.json").read_text(encoding="utf-8"))["runs"]
+    arms = {name.split("_seed=")[0] for name in runs}
+    assert {"force_hold_template", "force_hold_K1", "force_hold_K2"} <= arms
+    for name, r in runs.items():
+        if "_K" in name:  # every model run names its candidates, each scored (or invalid)
+            k = int(name.split("_K")[1].split("_")[0])
+            assert 1 <= len(r["candidates"]) <= k
+            assert r["candidates"][0]["seed"] == int(name.split("seed=")[1])
+            assert r["share"] is not None and 0 <= r["share"]["share"] <= 1
+
+
 @pytest.mark.slow
 def test_tuning_ablation_tiny(tmp_path):
     out = tmp_path / "tune"
