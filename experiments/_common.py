@@ -202,3 +202,27 @@ def pyplot():
 
 def k_label(k: float) -> str:
     return f"k={k:g}"
+
+
+def robot_facts(scene: str, params: Mapping[str, Any]) -> Any:
+    """The facts an episode's planner and validator see: the scene's declared facts with the
+    robot's (its controller, hand support) added."""
+    from forte_torch.sim.config import PlantConfig
+    from forte_torch.sim.scenes import scene_facts
+    from forte_torch.tasks import family_of_scene
+
+    return family_of_scene(scene).robot_facts(scene_facts(scene, **params), PlantConfig().osc)
+
+
+def cached_entries(scene: str, params: Mapping[str, Any], plans_dir: Path = PLANS_DIR) -> list[Any]:
+    """The cache entries (with a seed) for the scene's first-plan prompt as an episode asks
+    it, sorted by sampling seed."""
+    from forte_torch.planning.cache import facts_hash, load_cache_entries
+    from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash
+
+    facts = robot_facts(scene, params)
+    ph = prompt_hash(build_messages(PlanContext(facts=facts, n_phases=3)))
+    fh = facts_hash(facts)
+    found = [e for e in load_cache_entries(plans_dir)
+             if e.prompt_hash == ph and e.facts_hash == fh and e.seed is not None]
+    return sorted(found, key=lambda e: e.seed)

@@ -23,7 +23,6 @@ Writes under --out: verify_box.csv / verify_box.md (one row per scene x arm), ru
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -51,33 +50,10 @@ RUN_HEADER = ["task", "arm", "run plan seed", "chosen plan seed", "status", "ste
               "in-band ratio", "max F_n [N]", "model share", "candidates (seed: surrogate success/step/in-band)"]
 
 
-def robot_facts(scene: str, params: dict[str, Any]) -> Any:
-    """The facts the episode's planner and validator see (scene facts + the robot's)."""
-    from forte_torch.sim.config import PlantConfig
-    from forte_torch.sim.scenes import scene_facts
-    from forte_torch.tasks import family_of_scene
-
-    return family_of_scene(scene).robot_facts(scene_facts(scene, **params), PlantConfig().osc)
-
-
 def pool_of(scene: str, params: dict[str, Any], plans_dir: Path) -> list[dict[str, Any]]:
     """The scene's cached SmolLM2 entries for the episode's first-plan prompt, by seed."""
-    from forte_torch.planning.cache import facts_hash
-    from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash
-
-    facts = robot_facts(scene, params)
-    ph = prompt_hash(build_messages(PlanContext(facts=facts, n_phases=3)))
-    fh = facts_hash(facts)
-    out = []
-    for path in sorted(plans_dir.glob("*.json")):
-        if path.name.endswith(".plan.json"):
-            continue
-        d = json.loads(path.read_text(encoding="utf-8"))
-        if d.get("raw_text") is None or d.get("prompt_hash") != ph or d.get("facts_hash") != fh:
-            continue
-        out.append({"path": path, "seed": int(d["meta"]["seed"]), "raw_text": d["raw_text"],
-                    "model_id": d["model_id"]})
-    return sorted(out, key=lambda e: e["seed"])
+    return [{"path": e.path, "seed": int(e.seed), "raw_text": e.raw_text, "model_id": e.model_id}
+            for e in C.cached_entries(scene, params, plans_dir) if e.raw_text is not None]
 
 
 def candidates_of(pool: list[dict[str, Any]], i: int, k_count: int) -> list[int]:
@@ -107,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if len(pool) < args.min_pool:
             print(f"[{row}] {len(pool)} cached plans < --min-pool {args.min_pool}: skipped")
             continue
-        facts = robot_facts(scene, params)
+        facts = C.robot_facts(scene, params)
         tmpl = process_raw_text(ScriptedPlanner().generate(PlanContext(facts=facts)).raw_text, facts).plan
         outs = [process_raw_text(e["raw_text"], facts, validate="full") for e in pool]
         ok = [j for j, o in enumerate(outs) if o.ok]

@@ -74,18 +74,7 @@ def run_name(row: str, arm: str, planner: str, seed: int, forced: bool = False) 
 
 def cached_seeds(scene: str, params: dict[str, Any]) -> list[int]:
     """The SmolLM2 sample seeds cached for the scene's prompt (as an episode sees it)."""
-    from forte_torch.planning.cache import CachedPlanner, facts_hash, load_cache_entries
-    from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash
-    from forte_torch.sim.config import PlantConfig
-    from forte_torch.sim.scenes import scene_facts
-    from forte_torch.tasks import family_of_scene
-
-    del CachedPlanner
-    facts = family_of_scene(scene).robot_facts(scene_facts(scene, **params), PlantConfig().osc)
-    ph = prompt_hash(build_messages(PlanContext(facts=facts, n_phases=3)))
-    fh = facts_hash(facts)
-    return sorted({e.seed for e in load_cache_entries(C.PLANS_DIR)
-                   if e.prompt_hash == ph and e.facts_hash == fh and e.seed is not None})
+    return sorted({e.seed for e in C.cached_entries(scene, params)})
 
 
 def build_runs(seeds: int, planners: Sequence[str], *, tiny: bool, video: bool) -> list[dict[str, Any]]:

@@ -191,7 +191,8 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
     mppis = [EnergyAwareMPPI(mcfg) for _ in plans]
     sigma = torch.stack([prior_matrix([lvl.value for lvl in p.stiffness_prior], start.levels,
                                       dtype=dt_) for p in plans])                      # (B, 3, 3)
-    k_c = start.k_c.to(dt_).expand(b, 3, 3)
+    kc0 = start.k_c.to(dt_)
+    k_c = kc0.expand(b, 3, 3)
     alpha = torch.full((b,), start.alpha, dtype=dt_)
     monitors = [SemanticMonitor(p, MonitorConfig()) for p in plans]  # its revisions are not made
     x = start.x_ee.to(dt_).reshape(1, 3).repeat(b, 1)
@@ -201,6 +202,7 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
     geometries = [copy.deepcopy(start.geometry) for _ in plans]
     pushing = [False] * b
     eye = torch.eye(3, dtype=dt_)
+    kc_inv = torch.linalg.inv(kc0)  # the push map k_n K_c^-1 (K_c is fixed in the surrogate)
     for t in range(cfg.steps):
         faces, pts, params, priors, normals, maps = [], [], [], [], [], []
         for i, mon in enumerate(monitors):
@@ -247,8 +249,7 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
                 pushing[i] = push
             if push:
                 n_f = face.normal.to(dt_).reshape(3)
-                kc = start.k_c.to(dt_)
-                maps.append(float(n_f @ kc @ n_f) * torch.linalg.inv(kc))
+                maps.append(float(n_f @ kc0 @ n_f) * kc_inv)
             else:
                 maps.append(eye)
         x_c_all = torch.stack(pts)

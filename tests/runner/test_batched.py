@@ -48,9 +48,9 @@ def runs(tmp_path_factory):
     return alone, together, calls
 
 
-def test_batched_summaries_equal_running_alone(runs):
-    alone, together, _ = runs
-    assert [s.name for s in together] == [s.name for s in alone]
+def _assert_same_summaries(alone, together) -> None:
+    """Each batched summary equals its episode run alone: EXACT keys equal, CLOSE keys to
+    rtol 1e-6."""
     for a, b in zip(alone, together, strict=True):
         da, db = a.deterministic(), b.deterministic()
         for key in EXACT:
@@ -59,6 +59,12 @@ def test_batched_summaries_equal_running_alone(runs):
             torch.testing.assert_close(torch.tensor(db[key], dtype=torch.float64),
                                        torch.tensor(da[key], dtype=torch.float64),
                                        rtol=1e-6, atol=1e-9, msg=f"{a.name}: {key}")
+
+
+def test_batched_summaries_equal_running_alone(runs):
+    alone, together, _ = runs
+    assert [s.name for s in together] == [s.name for s in alone]
+    _assert_same_summaries(alone, together)
     assert [s.status for s in alone[:3]] == ["success"] * 3 and alone[3].status == "budget"
 
 
@@ -112,11 +118,4 @@ def test_batched_box_episodes_with_pushes_equal_running_alone():
     alone = [run_episode(c) for c in cfgs]
     together = run_episodes(cfgs)
     assert any(s.first_contact_step is not None for s in alone)
-    for a, b in zip(alone, together, strict=True):
-        da, db = a.deterministic(), b.deterministic()
-        for key in EXACT:
-            assert da[key] == db[key], (a.name, key, da[key], db[key])
-        for key in CLOSE:
-            torch.testing.assert_close(torch.tensor(db[key], dtype=torch.float64),
-                                       torch.tensor(da[key], dtype=torch.float64),
-                                       rtol=1e-6, atol=1e-9, msg=f"{a.name}: {key}")
+    _assert_same_summaries(alone, together)
