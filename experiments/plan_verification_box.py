@@ -34,13 +34,11 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _common as C
+import table3_box_wall as T3
 
-#: (row key, scene, scene params, label)
-ROWS: tuple[tuple[str, str, dict[str, Any], str], ...] = (
-    ("force_hold", "foam_wall", {}, "force-hold (573 g, foam k_eff 200 N/m, [3, 8] N)"),
-    ("lift_90g", "wall_lift", {"box_mass": 0.09}, "wall-lift 90 g (mu 0.5)"),
-    ("tilted_spring", "tilted_spring", {"tilt_deg": 30.0}, "tilted spring 30 deg (k 200 N/m)"),
-)
+#: Table III's rows (row key, scene, scene params, label) but the forced 573 g lift, whose
+#: cached plan the validator rejects as infeasible
+ROWS: tuple[tuple[str, str, dict[str, Any], str], ...] = tuple(r for r in T3.ROWS if r[0] != "lift_573g")
 KS = (1, 2, 4, 8)
 HEADER = ["task", "arm", "pool", "runs", "success", "in-band ratio (mean)", "steps in band (median)",
           "max F_n [N] (median)", "model share", "model share beyond template",
