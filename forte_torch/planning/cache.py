@@ -33,17 +33,22 @@ from forte_torch.types import SceneFacts
 __all__ = [
     "CACHE_FORMAT",
     "DECODING_KEYS",
+    "DERIVED_FACTS",
     "CacheEntry",
     "CacheEntryExistsError",
     "CacheProblem",
     "CachedPlanner",
     "FilePlanner",
     "cache_root",
+    "declared_facts",
     "decoding_config",
+    "entry_record_problems",
     "facts_from_dict",
     "facts_hash",
     "load_cache_entries",
+    "machine_facts",
     "refresh_cache",
+    "rekey_cache",
     "verify_cache",
     "write_cache_entry",
 ]
@@ -82,9 +87,67 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "forte_torch"
 
 
-def facts_hash(facts: SceneFacts) -> str:
-    """sha256 (hex) of every field of the scene facts (the validator reads them)."""
-    payload = json.dumps(dataclasses.asdict(facts), sort_keys=True, default=repr)
+#: Facts fields that a task family computes from the robot model on the machine that runs
+#: it (:meth:`~forte_torch.tasks.TaskFamily.robot_facts`: IK solutions, Jacobians, K_c, the
+#: force capacity). They are left out of the cache key; see :func:`facts_hash`.
+DERIVED_FACTS = ("force_budget", "extra.robot")
+
+#: Significant digits the declared floats are rounded to before hashing, and the magnitude
+#: below which a declared float hashes as zero (SI units: m, N, kg; see :func:`facts_hash`).
+KEY_DIGITS, KEY_ZERO = 9, 1e-12
+
+#: How far this machine's derived facts may sit from an entry's stored ones before
+#: ``forte cache verify`` reports that the robot model changed (relative, absolute).
+DERIVED_RTOL, DERIVED_ATOL = 1e-4, 1e-5
+
+
+def declared_facts(facts: SceneFacts | Mapping[str, Any]) -> dict[str, Any]:
+    """The declared part of scene facts as a JSON-ready dict: every field but the derived
+    ones (:data:`DERIVED_FACTS`)."""
+    data = dataclasses.asdict(facts) if isinstance(facts, SceneFacts) else dict(facts)
+    data = json.loads(json.dumps(data, default=repr))
+    data.pop("force_budget", None)
+    if isinstance(data.get("extra"), dict):
+        data["extra"] = {k: v for k, v in data["extra"].items() if k != "robot"}
+    return data
+
+
+def _canonical(value: Any) -> Any:
+    """Floats rounded to :data:`KEY_DIGITS` significant digits, recursively (ints, strings,
+    booleans and None as they are)."""
+    if isinstance(value, float):
+        if abs(value) < KEY_ZERO:  # a computed zero (cos 90 degrees) is a zero
+            return 0.0
+        return float(f"{value:.{KEY_DIGITS}g}") + 0.0  # + 0.0: -0.0 hashes as 0.0
+    if isinstance(value, Mapping):
+        return {str(k): _canonical(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_canonical(v) for v in value]
+    return value
+
+
+def facts_hash(facts: SceneFacts | Mapping[str, Any]) -> str:
+    """The scene-facts part of a cache key: sha256 (hex) of the *declared* facts.
+
+    Two rules make the key the same on every machine:
+
+    * the derived facts (:data:`DERIVED_FACTS`: what a family computes from the robot model,
+      e.g. the box scenes' IK pose, Jacobian, K_c and force capacity) are left out. They
+      come out of an iterative IK and BLAS arithmetic, so another CPU computes other last
+      bits. Leaving them out loses nothing: the prompt hash covers what the model was shown
+      of them (the prompt prints the force budget to 0.1 N), a replayed plan is validated
+      against the facts of the machine that replays it, and ``forte cache verify`` checks
+      them against this machine's to :data:`DERIVED_RTOL` / :data:`DERIVED_ATOL`.
+    * the declared floats are rounded to :data:`KEY_DIGITS` (9) significant digits, and a
+      magnitude below 1e-12 (a computed zero) hashes as 0. Declared floats are a scene's
+      parameters through a few additions or a sine and cosine (a tilted axis): exact on
+      every CPU, or within an ulp or two (2e-16 relative) where a libm differs. Nine digits
+      keep every digit a scene declares (millimetres, grams, 0.1 N) and absorb such
+      differences: a value flips its rounding only if it lies within 2e-16 of a rounding
+      boundary, about one chance in 10^6 per computed float. Perturbations of 1e-15
+      relative leave the keys of every shipped entry as they are (tested).
+    """
+    payload = json.dumps(_canonical(declared_facts(facts)), sort_keys=True)
     return hashlib.sha256(payload.encode("utf-8")).hexdigest()
 
 
@@ -109,7 +172,8 @@ class CacheEntry:
 
     @property
     def seed(self) -> int | None:
-        return self.data.get("meta", {}).get("seed")
+        meta = self.data.get("meta", {})
+        return meta.get("seed") if isinstance(meta, Mapping) else None
 
     @property
     def raw_text(self) -> str | None:
@@ -217,20 +281,111 @@ class CacheProblem:
         return f"{self.file}: {self.what}"
 
 
+def machine_facts(facts: SceneFacts) -> SceneFacts:
+    """The facts this machine derives from an entry's declared facts: the stored derived
+    part dropped and computed again by the scene's family (with the OSC gains the entry
+    was written with), as an episode on this machine would before it looks the plan up."""
+    import dataclasses as dc
+
+    from forte_torch.control.config import OSCConfig
+    from forte_torch.tasks import family_of_scene
+
+    robot = facts.extra.get("robot") if isinstance(facts.extra, Mapping) else None
+    gains = {k: float(robot[k]) for k in ("kp", "max_offset")
+             if isinstance(robot, Mapping) and isinstance(robot.get(k), (int, float))}
+    extra = {k: v for k, v in facts.extra.items() if k != "robot"}
+    declared = dc.replace(facts, extra=extra)
+    return family_of_scene(facts.scene).robot_facts(declared, dc.replace(OSCConfig(), **gains))
+
+
+def _numbers_differ(stored: Any, live: Any, path: str = "") -> str | None:
+    """The first place where two JSON-like records differ beyond the derived tolerance
+    (structure exactly, numbers to :data:`DERIVED_RTOL` / :data:`DERIVED_ATOL`)."""
+    if isinstance(stored, bool) or isinstance(live, bool) or not (
+            isinstance(stored, (int, float)) and isinstance(live, (int, float))):
+        if isinstance(stored, Mapping) and isinstance(live, Mapping):
+            if set(stored) != set(live):
+                return f"{path or 'record'}: keys {sorted(set(stored) ^ set(live))} differ"
+            for k in sorted(stored):
+                found = _numbers_differ(stored[k], live[k], f"{path}.{k}" if path else str(k))
+                if found:
+                    return found
+            return None
+        if isinstance(stored, (list, tuple)) and isinstance(live, (list, tuple)):
+            if len(stored) != len(live):
+                return f"{path}: {len(stored)} values stored, {len(live)} computed here"
+            for i, (a, b) in enumerate(zip(stored, live, strict=True)):
+                found = _numbers_differ(a, b, f"{path}[{i}]")
+                if found:
+                    return found
+            return None
+        return None if stored == live else f"{path}: stored {stored!r}, computed here {live!r}"
+    if abs(float(stored) - float(live)) <= DERIVED_ATOL + DERIVED_RTOL * abs(float(live)):
+        return None
+    return f"{path}: stored {stored!r}, computed here {live!r}"
+
+
+def entry_record_problems(d: Mapping[str, Any]) -> list[str]:
+    """What is missing or of the wrong type in an entry's record (one line each)."""
+    out = []
+    for key in ("model_id", "prompt_hash", "facts_hash"):
+        if not isinstance(d.get(key), str):
+            out.append(f"{key} must be a string, got {type(d.get(key)).__name__}")
+    if not isinstance(d.get("facts"), Mapping):
+        out.append(f"facts must be an object, got {type(d.get('facts')).__name__}")
+    meta = d.get("meta", {})
+    if not isinstance(meta, Mapping):
+        out.append(f"meta must be an object, got {type(meta).__name__}")
+    else:
+        n = meta.get("n_phases", 3)
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 8:
+            out.append(f"meta.n_phases must be an integer in [1, 8], got {n!r}")
+        if meta.get("seed") is not None and (isinstance(meta["seed"], bool) or not isinstance(meta["seed"], int)):
+            out.append(f"meta.seed must be an integer or null, got {meta['seed']!r}")
+    for key in ("raw_text", "prompt_text"):
+        if d.get(key) is not None and not isinstance(d[key], str):
+            out.append(f"{key} must be a string or null, got {type(d[key]).__name__}")
+    version = d.get("validator_version", 1)
+    if isinstance(version, bool) or not isinstance(version, int):
+        out.append(f"validator_version must be an integer, got {version!r}")
+    if d.get("validator_rules", "full") not in ("full", "paper"):
+        out.append(f"validator_rules must be 'full' or 'paper', got {d.get('validator_rules')!r}")
+    return out
+
+
 def _entry_problems(entry: CacheEntry) -> list[CacheProblem]:
     d, name, out = entry.data, entry.path.name, []
+    malformed = entry_record_problems(d)
+    if malformed:  # a malformed entry is a problem, not a crash
+        return [CacheProblem(name, f"malformed entry: {m}") for m in malformed]
     try:
         facts = entry.facts()
     except Exception as exc:  # a malformed facts record is a problem, not a crash
         return [CacheProblem(name, f"facts do not rebuild a SceneFacts: {exc}")]
     if facts_hash(facts) != entry.facts_hash:
         out.append(CacheProblem(name, "facts_hash does not match its facts record"))
+    try:
+        live = machine_facts(facts)
+    except Exception as exc:  # the scene or its family is gone: every lookup misses
+        return [*out, CacheProblem(name, f"this machine cannot derive the scene's facts: {exc}")]
+    if facts_hash(live) != entry.facts_hash:
+        out.append(CacheProblem(
+            name, f"a lookup on this machine misses: its facts key here is {facts_hash(live)[:8]}, "
+            f"the entry's {entry.facts_hash[:8]}"))
+    stored_derived = {"force_budget": facts.force_budget, "robot": facts.extra.get("robot")}
+    live_derived = {"force_budget": live.force_budget, "robot": live.extra.get("robot")}
+    drift = _numbers_differ(json.loads(json.dumps(stored_derived, default=repr)),
+                            json.loads(json.dumps(live_derived, default=repr)))
+    if drift:
+        out.append(CacheProblem(name, "the robot model changed: its derived facts differ from this "
+                                f"machine's beyond rtol {DERIVED_RTOL:g} / atol {DERIVED_ATOL:g} ({drift})"))
     text = d.get("prompt_text")
     n_phases = int(d.get("meta", {}).get("n_phases", 3))
-    if isinstance(text, str) and text != render_messages(build_messages(PlanContext(facts=facts, n_phases=n_phases))):
+    messages = build_messages(PlanContext(facts=live, n_phases=n_phases))
+    if isinstance(text, str) and text != render_messages(messages):
         out.append(CacheProblem(name, "prompt_text is not the prompt the current code builds from "
                                 "its facts (the prompt changed: the entry is another prompt's)"))
-    elif prompt_hash(build_messages(PlanContext(facts=facts, n_phases=n_phases))) != entry.prompt_hash:
+    elif prompt_hash(messages) != entry.prompt_hash:
         out.append(CacheProblem(name, "prompt_hash does not match the prompt"))
     if entry.validator_version != VALIDATOR_VERSION:
         out.append(CacheProblem(name, f"validator_version {entry.validator_version} != current "
@@ -241,13 +396,19 @@ def _entry_problems(entry: CacheEntry) -> list[CacheProblem]:
             out.append(CacheProblem(name, f"stale {key}: the current validator ({entry.validator_rules} "
                                     f"rules) derives something else from the raw text"))
     raw = entry.path.with_suffix(".raw.txt")
-    if raw.exists() and entry.raw_text is not None and raw.read_text(encoding="utf-8") != entry.raw_text:
+    if raw.is_file() and entry.raw_text is not None and raw.read_text(encoding="utf-8") != entry.raw_text:
         out.append(CacheProblem(raw.name, "differs from the entry's raw_text"))
     plan_file = entry.path.with_suffix(".plan.json")
     if plan_file.exists():
+        try:
+            stored_plan = json.loads(plan_file.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            stored_plan = exc
         if derived["validated_plan"] is None:
             out.append(CacheProblem(plan_file.name, "exists, but the validator rejects the plan"))
-        elif json.loads(plan_file.read_text(encoding="utf-8")) != json.loads(json.dumps(derived["validated_plan"])):
+        elif isinstance(stored_plan, Exception):
+            out.append(CacheProblem(plan_file.name, f"cannot be read as JSON: {stored_plan}"))
+        elif stored_plan != json.loads(json.dumps(derived["validated_plan"])):
             out.append(CacheProblem(plan_file.name, "is not the validated plan"))
     return out
 
@@ -270,7 +431,8 @@ def refresh_cache(directory: str | Path) -> list[str]:
     changed = []
     for e in load_cache_entries(directory):
         problems = _entry_problems(e)
-        if not problems or any("prompt" in p.what or "facts" in p.what for p in problems):
+        if not problems or any("prompt" in p.what or "facts" in p.what or "malformed" in p.what
+                               or "lookup" in p.what or "robot model" in p.what for p in problems):
             continue
         data = dict(e.data)
         data.update(_derived(e.raw_text, e.facts(), e.validator_rules))
@@ -282,6 +444,42 @@ def refresh_cache(directory: str | Path) -> list[str]:
             plan_file.unlink()
         changed.append(e.path.name)
     return changed
+
+
+def rekey_cache(directory: str | Path) -> list[tuple[str, str]]:
+    """Give every entry whose stored ``facts_hash`` is not the current key of its own facts
+    record (written under an older key rule) the current key, and the file names that go
+    with it (the entry, its ``.raw.txt`` and ``.plan.json``). Nothing else changes: the raw
+    model text, the prompt, the facts record and the sampling metadata stay as written.
+    Returns ``(old name, new name)`` pairs; a name already taken is refused.
+    """
+    moved = []
+    for e in load_cache_entries(directory):
+        if entry_record_problems(e.data):
+            continue
+        try:
+            key = facts_hash(e.facts())
+        except Exception:  # verify reports a facts record that does not rebuild
+            continue
+        if key == e.facts_hash:
+            continue
+        old_prefix = f"-{e.facts_hash[:8]}-"
+        if old_prefix not in e.path.name:
+            raise PlannerError(f"cache entry {e.path.name} does not carry its key {e.facts_hash[:8]} "
+                               "in its name; rename it by hand")
+        new_path = e.path.with_name(e.path.name.replace(old_prefix, f"-{key[:8]}-", 1))
+        if new_path.exists():
+            raise CacheEntryExistsError(f"cannot rekey {e.path.name}: {new_path.name} already exists")
+        data = dict(e.data)
+        data["facts_hash"] = key
+        new_path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+        for suffix in (".raw.txt", ".plan.json"):
+            companion = e.path.with_suffix(suffix)
+            if companion.is_file() and not companion.is_symlink():
+                companion.rename(new_path.with_suffix(suffix))
+        e.path.unlink()
+        moved.append((e.path.name, new_path.name))
+    return moved
 
 
 def load_cache_entries(directory: str | Path) -> list[CacheEntry]:
@@ -334,6 +532,8 @@ class CachedPlanner(TextPlanner):
         ph = prompt_hash(build_messages(context))
         fh = facts_hash(context.facts)
         for e in load_cache_entries(self.directory):
+            if entry_record_problems(e.data):
+                continue  # malformed: `forte cache verify` names what is wrong with it
             if e.prompt_hash != ph or e.facts_hash != fh:
                 continue
             if self.model_id is not None and e.model_id != self.model_id:
