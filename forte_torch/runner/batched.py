@@ -3,11 +3,9 @@
 :func:`run_episodes` builds one :class:`~forte_torch.runner.Episode` per config and steps
 them together. Every control step runs each episode's :meth:`Episode.stages
 <forte_torch.runner.Episode.stages>` (sense, monitor, plan/revise, evaluate, record: the
-same code as a single episode) up to its two requests, and answers them for all episodes at
-once:
+same code as a single episode) up to its two requests, and answers them:
 
-* **estimate**: one batched estimator update over ``(B, 3, 3)`` with the contact gates as
-  the mask (one call per estimator configuration in the batch);
+* **estimate**: each episode's own update (a batch of one; see :meth:`_Lockstep._estimate`);
 * **act**: one batched MPPI step over ``(B, N, H, 3)`` (one per compatible MPPI
   configuration), each episode's noise drawn from its own seeded generator, its own warm
   start and adaptive temperature, then its own safety layer.
@@ -15,12 +13,14 @@ once:
 Episodes that are done (success, budget, plant error) drop out of the batch: the done
 mask. The plants step per environment (MuJoCo, with the 500 Hz NumPy OSC of each plant).
 
-Equivalence: an episode's summary equals running it alone with
-:func:`~forte_torch.runner.run_episode` up to floating-point reassociation in the batched
-kernels (row-wise reductions over a (B, N) tensor against a 1-D one): in our tests the
-status, step counts and in-band counts are identical and the float metrics agree to 1e-6
-relative (see ``tests/runner/test_batched.py``). The step logs can differ in the last
-rounded digit, so their digests are not compared.
+Equivalence: an episode's row does not depend on its neighbours. Its summary equals running
+it alone with :func:`~forte_torch.runner.run_episode`: status, step and in-band counts
+exactly, Sigma_hat bitwise in our tests, alone, in a pair and among 48 mixed configs, under
+the machine's native vector width and under AVX2 (``tests/runner/test_batch_rows.py``).
+The one batch-dependent path there was, the estimator's (a Python-float path up to 8
+elements, tensors beyond), is served per episode. The batched MPPI call shares one
+(B, N, H, 3) tensor, and its kernels treat each row alone (per-row reductions over N and
+H, batched matrix products of one shape per row).
 """
 
 from __future__ import annotations
@@ -143,24 +143,17 @@ class _Lockstep:
     # ---------------------------------------------------------------- estimate
 
     def _estimate(self, reqs: dict[int, EstimateRequest]) -> dict[int, bool]:
-        """One batched update per estimator configuration; only gated episodes move."""
-        answers = {i: False for i in reqs}
-        gated = [i for i, r in reqs.items() if r.reading.gate]
-        for group in _groups(gated, lambda i: _key(self.eps[i].cfg.estimator)):
-            t0 = time.perf_counter()
-            ctls = [self.eps[i].controller for i in group]
-            sigma = torch.stack([c.sigma for c in ctls])                          # (B, 3, 3)
-            force = torch.stack([reqs[i].force.to(torch.float64) for i in group])  # (B, 3)
-            delta = torch.stack([reqs[i].delta.to(torch.float64) for i in group])  # (B, 3)
-            res = ctls[0]._update(sigma, force, delta)
-            updated = res.updated.tolist()
-            for j, (i, ctl) in enumerate(zip(group, ctls, strict=True)):
-                ctl.sigma = res.stiffness[j].clone()
-                answers[i] = bool(updated[j])
-            share = (time.perf_counter() - t0) / len(group)
-            for i in group:
-                self.eps[i].timing["estimator_s"] += share
-        return answers
+        """Each episode's estimator update, by the episode itself (:meth:`Episode.serve`).
+
+        Not one batched call: the update takes a Python-float path for up to
+        :data:`~forte_torch.estimation._small.SMALL_BATCH` elements and the tensor path
+        beyond (or for a whole call when one element needs the eigenvalue floor), and the
+        two differ in the last bits (the tensor path's vectorised exp/log are not the
+        scalar libm's). A batched call would make a row's Σ̂ depend on how many and which
+        episodes share its batch; served by the episode it is what the episode computes
+        alone. The update is a few hundred flops: microseconds per episode-step.
+        """
+        return {i: self.eps[i].serve(r) for i, r in reqs.items()}
 
     # ---------------------------------------------------------------- act
 
@@ -257,10 +250,6 @@ def _cat_params(ps: Sequence[CostParams]) -> CostParams:
         vals = [getattr(p, f.name) for p in ps]
         out[f.name] = None if vals[0] is None else torch.cat(vals)
     return type(ps[0])(**out)
-
-
-def _key(cfg: Any) -> str:
-    return repr(dataclasses.asdict(cfg)) if dataclasses.is_dataclass(cfg) else repr(cfg)
 
 
 def _mppi_key(ep: Episode) -> tuple:
