@@ -234,15 +234,28 @@ def write_cache_entry(directory: str | Path, output: PlannerOutput, facts: Scene
     The validation is derived here, with the current validator and ``rules``, so an entry
     never holds another rule set's output under the default key. Raises
     :class:`CacheEntryExistsError` when the entry (same key, same seed) exists: entries are
-    never overwritten.
+    never overwritten. Nothing is written through a symlink: one at the entry's path or at
+    its ``.raw.txt`` / ``.plan.json`` (or a plans folder that is one) raises
+    :class:`~forte_torch._safe_io.UnsafePathError` before anything is written.
     """
+    from forte_torch._safe_io import (
+        make_output_dir,
+        refuse_symlink,
+        write_new_text,
+        write_text_nofollow,
+    )
+
     directory = Path(directory)
     path = directory / entry_name(facts, output)
+    raw_file, plan_file = path.with_suffix(".raw.txt"), path.with_suffix(".plan.json")
+    for p in (path, raw_file, plan_file):
+        refuse_symlink(p, "plan cache file")
+    exists = CacheEntryExistsError(
+        f"plan cache entry {path.name} already exists in {directory}; entries are never "
+        "overwritten: sample another seed, or write into another folder")
     if path.exists():
-        raise CacheEntryExistsError(
-            f"plan cache entry {path.name} already exists in {directory}; entries are never "
-            "overwritten: sample another seed, or write into another folder")
-    directory.mkdir(parents=True, exist_ok=True)
+        raise exists
+    make_output_dir(directory, "plans folder", use="a plan cache")
     fh = facts_hash(facts)
     data = {
         "format": CACHE_FORMAT,
@@ -261,12 +274,14 @@ def write_cache_entry(directory: str | Path, output: PlannerOutput, facts: Scene
         "raw_text": output.raw_text,
         **_derived(output.raw_text, facts, rules),
     }
-    with path.open("x", encoding="utf-8") as fh_out:  # "x": fail rather than overwrite
-        fh_out.write(json.dumps(data, indent=1) + "\n")
+    try:  # O_EXCL | O_NOFOLLOW: fail rather than overwrite, never write through a link
+        write_new_text(path, json.dumps(data, indent=1) + "\n", what="plan cache entry")
+    except FileExistsError:
+        raise exists from None
     if output.raw_text is not None:
-        path.with_suffix(".raw.txt").write_text(output.raw_text, encoding="utf-8")
+        write_text_nofollow(raw_file, output.raw_text, what="plan cache file")
     if write_plan and data["validated_plan"] is not None:
-        path.with_suffix(".plan.json").write_text(_plan_text(data["validated_plan"]), encoding="utf-8")
+        write_text_nofollow(plan_file, _plan_text(data["validated_plan"]), what="plan cache file")
     return path
 
 
@@ -436,10 +451,12 @@ def refresh_cache(directory: str | Path) -> list[str]:
             continue
         data = dict(e.data)
         data.update(_derived(e.raw_text, e.facts(), e.validator_rules))
-        e.path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+        from forte_torch._safe_io import write_text_nofollow
+
+        write_text_nofollow(e.path, json.dumps(data, indent=1) + "\n", what="plan cache entry")
         plan_file = e.path.with_suffix(".plan.json")
         if data["validated_plan"] is not None:
-            plan_file.write_text(_plan_text(data["validated_plan"]), encoding="utf-8")
+            write_text_nofollow(plan_file, _plan_text(data["validated_plan"]), what="plan cache file")
         elif plan_file.exists():
             plan_file.unlink()
         changed.append(e.path.name)
@@ -472,10 +489,17 @@ def rekey_cache(directory: str | Path) -> list[tuple[str, str]]:
             raise CacheEntryExistsError(f"cannot rekey {e.path.name}: {new_path.name} already exists")
         data = dict(e.data)
         data["facts_hash"] = key
-        new_path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+        from forte_torch._safe_io import refuse_symlink, write_new_text
+
+        for suffix in (".raw.txt", ".plan.json"):
+            refuse_symlink(e.path.with_suffix(suffix), "plan cache file")
+            if new_path.with_suffix(suffix).exists() or new_path.with_suffix(suffix).is_symlink():
+                raise CacheEntryExistsError(f"cannot rekey {e.path.name}: "
+                                            f"{new_path.with_suffix(suffix).name} already exists")
+        write_new_text(new_path, json.dumps(data, indent=1) + "\n", what="plan cache entry")
         for suffix in (".raw.txt", ".plan.json"):
             companion = e.path.with_suffix(suffix)
-            if companion.is_file() and not companion.is_symlink():
+            if companion.is_file():
                 companion.rename(new_path.with_suffix(suffix))
         e.path.unlink()
         moved.append((e.path.name, new_path.name))

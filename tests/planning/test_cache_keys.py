@@ -222,3 +222,25 @@ def test_verify_reports_a_malformed_entry_in_one_line(tmp_path, capsys, edit):
 
     good = load_cache_entries(SHIPPED)[0].facts()
     assert not propose(CachedPlanner(plans), PlanContext(facts=good)).ok
+
+
+def test_rekey_gives_old_rule_entries_the_current_key_and_keeps_the_raw_text(tmp_path, capsys):
+    plans = tmp_path / "plans"
+    plans.mkdir()
+    src = next(e for e in load_cache_entries(SHIPPED) if e.data["scene"] == "foam_wall")
+    data = json.loads(src.path.read_text())
+    old_key = _old_rule_key(data["facts"])
+    data["facts_hash"] = old_key
+    old_name = src.path.name.replace(f"-{src.facts_hash[:8]}-", f"-{old_key[:8]}-")
+    (plans / old_name).write_text(json.dumps(data, indent=1) + "\n")
+    raw = src.path.with_suffix(".raw.txt").read_text()
+    (plans / old_name).with_suffix(".raw.txt").write_text(raw)
+    (plans / old_name).with_suffix(".plan.json").write_text(src.path.with_suffix(".plan.json").read_text())
+    assert any("a lookup on this machine misses" in p.what for p in verify_cache(plans)[1])
+    assert main(["cache", "rekey", str(plans)]) == 0
+    assert f"-> {src.path.name}" in capsys.readouterr().out
+    assert sorted(p.name for p in plans.iterdir()) == sorted(
+        [src.path.name, src.path.with_suffix(".raw.txt").name, src.path.with_suffix(".plan.json").name])
+    assert verify_cache(plans)[1] == []
+    assert (plans / src.path.name).with_suffix(".raw.txt").read_text() == raw
+    assert json.loads((plans / src.path.name).read_text())["raw_text"] == data["raw_text"]
