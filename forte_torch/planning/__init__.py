@@ -15,6 +15,8 @@ _EXPORTS = {
     "refresh_cache": "forte_torch.planning.cache",
     "PendingCall": "forte_torch.planning.calls",
     "start_call": "forte_torch.planning.calls",
+    "PlannerWorker": "forte_torch.planning.worker",
+    "ProcessCall": "forte_torch.planning.worker",
     "ShareReport": "forte_torch.planning.share",
     "cost_relevant_values": "forte_torch.planning.share",
     "model_share": "forte_torch.planning.share",
@@ -156,6 +158,8 @@ __all__ = [
     "Planner",
     "PlannerConfig",
     "PlannerOutput",
+    "PlannerWorker",
+    "ProcessCall",
     "Proposal",
     "ProximityTrigger",
     "Repair",
@@ -323,3 +327,4 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         select_plan,
         surrogate_start,
     )
+    from forte_torch.planning.worker import PlannerWorker, ProcessCall

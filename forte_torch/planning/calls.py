@@ -5,12 +5,19 @@ An exception inside the planner, a call that ran past ``timeout_s``, garbage tex
 schema violation all become a :class:`PlanCall` with ``ok = False`` and a reason, and the
 caller keeps its plan. Only a missing optional dependency (a broken install) propagates.
 
-Every call runs in a worker (a daemon thread, :class:`PendingCall`). The caller waits for it
-at most until the wall-clock deadline ``timeout_s``; past it the call is *abandoned*: its
-result, should one ever come, is discarded, and a planner that hangs forever cannot block
-the loop or the interpreter's exit. (Python cannot kill a thread; the transformers planner
-also stops its own generation at ``timeout_s``, so a model call is interrupted, not just
-abandoned.)
+Every call runs in a worker, a thread or a process:
+
+* a daemon thread (:class:`PendingCall`, what :func:`start_call` does with a planner
+  object). The caller waits for it at most until the wall-clock deadline ``timeout_s``;
+  past it the call is *abandoned*: its result, should one ever come, is discarded. Python
+  cannot kill a thread: an abandoned call keeps running (and competing for the CPU), and a
+  planner that holds the GIL keeps the caller from even noticing its deadline. Fit for
+  planners that cannot hang (scripted, cache, file); the transformers planner also stops its
+  own generation at ``timeout_s``.
+* a worker process (:class:`~forte_torch.planning.worker.ProcessCall`, what
+  :func:`start_call` does with a :class:`~forte_torch.planning.worker.PlannerWorker`): the
+  call is killed at its deadline, whatever it does, and nothing of it keeps running. The
+  default for model planners in an episode (``PlannerConfig.isolation``).
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from forte_torch.exceptions import MissingDependencyError
 from forte_torch.planning.prompts import PlanContext
@@ -141,14 +149,21 @@ class PendingCall:
         return self._abandoned
 
 
-def start_call(planner: Planner, context: PlanContext, *, validate: bool | str,
-               timeout_s: float, check_feasibility: bool = True) -> PendingCall:
-    """Start one guarded call in a worker; poll or wait on the returned :class:`PendingCall`."""
+def start_call(planner: Any, context: PlanContext, *, validate: bool | str,
+               timeout_s: float, check_feasibility: bool = True) -> Any:
+    """Start one guarded call in a worker; poll or wait on the returned :class:`PendingCall`
+    (a thread; a :class:`~forte_torch.planning.worker.ProcessCall` when ``planner`` is a
+    :class:`~forte_torch.planning.worker.PlannerWorker`, whose process holds the planner)."""
+    from forte_torch.planning.worker import PlannerWorker
+
+    if isinstance(planner, PlannerWorker):
+        return planner.start_call(context, validate=validate, timeout_s=timeout_s,
+                                  check_feasibility=check_feasibility)
     return PendingCall(planner, context, validate=validate, timeout_s=timeout_s,
                        check_feasibility=check_feasibility)
 
 
-def call_planner(planner: Planner, context: PlanContext, *, validate: bool | str,
+def call_planner(planner: Any, context: PlanContext, *, validate: bool | str,
                  timeout_s: float, check_feasibility: bool = True) -> PlanCall:
     """Call ``planner`` once through parse -> schema -> validator and wait for the answer,
     at most ``timeout_s`` of wall time; never raises for a failed or hung call (see the

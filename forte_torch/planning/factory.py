@@ -5,10 +5,23 @@ Names: ``scripted`` (the family templates), ``smollm2`` (the installed SmolLM2 w
 ``transformers`` (any local model folder), ``cache`` (replay a plan cache) and ``file``
 (replay one stored plan). ``hf:<folder or model id>`` is the ``transformers`` planner on
 that model (a model id resolves from the local Hugging Face cache only, never the hub).
+``py:<module>:<factory>`` is a planner of your own: ``factory(config)`` is called with the
+:class:`PlannerConfig` and returns a planner (an object with ``name`` and
+``generate(context)``, see :class:`~forte_torch.planning.Planner`). The module must be
+importable where the planner runs (a worker process, see ``isolation``): a package, or a
+module on ``sys.path``; keep the factory cheap and load models on the first ``generate``,
+as the built-in model planners do. A ``py:`` name runs code that is already importable
+here (a config names code, it never carries any), so it is refused unless the environment
+sets ``FORTE_TORCH_ALLOW_PY_PLANNERS=1``.
+
+Where a call runs is ``PlannerConfig.isolation`` (:mod:`forte_torch.planning.worker`).
 """
 
 from __future__ import annotations
 
+import importlib
+import os
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -22,7 +35,7 @@ from forte_torch.planning.transformers_backend import (
     DEFAULT_TEMPERATURE,
 )
 
-__all__ = ["PLANNERS", "PlannerConfig", "RevisionPolicy", "make_planner"]
+__all__ = ["ISOLATION_MODES", "PLANNERS", "PlannerConfig", "RevisionPolicy", "make_planner"]
 
 #: Planner names and what each replays or runs.
 PLANNERS: Mapping[str, str] = {
@@ -35,6 +48,14 @@ PLANNERS: Mapping[str, str] = {
 
 RevisionPolicy = str  # "monitor" | "rule_only" | "off"
 _REVISION_MODES = ("monitor", "rule_only", "off")
+
+#: Where planner calls run: ``auto`` (a worker process for the planners that can hang: the
+#: model planners and ``py:`` planners; a thread for ``scripted``, ``cache`` and ``file``),
+#: ``thread`` (a daemon thread in this process: a call past its deadline is abandoned, not
+#: stopped) or ``process`` (a persistent worker process, killed at a call's deadline).
+ISOLATION_MODES = ("auto", "thread", "process")
+#: Planners ``isolation="auto"`` calls in a thread: they replay or template text and cannot hang.
+_THREAD_SAFE_PLANNERS = ("scripted", "cache", "file")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -65,6 +86,12 @@ class PlannerConfig:
             by) or ``compact`` (short keys, expanded to full JSON before parsing).
         decoder: model planners: ``generate`` or ``jump_forward`` (grammar-forced tokens fed
             without sampling; needs constrained decoding).
+        isolation: where calls run, one of :data:`ISOLATION_MODES`: ``auto`` (default: a
+            worker process for ``smollm2``, ``transformers``, ``hf:`` and ``py:`` planners, a
+            thread for ``scripted``, ``cache`` and ``file``), ``thread`` or ``process``. Only
+            a process stops a call that hangs or holds the GIL at its deadline
+            (:class:`~forte_torch.planning.worker.PlannerWorker`); it changes where the planner
+            runs, never what it answers.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = {"extra": "forbid"}
@@ -83,10 +110,15 @@ class PlannerConfig:
     reveal_validated_plan: bool = False
     prompt_style: str = "default"
     decoder: str = "generate"
+    isolation: str = "auto"
 
     def __post_init__(self) -> None:
-        if self.name not in PLANNERS and not (is_hf_spec(self.name) and hf_model(self.name)):
+        if self.name not in PLANNERS and not (is_hf_spec(self.name) and hf_model(self.name)) \
+                and not (is_py_spec(self.name) and py_target(self.name)):
             raise ConfigError("planner.name: " + _unknown(self.name))
+        if self.isolation not in ISOLATION_MODES:
+            raise ConfigError(f"planner.isolation must be one of {', '.join(ISOLATION_MODES)}, "
+                              f"got {self.isolation!r}")
         if self.name == "cache" and not self.cache_dir:
             raise ConfigError("planner 'cache' needs the plan cache folder: planner.cache_dir "
                               "(`--plans DIR` on the command line)")
@@ -112,10 +144,17 @@ class PlannerConfig:
             raise ConfigError(f"planner.revision_mode must be one of {', '.join(_REVISION_MODES)}, "
                               f"got {self.revision_mode!r}")
 
+    def resolved_isolation(self) -> str:
+        """``thread`` or ``process``: :attr:`isolation` with ``auto`` resolved for this planner."""
+        if self.isolation != "auto":
+            return self.isolation
+        return "thread" if self.name in _THREAD_SAFE_PLANNERS else "process"
+
 
 def _unknown(name: str) -> str:
     return (f"unknown planner {name!r}{did_you_mean(name, list(PLANNERS))}; available: "
-            f"{', '.join(PLANNERS)}, {HF_PREFIX}<local folder or model id>")
+            f"{', '.join(PLANNERS)}, {HF_PREFIX}<local folder or model id>, "
+            f"{PY_PREFIX}<module>:<factory>")
 
 
 #: Prefix of a planner name that names a local model: ``hf:/path/to/folder``, ``hf:org/name``.
@@ -136,6 +175,62 @@ def hf_model(name: str) -> str:
     return model
 
 
+#: Prefix of a planner name that names a factory of your own: ``py:my_package.planners:make``.
+PY_PREFIX = "py:"
+_PY_TARGET = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
+
+
+def is_py_spec(name: object) -> bool:
+    """Whether ``name`` is a ``py:<module>:<factory>`` planner name."""
+    return isinstance(name, str) and name.startswith(PY_PREFIX)
+
+
+def py_target(name: str) -> str:
+    """The ``<module>:<factory>`` of a ``py:`` planner name; a :class:`ConfigError` if it is
+    not of that form (checked here; imported only when the planner is built)."""
+    target = name[len(PY_PREFIX):].strip()
+    if not _PY_TARGET.fullmatch(target):
+        raise ConfigError(f"planner {name!r}: write {PY_PREFIX}<module>:<factory>, a dotted module "
+                          f"path and the name of a callable in it (e.g. "
+                          f"{PY_PREFIX}my_lab.planners:make_planner)")
+    return target
+
+
+#: The environment variable that allows ``py:`` planners (off unless set to ``1``).
+PY_PLANNERS_ENV = "FORTE_TORCH_ALLOW_PY_PLANNERS"
+
+
+def _from_import(cfg: PlannerConfig) -> Any:
+    """Build a ``py:<module>:<factory>`` planner: ``factory(cfg)``.
+
+    Only with ``FORTE_TORCH_ALLOW_PY_PLANNERS=1`` in the environment: a ``py:`` name makes a
+    config (a sweep file, a shared run's ``config.json``) import and run code, so reading a
+    config never does that unless the person running it said so.
+    """
+    if os.environ.get(PY_PLANNERS_ENV) != "1":
+        raise ConfigError(f"planner {cfg.name!r} imports and runs code named by a config; set "
+                          f"{PY_PLANNERS_ENV}=1 to allow py: planners (only for configs you trust)")
+    module_name, _, attr = py_target(cfg.name).partition(":")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(f"planner {cfg.name!r}: module {module_name!r} cannot be imported "
+                          f"({type(exc).__name__}: {exc}); it must be a package or a module on "
+                          f"sys.path") from None
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ConfigError(f"planner {cfg.name!r}: module {module_name!r} has no {attr!r}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise ConfigError(f"planner {cfg.name!r}: {attr!r} is a {type(obj).__name__}, not a "
+                          f"callable factory(config) -> planner")
+    planner = obj(cfg)
+    if not callable(getattr(planner, "generate", None)):
+        raise ConfigError(f"planner {cfg.name!r}: the factory returned a {type(planner).__name__}, "
+                          f"which has no generate(context); it must return a planner")
+    return planner
+
+
 def _from_config(cfg: PlannerConfig) -> Any:
     from forte_torch.planning.cache import CachedPlanner, FilePlanner
     from forte_torch.planning.scripted import ScriptedPlanner
@@ -144,6 +239,8 @@ def _from_config(cfg: PlannerConfig) -> Any:
         TransformersPlannerConfig,
     )
 
+    if is_py_spec(cfg.name):
+        return _from_import(cfg)
     if cfg.name == "scripted":
         return ScriptedPlanner()
     if cfg.name == "file":
@@ -196,7 +293,8 @@ def make_planner(spec: str | PlannerConfig = "scripted", /, **kwargs: Any) -> An
 
     Args:
         spec: a planner name (:data:`PLANNERS`), ``hf:<local folder or model id>`` (the
-            ``transformers`` planner on that model), or a :class:`PlannerConfig`.
+            ``transformers`` planner on that model), ``py:<module>:<factory>`` (your own:
+            ``factory(PlannerConfig(name=spec))``), or a :class:`PlannerConfig`.
         **kwargs: with a name, the planner's own settings: ``directory``, ``model_id``,
             ``seed``, ``fallback`` (``cache``); ``path`` (``file``); the
             :class:`~forte_torch.planning.TransformersPlannerConfig` fields (``smollm2``,
@@ -208,6 +306,11 @@ def make_planner(spec: str | PlannerConfig = "scripted", /, **kwargs: Any) -> An
         if kwargs:
             raise ConfigError("make_planner(PlannerConfig) takes no keywords; put them in the config")
         return _from_config(spec)
+    if is_py_spec(spec):
+        if kwargs:
+            raise ConfigError(f"planner {spec!r} takes no keywords; its factory reads a "
+                              f"PlannerConfig: make_planner(PlannerConfig(name={spec!r}, ...))")
+        return _from_import(PlannerConfig(name=spec))
     if is_hf_spec(spec):
         from forte_torch.planning.transformers_backend import (
             TransformersPlanner,

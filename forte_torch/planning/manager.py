@@ -11,13 +11,18 @@ to the bounded rule edit (re-validated). Nothing here raises for a failed model 
 counted, logged in the returned record, and the plan in force stays.
 
 Revisions are asynchronous. The model call runs in a worker with a wall-clock deadline
-(:class:`~forte_torch.planning.calls.PendingCall`); with ``latency_s = 0`` the manager
+(:class:`~forte_torch.planning.calls.PendingCall`, a thread, or with ``isolation="process"``
+a :class:`~forte_torch.planning.worker.PlannerWorker`, a process killed at the deadline:
+the default for model planners named by a :class:`~forte_torch.planning.PlannerConfig`);
+with ``latency_s = 0`` the manager
 waits for it within the step that asked (the paper's synchronous loop, reproducible), with
 ``latency_s > 0`` the loop keeps executing the plan in force and the revision lands
 ``latency_s`` simulated seconds after it was asked for (``revise(..., now_s=...)``), as a
 model call of that length would on a robot. A call still running at its landing time is
-waited for until its deadline, then abandoned and counted as a failure: a hung planner never
-blocks the loop for longer than ``timeout_s``. While a model revision is in flight, a due
+waited for until its deadline, then abandoned (a thread) or killed (a process) and counted as
+a failure and a ``planner_timeout``: a hung planner never blocks the loop for longer than
+``timeout_s`` (in a thread, unless it holds the GIL). :meth:`close` (the end of an episode)
+shuts the manager's worker process down. While a model revision is in flight, a due
 revision is made by the bounded rule edit instead (recorded with ``model_in_flight: true``):
 the robot keeps its quick fixes while the model thinks.
 
@@ -35,6 +40,7 @@ from typing import Any
 
 from forte_torch.exceptions import ConfigError, ForteError
 from forte_torch.planning.calls import DEFAULT_TIMEOUT_S, PendingCall, PlanCall, start_call
+from forte_torch.planning.factory import PlannerConfig, make_planner
 from forte_torch.planning.monitor import (
     Metrics,
     MonitorConfig,
@@ -47,6 +53,7 @@ from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.results import Planner
 from forte_torch.planning.schema import Phase, PhasePlan
 from forte_torch.planning.validators import validate_plan
+from forte_torch.planning.worker import PlannerWorker, ProcessCall, resolve_isolation
 from forte_torch.types import SceneFacts
 
 __all__ = ["PlanManager"]
@@ -56,10 +63,14 @@ class PlanManager:
     """Owns the plan in force and everything that may change it.
 
     Args:
-        planner: any :class:`~forte_torch.planning.Planner`.
+        planner: any :class:`~forte_torch.planning.Planner` (called in a thread unless
+            ``isolation="process"``, then pickled into a worker process), a
+            :class:`~forte_torch.planning.PlannerConfig` (built where its calls run) or a
+            :class:`~forte_torch.planning.worker.PlannerWorker` (shared: the caller closes it).
         facts: the scene's facts (the validator reads them; the prompt reads what it may).
         validate: ``"full"`` or ``"paper"`` (the validator's rule set) or False (no validator).
-        timeout_s: a planner call that takes longer is discarded and counted as a failure.
+        timeout_s: a planner call that takes longer is discarded and counted as a failure
+            (None: the config's ``timeout_s``, else :data:`~forte_torch.planning.calls.DEFAULT_TIMEOUT_S`).
         n_phases: phases asked of the model.
         revision_mode: ``monitor`` (model, then rule edits), ``rule_only`` or ``off``.
         monitor: the monitor's thresholds, watchers and revision budget.
@@ -71,22 +82,44 @@ class PlanManager:
             from k) instead of the planner's own proposal. Off by default.
         image_fn: called with no arguments for each planner call; its return value (a rendered
             scene, for vision-language planners) becomes ``PlanContext.image``.
+        isolation: ``auto``, ``thread`` or ``process``
+            (:func:`~forte_torch.planning.worker.resolve_isolation`: ``auto`` is a process for
+            a config of a model or ``py:`` planner, a thread for any other config and for a
+            planner object). A process stops a call that hangs or holds the GIL at its
+            deadline; a planner object that cannot be pickled needs ``thread``
+            (a :class:`ConfigError` says so).
+
+    ``with PlanManager(...) as manager:`` calls :meth:`close` at the end.
     """
 
-    def __init__(self, planner: Planner, facts: SceneFacts, *, validate: bool | str = "full",
-                 timeout_s: float = DEFAULT_TIMEOUT_S, n_phases: int = 3, revision_mode: str = "monitor",
-                 monitor: MonitorConfig | None = None, check_feasibility: bool = True,
-                 latency_s: float = 0.0, reveal_validated_plan: bool = False,
-                 image_fn: Callable[[], Any] | None = None) -> None:
+    def __init__(self, planner: Planner | PlannerConfig | PlannerWorker, facts: SceneFacts, *,
+                 validate: bool | str = "full", timeout_s: float | None = None, n_phases: int = 3,
+                 revision_mode: str = "monitor", monitor: MonitorConfig | None = None,
+                 check_feasibility: bool = True, latency_s: float = 0.0,
+                 reveal_validated_plan: bool = False,
+                 image_fn: Callable[[], Any] | None = None, isolation: str = "auto") -> None:
         if revision_mode not in ("monitor", "rule_only", "off"):
             raise ConfigError(f"revision_mode must be monitor, rule_only or off, got {revision_mode!r}")
         if not (latency_s >= 0 and latency_s < float("inf")):
             raise ConfigError(f"latency_s must be a finite number >= 0 [s], got {latency_s!r}")
+        if timeout_s is None:
+            timeout_s = planner.timeout_s if isinstance(planner, PlannerConfig) else DEFAULT_TIMEOUT_S
+        #: ``thread`` or ``process``: where the calls run
+        self.isolation = resolve_isolation(planner, isolation)
         self.planner = planner
+        #: the worker process that runs the calls (None: a thread per call)
+        self.worker: PlannerWorker | None = None
+        self._owns_worker = False
+        if isinstance(planner, PlannerWorker):
+            self.worker = planner
+        elif self.isolation == "process":
+            self.worker, self._owns_worker = PlannerWorker(planner), True
+        self._callee: Any = (self.worker if self.worker is not None else
+                             make_planner(planner) if isinstance(planner, PlannerConfig) else planner)
         self.facts = facts
         self.validate = validate
         self.check_feasibility = check_feasibility
-        self.timeout_s = timeout_s
+        self.timeout_s = float(timeout_s)
         self.n_phases = n_phases
         self.revision_mode = revision_mode
         self.monitor_config = monitor or MonitorConfig()
@@ -95,13 +128,14 @@ class PlanManager:
         self.revisions_model = 0
         self.revisions_rule = 0
         self.failures = 0
+        self.timeouts = 0
         self.planner_s = 0.0
         self.latency_s = float(latency_s)
         self.reveal_validated_plan = bool(reveal_validated_plan)
         self.image_fn = image_fn
         #: the plan in force as the planner wrote it (None for a rule-edited scripted plan)
         self.proposed_plan: PhasePlan | None = None
-        self._pending: tuple[PendingCall, float, dict[str, Any]] | None = None
+        self._pending: tuple[PendingCall | ProcessCall, float, dict[str, Any]] | None = None
         self.revision_delays_s: list[float] = []
         self.not_landed = 0
 
@@ -128,18 +162,26 @@ class PlanManager:
         image = self.image_fn() if self.image_fn is not None else None
         return PlanContext(facts=self.facts, n_phases=self.n_phases, image=image, **kw)
 
-    def _start(self, context: PlanContext) -> PendingCall:
+    @property
+    def needs_image(self) -> bool:
+        """Whether the planner reads ``PlanContext.image`` (a vision-language model; for a
+        worker, answered once its planner is built, which raises a build error here)."""
+        return bool(getattr(self._callee, "needs_image", False))
+
+    def _start(self, context: PlanContext) -> PendingCall | ProcessCall:
         self.planner_calls += 1
-        return start_call(self.planner, context, validate=self.validate, timeout_s=self.timeout_s,
+        return start_call(self._callee, context, validate=self.validate, timeout_s=self.timeout_s,
                           check_feasibility=self.check_feasibility)
 
-    def _finish(self, pending: PendingCall) -> PlanCall:
+    def _finish(self, pending: PendingCall | ProcessCall) -> PlanCall:
         t0 = time.perf_counter()
         call = pending.result(wait=True)
         assert call is not None
         self.planner_s += time.perf_counter() - t0
         if not call.ok:
             self.failures += 1
+            if (call.failure or "").startswith("PlannerTimeoutError"):
+                self.timeouts += 1
         return call
 
     # ---- the first plan
@@ -160,10 +202,23 @@ class PlanManager:
 
     def close(self) -> None:
         """Drop a revision still in flight (the episode ended before it landed); counted as
-        ``revision_not_landed``, not as a planner failure."""
+        ``revision_not_landed``, not as a planner failure. Shuts down the worker process the
+        manager started (a shared :class:`PlannerWorker` stays up; a call of it still in
+        flight is cancelled). Idempotent; a later call starts a fresh worker."""
         if self._pending is not None:
+            pending = self._pending[0]
             self._pending = None
             self.not_landed += 1
+            if isinstance(pending, ProcessCall) and not self._owns_worker:
+                pending.cancel()
+        if self.worker is not None and self._owns_worker:
+            self.worker.close()
+
+    def __enter__(self) -> PlanManager:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
 
     # ---- every step
     def observe(self, metrics: Metrics) -> MonitorStepResult:
@@ -263,11 +318,13 @@ class PlanManager:
         return record, None
 
     def counts(self) -> Counter[str]:
-        """Planner failures (and revisions still in flight at the end), for the episode's
-        event counts."""
+        """Planner failures (of them, ``planner_timeout``: calls past their deadline) and
+        revisions still in flight at the end, for the episode's event counts."""
         out: Counter[str] = Counter()
         if self.failures:
             out["planner_failure"] = self.failures
+        if self.timeouts:
+            out["planner_timeout"] = self.timeouts
         if self.not_landed:
             out["revision_not_landed"] = self.not_landed
         return out

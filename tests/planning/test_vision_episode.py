@@ -28,9 +28,11 @@ def gl_backend(monkeypatch):
 
 
 def _config(vlm_dir, **kw) -> EpisodeConfig:
+    # isolation "thread": the test spies on the model's inputs, so the call runs in this process
     return EpisodeConfig(scene="spring_button", scene_params={"k": 200.0}, steps=3,
                          plots=False, planner={"name": f"hf:{vlm_dir}", "n_phases": 1,
-                                               "max_new_tokens": 1500, "timeout_s": 300.0},
+                                               "max_new_tokens": 1500, "timeout_s": 300.0,
+                                               "isolation": "thread"},
                          **kw)
 
 
