@@ -21,6 +21,7 @@ __all__ = [
     "PlantError",
     "SceneError",
     "ShapeError",
+    "SummaryError",
 ]
 
 
@@ -39,6 +40,11 @@ class ForteError(Exception):
 
 class ConfigError(ForteError, ValueError):
     """A configuration value is out of range or of the wrong kind."""
+
+
+class SummaryError(ForteError, ValueError):
+    """A run's ``summary.json`` does not hold a valid summary (unreadable, not JSON, or a
+    field of the wrong type); the message names the field and what it accepts."""
 
 
 class ShapeError(ForteError, ValueError):

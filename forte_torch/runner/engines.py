@@ -8,6 +8,10 @@ The engine never decides what is finished: the sweep checks the run folders befo
 submits anything, so resume works the same on every engine.
 
 * ``local`` (default): ``workers == 1`` runs in this process; more uses a spawn process pool.
+  A worker process that dies (killed, or crashed outside Python) breaks the pool: every job
+  it had not finished is retried once, each in a fresh process of its own, and a job whose
+  process dies again is *lost*: its result is ``lost(job, why)`` (the sweep makes each of
+  its runs an ``error`` run), so the other jobs still finish. One warning line is logged.
 * ``ray``: each job is a Ray task (``num_cpus=1``). Without ``address`` Ray starts a local
   runtime with ``workers`` CPUs (default: all of them); with one (``"auto"``, ``"ray://head:10001"``, ``"HOST:6379"``)
   it joins that cluster, and ``workers`` caps the tasks in flight (default: the cluster's
@@ -17,10 +21,12 @@ submits anything, so resume works the same on every engine.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from forte_torch.exceptions import ConfigError, did_you_mean
@@ -32,14 +38,24 @@ ENGINES = ("local", "ray")
 
 Job = list[dict[str, Any]]
 JobFn = Callable[[Job], list[dict[str, Any]]]
+LostFn = Callable[[Job, str], list[dict[str, Any]]]
+
+_log = logging.getLogger(__name__)
+
+#: Why a lost job is lost (the ``why`` passed to ``lost``).
+WORKER_DIED = ("its worker process died (killed, or crashed outside Python), "
+               "and again when retried in a fresh process")
 
 
 def run_jobs(fn: JobFn, jobs: Sequence[Job], *, engine: str = "local", workers: int | None = None,
-             address: str | None = None) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+             address: str | None = None,
+             lost: LostFn | None = None) -> Iterator[tuple[int, list[dict[str, Any]]]]:
     """Run ``fn(job)`` for every job; yield ``(job index, fn(job))`` as each finishes.
 
     ``fn`` must be a module-level function (it is pickled by reference). Closing the
-    iterator early (an exception, Ctrl-C) cancels the jobs not yet started.
+    iterator early (an exception, Ctrl-C) cancels the jobs not yet started. ``lost``
+    (local process pool): the result of a job whose worker process died on its try and on
+    its retry, ``lost(job, why)``; None: such a job raises ``BrokenProcessPool``.
     """
     if engine not in ENGINES:
         raise ConfigError(f"unknown sweep engine {engine!r}{did_you_mean(engine, ENGINES)}; "
@@ -49,16 +65,19 @@ def run_jobs(fn: JobFn, jobs: Sequence[Job], *, engine: str = "local", workers: 
     if address is not None and engine != "ray":
         raise ConfigError(f"--address joins a Ray cluster; it needs --engine ray (got engine {engine!r})")
     if engine == "ray":
-        yield from _ray(fn, jobs, workers, address)
+        yield from _ray(fn, jobs, workers, address, lost)
     elif (workers or 1) == 1 or len(jobs) <= 1:
         for i, job in enumerate(jobs):
             yield i, fn(job)
     else:
-        yield from _pool(fn, jobs, workers or 1)
+        yield from _pool(fn, jobs, workers or 1, lost)
 
 
-def _pool(fn: JobFn, jobs: Sequence[Job], workers: int) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+def _pool(fn: JobFn, jobs: Sequence[Job], workers: int,
+          lost: LostFn | None = None) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+    """One shared pool; if a worker dies, the jobs it left unfinished are retried (below)."""
     ctx = mp.get_context("spawn")
+    broken: list[int] = []
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         pending: dict[Future, int] = {}
         try:
@@ -67,10 +86,50 @@ def _pool(fn: JobFn, jobs: Sequence[Job], workers: int) -> Iterator[tuple[int, l
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
-                    yield pending.pop(fut), fut.result()
+                    i = pending.pop(fut)
+                    try:
+                        out = fut.result()
+                    except BrokenProcessPool:
+                        broken.append(i)  # this job's worker, or a sibling's, died
+                        continue
+                    yield i, out
         finally:
             for fut in pending:
                 fut.cancel()
+    if broken:
+        _log.warning("sweep engine: a worker process died (killed, or crashed outside Python); "
+                     "retrying the %d job(s) it left unfinished, each in a fresh process",
+                     len(broken))
+        yield from _alone(fn, jobs, sorted(broken), workers, ctx, lost)
+
+
+def _alone(fn: JobFn, jobs: Sequence[Job], todo: list[int], workers: int, ctx: Any,
+           lost: LostFn | None) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+    """Each job in a one-process pool of its own (up to ``workers`` at a time), so a job
+    whose process dies takes no other job with it: that job is ``lost``."""
+    queue = todo[::-1]
+    running: dict[Future, tuple[int, ProcessPoolExecutor]] = {}
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                i = queue.pop()
+                solo = ProcessPoolExecutor(max_workers=1, mp_context=ctx)
+                running[solo.submit(fn, jobs[i])] = (i, solo)
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                i, solo = running.pop(fut)
+                solo.shutdown(wait=True)
+                try:
+                    out = fut.result()
+                except BrokenProcessPool:
+                    if lost is None:
+                        raise
+                    out = lost(jobs[i], WORKER_DIED)
+                yield i, out
+    finally:
+        for fut, (_, solo) in running.items():
+            fut.cancel()
+            solo.shutdown(wait=True, cancel_futures=True)
 
 
 def _import_ray() -> Any:
@@ -81,8 +140,8 @@ def _import_ray() -> Any:
     return ray
 
 
-def _ray(fn: JobFn, jobs: Sequence[Job], workers: int | None,
-         address: str | None) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+def _ray(fn: JobFn, jobs: Sequence[Job], workers: int | None, address: str | None,
+         lost: LostFn | None = None) -> Iterator[tuple[int, list[dict[str, Any]]]]:
     ray = _import_ray()
     started = False
     if not ray.is_initialized():
@@ -99,7 +158,11 @@ def _ray(fn: JobFn, jobs: Sequence[Job], workers: int | None,
         started = True
     try:
         limit = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        task = ray.remote(num_cpus=1, max_retries=0)(fn)
+        # max_retries: a task whose worker process dies is run once more (a Python exception
+        # is not retried: fn turns it into an error summary itself)
+        task = ray.remote(num_cpus=1, max_retries=1)(fn)
+        died = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+                ray.exceptions.ObjectLostError)
         pending: dict[Any, int] = {}
         queue = list(enumerate(jobs))[::-1]
         try:
@@ -109,7 +172,16 @@ def _ray(fn: JobFn, jobs: Sequence[Job], workers: int | None,
                     pending[task.remote(job)] = i
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
-                    yield pending.pop(ref), ray.get(ref)
+                    i = pending.pop(ref)
+                    try:
+                        out = ray.get(ref)
+                    except died:
+                        if lost is None:
+                            raise
+                        _log.warning("sweep engine: the Ray worker of job %d died, and again on its "
+                                     "retry; it is a lost job", i)
+                        out = lost(jobs[i], WORKER_DIED)
+                    yield i, out
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)

@@ -18,11 +18,13 @@ JSON string; a missing value is empty in the CSV and NaN in pandas.
 from __future__ import annotations
 
 import csv
+import io
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from forte_torch._safe_io import make_output_dir, replaced_via_private_dir, write_text_nofollow
 from forte_torch.runner.records import CONFIG_FILE
 from forte_torch.runner.summary import EpisodeSummary
 
@@ -98,9 +100,10 @@ def _config_of(summary: EpisodeSummary) -> dict[str, Any] | None:
         return None
     path = Path(summary.run_dir) / CONFIG_FILE
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
         return None
+    return data if isinstance(data, dict) else None  # a config is a JSON object
 
 
 def results_rows(summaries: Iterable[EpisodeSummary],
@@ -165,13 +168,11 @@ def write_csv(fh: IO[str], rows: Sequence[Mapping[str, Any]]) -> None:
 def write_results(out_dir: str | Path, rows: Sequence[Mapping[str, Any]]) -> list[Path]:
     """Write ``results.csv`` (always) and ``results.parquet`` (with pandas and pyarrow)
     under ``out_dir``; returns the paths written."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_dir(out_dir, "out_dir", use="a results folder")
     path = out / RESULTS_CSV
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", encoding="utf-8", newline="") as fh:
-        write_csv(fh, rows)
-    tmp.replace(path)
+    buf = io.StringIO(newline="")
+    write_csv(buf, rows)
+    write_text_nofollow(path, buf.getvalue(), what=RESULTS_CSV)  # never through a symlink
     written = [path]
     try:
         import pandas  # noqa: F401
@@ -179,8 +180,7 @@ def write_results(out_dir: str | Path, rows: Sequence[Mapping[str, Any]]) -> lis
     except ImportError:
         return written
     pq = out / RESULTS_PARQUET
-    tmp_pq = pq.with_name(pq.name + ".tmp")
-    results_frame(rows).to_parquet(tmp_pq, index=False)
-    tmp_pq.replace(pq)
+    with replaced_via_private_dir(pq, what=RESULTS_PARQUET) as tmp_pq:
+        results_frame(rows).to_parquet(tmp_pq, index=False)
     written.append(pq)
     return written

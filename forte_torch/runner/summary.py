@@ -8,18 +8,36 @@ steps in a row.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
+from pydantic import ValidationError
 
+from forte_torch.exceptions import SummaryError
 from forte_torch.runner.records import jsonable
 
-__all__ = ["EpisodeStats", "EpisodeSummary", "finish_episode", "rel_error", "round_record", "round_value"]
+__all__ = [
+    "STATUSES",
+    "EpisodeStats",
+    "EpisodeSummary",
+    "finish_episode",
+    "load_summary",
+    "rel_error",
+    "round_record",
+    "round_value",
+    "summary_digest",
+]
+
+#: Every ``status`` an episode ends with (see :class:`EpisodeSummary`).
+STATUSES = ("success", "budget", "plan_error", "infeasible", "plant_error", "error")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -61,9 +79,22 @@ class EpisodeSummary:
             [N], the final wall gap [m]); None for other families.
         log_lines, log_digest: the number of lines and the sha256 of ``steps.jsonl`` as
             written; a sweep counts a run as finished only when the log on disk matches.
+        summary_digest: the sha256 of this summary's content (every field but ``run_dir``
+            and itself, so the log digest too) and of the run's config (``config.json`` less
+            its ``out_dir``): :func:`summary_digest`. A sweep counts a run as finished only
+            when it matches the files on disk, so an edited summary, or a log and summary
+            copied from another run, is run again. None: an ``error`` run, or a summary
+            written before summary digests.
         run_dir: the run folder (None without ``out_dir``).
         timing: wall-clock numbers (not part of the deterministic summary).
+
+    Read back with :meth:`from_dict` or :func:`load_summary`: every field is type-checked
+    (strictly: ``"5"`` is not an int), so a bad summary is one :class:`SummaryError`.
     """
+
+    # the typed schema from_dict checks: strict types, no unknown fields, finite numbers
+    __pydantic_config__: ClassVar[dict[str, Any]] = {
+        "strict": True, "extra": "forbid", "allow_inf_nan": False}
 
     name: str
     scene: str
@@ -110,6 +141,7 @@ class EpisodeSummary:
     final_wall_gap_m: float | None = None
     log_lines: int | None = None
     log_digest: str | None = None
+    summary_digest: str | None = None
     run_dir: str | None = None
     timing: dict[str, float] = field(default_factory=dict)
 
@@ -117,10 +149,12 @@ class EpisodeSummary:
         return jsonable(asdict(self))
 
     def deterministic(self) -> dict[str, Any]:
-        """:meth:`to_dict` without the wall-clock numbers and the folder (for comparisons)."""
+        """:meth:`to_dict` without the wall-clock numbers, the folder and the summary digest
+        (which covers both; for comparisons)."""
         d = self.to_dict()
         d.pop("timing")
         d.pop("run_dir")
+        d.pop("summary_digest")
         return d
 
     @classmethod
@@ -140,10 +174,103 @@ class EpisodeSummary:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> EpisodeSummary:
-        d = dict(data)
-        if d.get("band") is not None:
-            d["band"] = tuple(d["band"])
-        return cls(**d)
+        """The summary in ``data`` (as :meth:`to_dict` gives it), every field type-checked;
+        raises :class:`SummaryError` naming the first bad field and what it accepts."""
+        if not isinstance(data, Mapping):
+            raise SummaryError(f"a summary is a JSON object of fields, got {_kind(data)}")
+        try:  # JSON mode: an object is the dataclass, an array a tuple (strict otherwise)
+            text = json.dumps(dict(data), allow_nan=True)
+        except (TypeError, ValueError) as exc:
+            raise SummaryError(f"a summary holds JSON data only: {exc}") from None
+        try:
+            summary = _adapter().validate_json(text)
+        except ValidationError as exc:
+            raise SummaryError(_explain(exc)) from None
+        if summary.status not in STATUSES:
+            raise SummaryError(f"field 'status': {summary.status!r} is not a status; "
+                               f"accepted: {', '.join(STATUSES)}")
+        if summary.sigma_hat and not (len(summary.sigma_hat) == 3
+                                      and all(len(row) == 3 for row in summary.sigma_hat)):
+            raise SummaryError("field 'sigma_hat': a 3x3 matrix (or [] for a failed run) is "
+                               f"accepted, got {_short(summary.sigma_hat)}")
+        if summary.sigma_eig and len(summary.sigma_eig) != 3:
+            raise SummaryError("field 'sigma_eig': 3 eigenvalues (or [] for a failed run) are "
+                               f"accepted, got {_short(summary.sigma_eig)}")
+        return summary
+
+
+_ADAPTER: Any = None
+
+
+def _adapter() -> Any:
+    global _ADAPTER
+    if _ADAPTER is None:
+        from pydantic import TypeAdapter
+
+        _ADAPTER = TypeAdapter(EpisodeSummary)
+    return _ADAPTER
+
+
+def _kind(value: Any) -> str:
+    return {list: "a list", str: "a string", type(None): "null", bool: "a boolean",
+            int: "a number", float: "a number"}.get(type(value), type(value).__name__)
+
+
+def _short(value: Any, n: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= n else text[:n - 3] + "..."
+
+
+def _explain(exc: ValidationError) -> str:
+    """The first problem of a summary's validation error, in one line."""
+    errors = exc.errors(include_url=False)
+    err = errors[0]
+    where = ".".join(str(p) for p in err.get("loc", ())) or "summary"
+    kind = err.get("type", "")
+    if kind in ("unexpected_keyword_argument", "extra_forbidden"):
+        line = f"unknown field {where!r}; accepted: the fields of EpisodeSummary"
+    elif kind in ("missing", "missing_argument"):
+        line = f"field {where!r} is missing"
+    else:
+        msg = str(err.get("msg", "invalid"))
+        line = f"field {where!r}: {msg[0].lower() + msg[1:]}, got {_short(err.get('input'))}"
+    more = len(errors) - 1
+    return line + (f" (and {more} more problem{'s' * (more > 1)})" if more else "")
+
+
+def summary_digest(summary: Mapping[str, Any], config: Mapping[str, Any]) -> str:
+    """sha256 (hex) of a summary's content and its run's config, as JSON data: every field
+    of ``summary`` but ``run_dir`` and ``summary_digest``, every field of ``config`` but
+    ``out_dir`` (the two paths that change when a sweep folder is moved)."""
+    body = {k: v for k, v in summary.items() if k not in ("run_dir", "summary_digest")}
+    cfg = {k: v for k, v in config.items() if k != "out_dir"}
+    text = json.dumps(jsonable({"summary": body, "config": cfg}), sort_keys=True,
+                      separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def load_summary(path: str | Path) -> tuple[EpisodeSummary, dict[str, Any]]:
+    """``(summary, the JSON object as read)`` of a ``summary.json``; raises
+    :class:`SummaryError` in one line for a file that is not there or not a file, not
+    UTF-8, not JSON, not a JSON object, or a field of the wrong type."""
+    path = Path(path)
+    if path.is_dir():
+        raise SummaryError(f"{path.name} is a folder, not a file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise SummaryError(f"{path.name} is not UTF-8 text") from None
+    except OSError as exc:
+        raise SummaryError(f"{path.name} cannot be read: {exc.strerror or exc}") from None
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
+        raise SummaryError(f"{path.name} is not valid JSON ({exc})") from None
+    except RecursionError:
+        raise SummaryError(f"{path.name} is nested too deeply to be a summary") from None
+    if not isinstance(data, dict):
+        raise SummaryError(f"{path.name} must hold a JSON object of fields, got {_kind(data)}")
+    return EpisodeSummary.from_dict(data), data
 
 
 def round_value(x: Any, nd: int = 6) -> Any:
@@ -254,6 +381,7 @@ def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
         log_lines=ep.log.lines,
         log_digest=ep.log.digest, run_dir=str(run_dir) if run_dir is not None else None, timing=tdict,
     )
+    summary = replace(summary, summary_digest=summary_digest(summary.to_dict(), cfg.resolved()))
     if run_dir is not None:
         if cfg.plots and records:
             steps_only = [r for r in records if "sigma_press" in r]

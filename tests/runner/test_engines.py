@@ -71,3 +71,30 @@ def test_ray_sweep_matches_local_and_resumes(ray_runtime, tmp_path, capsys):
     assert [s.deterministic() for s in again.summaries] == [s.deterministic() for s in local.summaries]
     with (ray_dir / "results.csv").open(encoding="utf-8") as fh:
         assert [r["name"] for r in csv.DictReader(fh)] == [c.run_name for c in cfgs]
+
+
+def _double_or_die(job):
+    """``_double``, except that a job marked ``die`` kills its own worker process."""
+    import os
+    import signal
+
+    if any(c.get("die") for c in job):
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _double(job)
+
+
+@pytest.mark.slow
+def test_a_killed_ray_worker_is_a_lost_job_and_the_others_finish(ray_runtime):
+    import sys
+
+    ray_runtime.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    jobs = [[{"x": 0}], [{"x": 1, "die": True}], [{"x": 2}]]
+    lost = []
+
+    def record_lost(job, why):
+        lost.append(job)
+        return [{"lost": why}]
+
+    got = dict(run_jobs(_double_or_die, jobs, engine="ray", workers=2, lost=record_lost))
+    assert got[0] == [{"x": 0}] and got[2] == [{"x": 4}]
+    assert lost == [jobs[1]] and "died" in got[1][0]["lost"]
