@@ -16,6 +16,7 @@ steps), so a persistent condition does not re-query the model every step.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
@@ -104,6 +105,11 @@ class MonitorConfig:
     rule_edit_max_N: float = 1.0
 
     def __post_init__(self) -> None:
+        for name in ("in_band_min_force_N", "drop_jump_N", "contact_lost_frac", "over_force_factor",
+                     "stall_tol_m", "drop_height_m", "rule_edit_min_N", "rule_edit_max_N"):
+            v = getattr(self, name)  # NaN passes every comparison below and switches a check off
+            if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v)):
+                raise ConfigError(f"monitor.{name} must be a finite number, got {v!r}")
         for name in ("in_band_min_force_N", "drop_jump_N", "stall_tol_m", "drop_height_m"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"MonitorConfig.{name} must be >= 0, got {getattr(self, name)}")

@@ -82,15 +82,15 @@ class FaultConfig:
                           ("pose_noise_deg", 30.0),
                           ("torque_spike_Nm", 1000.0)):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and 0 <= v <= top):
+            if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v) and 0 <= v <= top):
                 raise ConfigError(f"{own}{name} must lie in [0, {top:g}], got {v!r}")
         for name in ("force_latency_steps", "pose_latency_steps"):
             v = getattr(self, name)
-            if not (isinstance(v, int) and 0 <= v <= 20):
+            if isinstance(v, bool) or not (isinstance(v, int) and 0 <= v <= 20):
                 raise ConfigError(f"{own}{name} must be an int in [0, 20] (control steps), got {v!r}")
         for name in ("corrupt_state_at_step", "torque_spike_at_step"):
             v = getattr(self, name)
-            if v is not None and not (isinstance(v, int) and v >= 0):
+            if v is not None and (isinstance(v, bool) or not (isinstance(v, int) and v >= 0)):
                 raise ConfigError(f"{own}{name} must be a control step >= 0 or None, got {v!r}")
         try:
             object.__setattr__(self, "corrupt_kind", CorruptionKind.parse(self.corrupt_kind))

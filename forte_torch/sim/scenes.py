@@ -24,6 +24,7 @@ documented in their family modules (:mod:`forte_torch.tasks.spring`,
 from __future__ import annotations
 
 import math
+import numbers
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -97,10 +98,11 @@ class Scene:
 
 def num_param(name: str, value: Any, *, lo: float | None = None, hi: float | None = None,
          lo_open: bool = True, hi_open: bool = False, what: str = "") -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise SceneError(f"{name} must be a number{what}, got {value!r}") from None
+    """``value`` as a float when it is a real number (not a boolean, not a string) in the
+    range; else a :class:`SceneError` naming the parameter and the range."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise SceneError(f"{name} must be a number{what}, got {value!r}")
+    v = float(value)
     if not math.isfinite(v):
         raise SceneError(f"{name} must be finite{what}, got {v}")
     lo_ok = lo is None or (v > lo if lo_open else v >= lo)
@@ -115,13 +117,18 @@ def num_param(name: str, value: Any, *, lo: float | None = None, hi: float | Non
     return v
 
 
-def band_param(name: str, value: Any) -> tuple[float, float]:
+def band_param(name: str, value: Any, *, top: float = 100.0) -> tuple[float, float]:
+    """A force band ``(lo, hi)`` [N] with ``0 <= lo < hi <= top`` (default: the plan
+    schema's 100 N force bound, which no plan's band can exceed)."""
     try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise SceneError(f"{name} must be a pair (lo, hi) of forces [N], got {value!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
-        raise SceneError(f"{name} must satisfy 0 <= lo < hi [N], got ({lo:g}, {hi:g})")
+        pair = list(value)
+    except TypeError:
+        pair = []
+    if len(pair) != 2 or any(isinstance(v, bool) or not isinstance(v, numbers.Real) for v in pair):
+        raise SceneError(f"{name} must be a pair (lo, hi) of forces [N], got {value!r}")
+    lo, hi = (float(v) for v in pair)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi <= top):
+        raise SceneError(f"{name} must satisfy 0 <= lo < hi <= {top:g} [N], got ({lo:g}, {hi:g})")
     return lo, hi
 
 

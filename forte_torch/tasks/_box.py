@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from forte_torch.planning.monitor import Metrics
-from forte_torch.planning.schema import PhasePlan
+from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
     GRAVITY,
     Feasibility,
@@ -75,11 +75,20 @@ CONTACT_PAIRS = (("hand", "box"), ("box", "wall"), ("box", "floor"))
 PAD_SOLREF = "0.05 1"
 #: The hand's collision geoms (models/panda/panda.xml), paired with the box explicitly.
 HAND_GEOMS = ("hand_geom", "hand_flange_geom", "left_finger_geom", "right_finger_geom")
+#: Lightest box [kg] a scene accepts (10 g: an empty paper box of this size; MuJoCo refuses a
+#: body lighter than 1e-15 kg).
+BOX_MASS_MIN = 0.01
+#: Stiffest foam wall [N/m] a scene accepts. Measured: 200-step foam_wall episodes (scripted
+#: plan) ran clean at k_eff up to 5.07e6 N/m and blew up (|qacc| > 1e6) at 6.13e6, 8.3e6,
+#: 1.17e7 and 2.3e7 N/m (the 0.5 kg plate's spring is integrated explicitly); 1e6 N/m keeps
+#: a factor of 5 and is far stiffer than any foam (7.5 N deflect it by 7.5 um).
+K_EFF_MAX = 1e6
 
 
 def box_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
     p = resolve_params(name, defaults, params)
-    p["box_mass"] = num_param("box_mass", p["box_mass"], lo=0.0, hi=20.0, what=" [kg]")
+    p["box_mass"] = num_param("box_mass", p["box_mass"], lo=BOX_MASS_MIN, lo_open=False, hi=20.0,
+                              what=" [kg] (10 g to 20 kg)")
     p["mu"] = num_param("mu", p["mu"], lo=0.0, hi=5.0, what=" (box-wall friction coefficient)")
     p["mu_hand"] = num_param("mu_hand", p["mu_hand"], lo=0.0, hi=5.0,
                              what=" (hand-box pad friction coefficient)")
@@ -87,9 +96,10 @@ def box_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -
                               what=" (box-floor friction coefficient)")
     p["gap"] = num_param("gap", p["gap"], lo=0.0, lo_open=False, hi=0.25, what=" [m]")
     if "k_eff" in p:
-        p["k_eff"] = num_param("k_eff", p["k_eff"], lo=0.0, what=" [N/m]")
+        p["k_eff"] = num_param("k_eff", p["k_eff"], lo=0.0, hi=K_EFF_MAX,
+                               what=" [N/m] (stiffer walls are not simulated stably)")
     if "force_band" in p:
-        p["force_band"] = band_param("force_band", p["force_band"])
+        p["force_band"] = band_param("force_band", p["force_band"], top=MAX_FORCE_N)
     if "lift_target" in p:
         p["lift_target"] = num_param("lift_target", p["lift_target"], lo=0.0, hi=0.5, what=" [m]")
     return p

@@ -106,6 +106,11 @@ class TaskFamily:
         chosen from the estimate (the scripted planner's revisions)."""
         raise NotImplementedError(f"task family {self.name!r} defines no scripted template")
 
+    def check_plant(self, facts: SceneFacts, plant: Any) -> None:
+        """Raise :class:`~forte_torch.exceptions.ConfigError` when the scene cannot be simulated
+        stably with this :class:`~forte_torch.sim.config.PlantConfig` (a scene parameter
+        whose bound depends on the plant's timestep); nothing by default."""
+
     def robot_facts(self, facts: SceneFacts, osc: Any) -> SceneFacts:
         """``facts`` completed with what the robot model says (e.g. the force it can exert
         at the contact pose); ``osc`` is the plant's :class:`~forte_torch.control.OSCConfig`.

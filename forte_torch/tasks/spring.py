@@ -14,6 +14,13 @@ Scenes:
     tilts the axis towards +x). In the world-aligned task frame the stiffness is
     k n nᵀ, a coupled (non-diagonal) matrix: the anisotropic case.
 
+Parameter bounds: ``cap_mass`` in [0.001, 1] kg (a 1 g cap at the lightest: MuJoCo refuses
+a body lighter than 1e-15 kg, and a lighter cap only lowers the stable k below), ``damping``
+in [0, 1000] N*s/m, ``d_target`` in (0, 0.06) m, and ``k`` bounded twice: by the plan schema
+(the band top 1.3 k d* stays within 100 N) and by itself, ``k <= max_stable_k(cap_mass,
+damping)`` (20000 N/m with the defaults), the stiffest spring the plant simulates stably at
+its 0.002 s timestep (see :func:`max_stable_k` for the measurement).
+
 Evaluation (the paper's): the task band is [0.7 F*, 1.3 F*] with F* = k d*; a step is in
 band in a phase after the first, in contact, with F_n in the band and F_n >= 0.25 N.
 
@@ -32,7 +39,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from forte_torch.exceptions import SceneError
+from forte_torch.exceptions import ConfigError, SceneError
 from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
     PlanEditor,
@@ -43,6 +50,7 @@ from forte_torch.planning.validators import (
     face_for,
     round6,
 )
+from forte_torch.sim.config import PlantConfig
 from forte_torch.sim.scenes import (
     GRAVITY,
     HAND_BODIES,
@@ -63,6 +71,7 @@ __all__ = [
     "CAP_TOP_HEIGHT",
     "SpringFamily",
     "SpringValidator",
+    "max_stable_k",
     "spring_band",
 ]
 
@@ -75,6 +84,31 @@ CAP_TOP_HEIGHT = 0.12
 CAP_RADIUS = 0.04
 CAP_HALF_HEIGHT = 0.02
 BUTTON_TRAVEL = 0.06
+#: Lightest cap [kg] a scene accepts (1 g).
+CAP_MASS_MIN = 1e-3
+#: Most damping [N*s/m] of the button's slide a scene accepts.
+DAMPING_MAX = 1e3
+#: Share of the measured stability limit that ``k`` may use (see :func:`max_stable_k`).
+STABLE_K_MARGIN = 0.8
+
+
+def max_stable_k(cap_mass: float, damping: float, timestep: float = PlantConfig.timestep) -> float:
+    """The stiffest button spring [N/m] a scene accepts for this cap and damping:
+    ``0.8 (4 m + 2 c dt) / dt^2`` (20000 N/m for the defaults m = 0.02 kg, c = 5 N*s/m at
+    the plant's dt = 0.002 s).
+
+    Why: the plant's integrator (``implicitfast``) treats the slide's damping implicitly
+    but its spring explicitly, so the free cap is the semi-implicit Euler oscillator
+    ``v+ = (v - dt k/m x) / (1 + dt c/m), x+ = x + dt v+``, which is stable only while
+    ``k dt^2 < 4 m + 2 c dt``. Measured, not only derived: 80-step episodes (scripted plan,
+    F* = 5 N; and a forced 2 mm press) at (m [kg], c [N*s/m]) = (0.001, 5), (0.02, 0),
+    (0.02, 5), (0.02, 50), (0.02, 500), (0.2, 5), (1, 0) all ran clean at 0.95 x that limit
+    and all ended in a PlantError (|qacc| > 1e6, within 2-12 control steps, most before any
+    contact) at 1.05 x; ``k = 1e6`` at the defaults blows up at physics step 11. The bound
+    keeps 20 % below the limit. A plant run at a coarser ``plant.timestep`` than the default
+    lowers the limit as 1 / dt^2; the scene check assumes the default.
+    """
+    return STABLE_K_MARGIN * (4.0 * cap_mass + 2.0 * damping * timestep) / timestep**2
 
 
 # --------------------------------------------------------------------------- scenes
@@ -83,10 +117,12 @@ BUTTON_TRAVEL = 0.06
 def _spring_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
     p = resolve_params(name, defaults, params)
     p["k"] = num_param("k", p["k"], lo=0.0, what=" [N/m]")
-    p["damping"] = num_param("damping", p["damping"], lo=0.0, lo_open=False, what=" [N*s/m]")
+    p["damping"] = num_param("damping", p["damping"], lo=0.0, lo_open=False, hi=DAMPING_MAX,
+                             what=" [N*s/m]")
     p["d_target"] = num_param("d_target", p["d_target"], lo=0.0, hi=BUTTON_TRAVEL, hi_open=True,
                          what=" [m] (the button travels 0.06 m)")
-    p["cap_mass"] = num_param("cap_mass", p["cap_mass"], lo=0.0, hi=1.0, what=" [kg]")
+    p["cap_mass"] = num_param("cap_mass", p["cap_mass"], lo=CAP_MASS_MIN, lo_open=False, hi=1.0,
+                              what=" [kg] (1 g to 1 kg)")
     if "tilt_deg" in p:
         p["tilt_deg"] = num_param("tilt_deg", p["tilt_deg"], lo=-80.0, hi=80.0, lo_open=False,
                              what=" [deg]")
@@ -100,6 +136,14 @@ def _spring_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any
             f"{p['k'] * p['d_target']:.4g} N, whose band top {top:.4g} N exceeds the plan "
             f"schema's {MAX_FORCE_N:g} N force bound; use k <= {math.floor(k_max)} N/m (or a "
             "smaller d_target)"
+        )
+    k_top = max_stable_k(p["cap_mass"], p["damping"])
+    if p["k"] > k_top:
+        raise SceneError(
+            f"k={p['k']:g} N/m is stiffer than the plant simulates stably with cap_mass="
+            f"{p['cap_mass']:g} kg and damping={p['damping']:g} N*s/m at its "
+            f"{PlantConfig.timestep:g} s timestep; use k <= {math.floor(k_top)} N/m "
+            "(0.8 (4 m + 2 c dt) / dt^2: a heavier cap or more damping raises it)"
         )
     # the gravity preload must stay inside the travel: springref = m g / k
     if p["cap_mass"] * GRAVITY / p["k"] > BUTTON_TRAVEL:
@@ -335,6 +379,20 @@ class SpringFamily(TaskFamily):
 
     def validator(self, config: ValidatorConfig) -> SpringValidator:
         return SpringValidator(config=config)
+
+    def check_plant(self, facts: SceneFacts, plant: Any) -> None:
+        """k within :func:`max_stable_k` at the plant's own timestep (the scene check
+        assumes the default 0.002 s; the limit falls as 1 / dt^2)."""
+        k, dt = facts.declared_stiffness, float(plant.timestep)
+        if k is None or dt == PlantConfig.timestep:
+            return
+        m, c = float(facts.extra["cap_mass"]), float(facts.extra["damping"])
+        k_top = max_stable_k(m, c, dt)
+        if k > k_top:
+            raise ConfigError(
+                f"k={k:g} N/m is stiffer than the plant simulates stably with cap_mass={m:g} kg "
+                f"and damping={c:g} N*s/m at plant.timestep={dt:g} s; use k <= {math.floor(k_top)} "
+                "N/m or a smaller timestep (0.8 (4 m + 2 c dt) / dt^2)")
 
     def plans_contact_set(self, facts: SceneFacts) -> bool:
         """The tilted cap: a set on its top face keeps the hand on the cap."""
