@@ -76,6 +76,8 @@ def _fault_sweep(spec: dict[str, Any], out: Path) -> list[Any]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     add_common_args(ap, "robustness_sweep")
+    ap.add_argument("--faults-only", action="store_true",
+                    help="only the fault sweep (120 runs at full size), not the clean grid")
     args = ap.parse_args()
     out: Path = resolve_out(args, "robustness_sweep")
     out.mkdir(parents=True, exist_ok=True)
@@ -83,7 +85,7 @@ def main() -> int:
     clean_sweep = SweepConfig(out_dir=str(out / "clean"), base=specs["clean"]["base"],
                               grid=specs["clean"]["grid"])
     (out / "sweep.json").write_text(json.dumps(clean_sweep.model_dump(), indent=1) + "\n")
-    clean_cfgs = expand_sweep(clean_sweep)
+    clean_cfgs = [] if args.faults_only else expand_sweep(clean_sweep)
     fault_cfgs = _fault_sweep(specs["faults"], out / "faults")
     t0 = time.perf_counter()
     res = run_sweep([*clean_cfgs, *fault_cfgs], workers=args.workers, progress=sys.stderr.isatty())
@@ -92,9 +94,11 @@ def main() -> int:
     by_dir = {s.run_dir: s for s in res.summaries}
     clean = [by_dir[c.out_dir] for c in clean_cfgs if c.out_dir in by_dir]
     faults = {c.out_dir: by_dir[c.out_dir] for c in fault_cfgs if c.out_dir in by_dir}
-    _clean_tables(clean, out)
+    if clean:
+        _clean_tables(clean, out)
     _fault_table(fault_cfgs, faults, out)
-    _heatmaps(clean, out)
+    if clean:
+        _heatmaps(clean, out)
     return 0
 
 

@@ -95,6 +95,10 @@ def run(args: argparse.Namespace) -> int:
     # at the contact pose included, for the families that compute it)
     facts = family_of_scene(args.task).robot_facts(scene_facts(args.task, **params), PlantConfig().osc)
     out = Path(args.out)
+    if args.planner != "cache":  # a file, a link or a read-only folder fails before any model loads
+        from forte_torch._safe_io import check_output_dir
+
+        check_output_dir(out, "--out", use="a plan cache folder")
     ctx = PlanContext(facts=facts, n_phases=args.n_phases)
     failures = 0
     seeds = args.seed or ([None] if args.planner == "cache" else [0])

@@ -21,15 +21,13 @@ __all__ = ["HELP", "add_arguments", "run"]
 HELP = "run one closed-loop episode (writes a run folder, default runs/<run name>)"
 
 
-def _kv(text: str) -> tuple[str, Any]:
+def _kv(text: str) -> tuple[str, str]:
+    """``path=value`` split; the value is parsed in :func:`build_config` (JSON, else the
+    text itself), where a value nested too deep is a ConfigError."""
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"--set wants path=value, got {text!r}")
     key, raw = text.split("=", 1)
-    try:
-        value = json.loads(raw)
-    except ValueError:
-        value = raw
-    return key, value
+    return key, raw
 
 
 def _planner_name(raw: str) -> str:
@@ -68,6 +66,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def build_config(args: argparse.Namespace) -> Any:
     from forte_torch.runner.config import EpisodeConfig, set_path
+    from forte_torch.runner.inputs import parse_json, parse_json_or_text
 
     data: dict[str, Any] = {}
     if args.config:
@@ -75,9 +74,10 @@ def build_config(args: argparse.Namespace) -> Any:
         if not path.is_file():
             raise ConfigError(f"config file {args.config!r} does not exist")
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"config file {args.config!r} is not valid JSON: {exc}") from None
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"config file {args.config!r} cannot be read as UTF-8 text: {exc}") from None
+        data = parse_json(text, what=f"config file {args.config!r}")
         if not isinstance(data, dict):
             raise ConfigError(f"config file {args.config!r} must hold a JSON object (an episode "
                               f"config), not a {type(data).__name__}")
@@ -116,11 +116,14 @@ def build_config(args: argparse.Namespace) -> Any:
         raise ConfigError("--out and --no-out contradict each other; give one")
     if args.out:
         data["out_dir"] = args.out
-    for key, value in args.set:
-        set_path(data, key, value, what="--set")
+    for key, raw in args.set:
+        set_path(data, key, parse_json_or_text(raw, what=f"--set {key}"), what="--set")
     cfg = EpisodeConfig.model_validate(data)
     if cfg.out_dir is None and not args.no_out:
-        cfg = cfg.model_copy(update={"out_dir": str(Path("runs") / cfg.run_name)})
+        from forte_torch._safe_io import check_path_component
+
+        name = check_path_component(cfg.run_name, "run name")  # the folder stays under runs/
+        cfg = cfg.model_copy(update={"out_dir": str(Path("runs") / name)})
     return cfg
 
 

@@ -35,6 +35,8 @@ def run(args: argparse.Namespace) -> int:
     from forte_torch.runner.report import group_table, run_table
     from forte_torch.runner.sweep import expand_sweep, load_sweep_config, run_sweep
 
+    if args.address is not None and args.engine != "ray":  # also under --dry-run
+        raise ConfigError(f"--address joins a Ray cluster; it needs --engine ray (got engine {args.engine!r})")
     try:
         sweep = load_sweep_config(args.config)
         if args.out:
@@ -52,9 +54,9 @@ def run(args: argparse.Namespace) -> int:
                        engine=args.engine, address=args.address, batch=args.batch)
     print(f"{len(result.ran)} run, {len(result.skipped)} skipped (already finished) "
           f"in {sweep.out_dir} (engine {args.engine}); results.csv written there")
-    if result.damaged:
-        print(f"{len(result.damaged)} damaged run(s) rerun (summary and step log disagreed): "
-              + ", ".join(result.damaged))
+    if result.damaged:  # each reason was logged as a warning line when the sweep started
+        print(f"{len(result.damaged)} run(s) rerun because their folders did not verify: "
+              + "; ".join(f"{n} ({result.reasons.get(n, '?')})" for n in result.damaged))
     for s in result.errors:
         print(f"run {s.name} raised: {s.error}")
     print(run_table(result.summaries))

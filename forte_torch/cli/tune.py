@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from forte_torch.exceptions import ConfigError
 
@@ -93,9 +92,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"{r['k']:>7g} {r['seed']:>5} {r['success']!s:>8} {r['steps']:>6} "
                   f"{r['in_band_ratio']:>8.2f} {r['max_force_n']:>8.2f}")
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "tuned.json").write_text(json.dumps({
+        from forte_torch._safe_io import make_output_dir, write_text_nofollow
+
+        out = make_output_dir(args.out, "--out", use="the tuning output folder")
+        write_text_nofollow(out / "tuned.json", json.dumps({
             "params": res.params, "surrogate_loss": res.loss, "history": res.history,
             "ess_fraction": res.ess_fraction, "episodes": res.episodes, "wall_s": res.wall_s,
             "episode_overrides": episode_overrides(res.params), "validation": rows}, indent=2))

@@ -82,6 +82,32 @@ def _offline() -> Iterator[None]:
                 os.environ[k] = v
 
 
+#: Every ``from_pretrained`` / ``from_config`` call passes this: code shipped in a model folder
+#: (``auto_map`` in its ``config.json`` or ``tokenizer_config.json``) never runs, and
+#: transformers never asks on the terminal whether to run it.
+_NO_REMOTE_CODE: dict[str, Any] = {"trust_remote_code": False, "local_files_only": True}
+
+
+@contextlib.contextmanager
+def _local_load(folder: Path) -> Iterator[None]:
+    """:func:`_offline`, and a load failure of transformers as one-line :class:`PlannerError`
+    (a folder whose model needs its own Python code names that)."""
+    try:
+        with _offline():
+            yield
+    except (ValueError, OSError) as exc:
+        if isinstance(exc, ForteError):
+            raise
+        text = " ".join(str(exc).split())
+        if "trust_remote_code" in text or "custom code" in text:
+            raise PlannerError(
+                f"model folder {str(folder)!r} needs its own Python code to load (an auto_map "
+                "in its config.json or tokenizer_config.json); forte_torch never runs code from "
+                "a model folder: use a model whose architecture transformers ships") from None
+        raise PlannerError(f"cannot load model folder {str(folder)!r}: "
+                           f"{type(exc).__name__}: {text[:300]}") from exc
+
+
 def _require_transformers() -> Any:
     try:
         import transformers
@@ -212,9 +238,9 @@ def _load_gguf(folder: Path, gguf_file: str, cache: Path, convert: bool) -> tupl
     tf = _require_transformers()
     target = _gguf_cache_folder(cache, folder / gguf_file)
     if convert and (target / "config.json").is_file() and (target / "model.safetensors").is_file():
-        with _offline():
-            model = tf.AutoModelForCausalLM.from_pretrained(target, local_files_only=True)
-            tok = tf.AutoTokenizer.from_pretrained(target, local_files_only=True)
+        with _local_load(target):
+            model = tf.AutoModelForCausalLM.from_pretrained(target, **_NO_REMOTE_CODE)
+            tok = tf.AutoTokenizer.from_pretrained(target, **_NO_REMOTE_CODE)
         return model, tok, "safetensors-cache"
     try:
         import accelerate  # noqa: F401
@@ -223,14 +249,14 @@ def _load_gguf(folder: Path, gguf_file: str, cache: Path, convert: bool) -> tupl
         raise MissingDependencyError(
             f"loading a GGUF model needs gguf and accelerate; install with: {LLM_INSTALL}"
         ) from exc
-    with _offline():
+    with _local_load(folder):
         loaded = tf.AutoModelForCausalLM.from_pretrained(
-            folder, gguf_file=gguf_file, local_files_only=True)
-        tok = tf.AutoTokenizer.from_pretrained(folder, gguf_file=gguf_file, local_files_only=True)
+            folder, gguf_file=gguf_file, **_NO_REMOTE_CODE)
+        tok = tf.AutoTokenizer.from_pretrained(folder, gguf_file=gguf_file, **_NO_REMOTE_CODE)
     if not convert:
         return loaded, tok, "gguf"
     # save_pretrained refuses GGUF-loaded models: copy the weights into a fresh model.
-    fresh = tf.AutoModelForCausalLM.from_config(loaded.config)
+    fresh = tf.AutoModelForCausalLM.from_config(loaded.config, trust_remote_code=False)
     fresh.load_state_dict(loaded.state_dict())
     fresh.eval()
     tmp = target.with_name(target.name + f".tmp{os.getpid()}")
@@ -296,16 +322,16 @@ def load_model(config: TransformersPlannerConfig) -> LoadedModel:
         model, tok, source = _load_gguf(folder, gguf_file, cache, config.convert_gguf)
         model.eval()
         return LoadedModel(model, tok, None, False, model_id, source, time.perf_counter() - t0)
-    with _offline():
-        cfg = tf.AutoConfig.from_pretrained(folder, local_files_only=True)
+    with _local_load(folder):
+        cfg = tf.AutoConfig.from_pretrained(folder, **_NO_REMOTE_CODE)
         if getattr(cfg, "vision_config", None) is not None:
-            model = tf.AutoModelForImageTextToText.from_pretrained(folder, local_files_only=True)
-            proc = tf.AutoProcessor.from_pretrained(folder, local_files_only=True)
+            model = tf.AutoModelForImageTextToText.from_pretrained(folder, **_NO_REMOTE_CODE)
+            proc = tf.AutoProcessor.from_pretrained(folder, **_NO_REMOTE_CODE)
             tok = getattr(proc, "tokenizer", proc)
             vision = True
         else:
-            model = tf.AutoModelForCausalLM.from_pretrained(folder, local_files_only=True)
-            tok = tf.AutoTokenizer.from_pretrained(folder, local_files_only=True)
+            model = tf.AutoModelForCausalLM.from_pretrained(folder, **_NO_REMOTE_CODE)
+            tok = tf.AutoTokenizer.from_pretrained(folder, **_NO_REMOTE_CODE)
             proc, vision = None, False
     model.eval()
     return LoadedModel(model, tok, proc, vision, model_id, "safetensors",

@@ -70,10 +70,15 @@ def run_episodes(configs: Sequence[EpisodeConfig | Mapping[str, Any]]) -> list[E
     threads = torch.get_num_threads()
     if cfgs[0].threads is not None:
         torch.set_num_threads(cfgs[0].threads)
+    episodes: list[Episode] = []
     try:
         with torch.no_grad():
-            return _Lockstep([Episode(c) for c in cfgs]).run()
+            for c in cfgs:
+                episodes.append(Episode(c))
+            return _Lockstep(episodes).run()
     finally:
+        for ep in episodes:  # a batch that raised leaves no planner worker behind
+            ep.plans.close()
         torch.set_num_threads(threads)
 
 

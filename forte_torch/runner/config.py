@@ -23,6 +23,7 @@ Units: forces [N], lengths [m], stiffness [N/m], times [s].
 from __future__ import annotations
 
 import dataclasses
+import re
 import typing
 from collections.abc import Mapping
 from typing import Annotated, Any, Literal
@@ -34,9 +35,10 @@ from forte_torch.estimation.config import EstimatorConfig
 from forte_torch.exceptions import ConfigError, ForteError, did_you_mean
 from forte_torch.planning.factory import PlannerConfig
 from forte_torch.planning.monitor import MonitorConfig
+from forte_torch.runner.inputs import number_problems
 from forte_torch.sim.config import PlantConfig
 
-__all__ = ["EpisodeConfig", "explain_validation_error", "set_path"]
+__all__ = ["RUN_NAME_RULE", "EpisodeConfig", "check_run_name", "explain_validation_error", "set_path"]
 
 _PREFIX = "invalid episode config: "
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
@@ -82,7 +84,7 @@ class EpisodeConfig(BaseModel):
     """
 
     model_config = _STRICT
-    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.=+-]{1,120}$")] | None = None
+    name: str | None = None
     scene: str = "spring_button"
     scene_params: dict[str, float | tuple[float, float]] = Field(default_factory=dict)
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
@@ -107,6 +109,7 @@ class EpisodeConfig(BaseModel):
     threads: Annotated[int, Field(ge=1, le=256)] | None = None
 
     def __init__(self, /, **data: Any) -> None:
+        _check_numbers(data)
         try:
             super().__init__(**data)
         except ValidationError as exc:
@@ -120,10 +123,16 @@ class EpisodeConfig(BaseModel):
         if not isinstance(obj, Mapping):
             raise ConfigError(f"an episode config is a JSON object (a mapping of fields), "
                               f"got {type(obj).__name__}")
+        _check_numbers(obj)
         try:
             return super().model_validate(obj, *args, **kwargs)
         except ValidationError as exc:
             raise ConfigError(explain_validation_error(exc, cls)) from None
+
+    @field_validator("name")
+    @classmethod
+    def _folder_name(cls, v: str | None) -> str | None:
+        return None if v is None else check_run_name(v)
 
     @field_validator("scene")
     @classmethod
@@ -136,11 +145,16 @@ class EpisodeConfig(BaseModel):
     @model_validator(mode="after")
     def _consistent(self) -> EpisodeConfig:
         from forte_torch.sim.scenes import scene_facts
+        from forte_torch.tasks import family_of_scene
 
         try:
-            scene_facts(self.scene, **self.scene_params)
+            facts = scene_facts(self.scene, **self.scene_params)
         except ForteError as exc:
             raise ValueError(f"scene_params: {exc}") from None
+        try:
+            family_of_scene(self.scene).check_plant(facts, self.plant)
+        except ForteError as exc:
+            raise ValueError(f"scene_params with plant: {exc}") from None
         for (section, key), source in _DERIVED.items():
             comp = getattr(self, section)
             default = getattr(type(comp)(), key)
@@ -170,7 +184,43 @@ class EpisodeConfig(BaseModel):
         return self.model_dump(mode="json")
 
 
+# --------------------------------------------------------------------------- run names
+
+_RUN_NAME = re.compile(r"[A-Za-z0-9_.=+-]{1,120}")
+RUN_NAME_RULE = ("a run name is one folder name: 1-120 characters from A-Z a-z 0-9 _ . = + -, "
+                 "and not '.' or '..'")
+
+
+def check_run_name(name: object, what: str = "run name") -> str:
+    """``name`` when it is a safe run-folder name (one path component that stays inside its
+    parent: no separator, not ``.`` or ``..``); else a one-line :class:`ConfigError`."""
+    if not isinstance(name, str) or not _RUN_NAME.fullmatch(name) or name in (".", ".."):
+        raise ConfigError(f"{what} {name!r} is not accepted; {RUN_NAME_RULE}")
+    return name
+
+
 # --------------------------------------------------------------------------- error messages
+
+#: Keys that moved to another section: old dotted path -> where it is now.
+_MOVED = {
+    "estimator.contact_depth_m": "control.contact_depth_m",
+    "estimator.contact_force_N": "control.contact_force_N",
+    "estimator.update_on_prediction": "control.update_on_prediction",
+    "estimator.normalized": "estimator.step, 'normalized' or 'paper'",
+    "plant.kp": "plant.osc.kp",
+    "plant.force_noise_std": "plant.faults.force_noise_std",
+    "plant.force_latency": "plant.faults.force_latency_steps",
+    "plant.pose_noise_std": "plant.faults.pose_noise_m",
+    "plant.pose_latency": "plant.faults.pose_latency_steps",
+}
+
+
+def _check_numbers(data: Mapping[str, Any]) -> None:
+    """Booleans, strings and non-finite values where numbers belong, before pydantic
+    coerces them (``true`` would become 1; see :mod:`forte_torch.runner.inputs`)."""
+    problems = number_problems(data, EpisodeConfig)
+    if problems:
+        raise ConfigError(_PREFIX + "; ".join(problems))
 
 
 def _fields_of(tp: Any) -> dict[str, Any] | None:
@@ -227,6 +277,8 @@ def explain_validation_error(exc: ValidationError, model: type) -> str:
             accepted = sorted(k for k in fields if not k.startswith("_"))
             where = ".".join([*parent, key])
             hint = did_you_mean(key, accepted, prefix="".join(f"{p}." for p in parent))
+            if where in _MOVED:
+                hint = f" (it moved to {_MOVED[where]})"
             lines.append(f"unknown key {where!r}{hint}; accepted in "
                          f"{'.'.join(parent) or 'the episode config'}: {', '.join(accepted)}")
             continue
@@ -239,7 +291,8 @@ def explain_validation_error(exc: ValidationError, model: type) -> str:
             if msg.startswith(_PREFIX):  # raised by a nested explanation (custom __init__)
                 lines.append(msg[len(_PREFIX):])
             else:
-                lines.append(msg if msg.startswith(where) else f"{where}: {msg}")
+                # a model-level check (no field path) names its own field
+                lines.append(msg if msg.startswith(where) or not path else f"{where}: {msg}")
         else:
             got = err.get("input")
             shown = repr(got) if not isinstance(got, Mapping) else "an object"

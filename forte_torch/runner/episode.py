@@ -26,15 +26,23 @@ from typing import Any, NamedTuple
 
 import torch
 
+from forte_torch._safe_io import check_output_dir, make_output_dir, refuse_symlink
 from forte_torch.control.controller import ForceController
 from forte_torch.estimation.priors import prior_matrix
 from forte_torch.exceptions import ConfigError, PlantError
-from forte_torch.planning.factory import make_planner
 from forte_torch.planning.manager import PlanManager
 from forte_torch.planning.results import Planner
 from forte_torch.runner.config import EpisodeConfig
-from forte_torch.runner.records import CONFIG_FILE, STEPS_FILE, SUMMARY_FILE, StepLog, write_json
-from forte_torch.runner.scene_image import SceneImager, planner_needs_image
+from forte_torch.runner.records import (
+    CONFIG_FILE,
+    PLOT_FILE,
+    STEPS_FILE,
+    SUMMARY_FILE,
+    VIDEO_FILE,
+    StepLog,
+    write_json,
+)
+from forte_torch.runner.scene_image import SceneImager
 from forte_torch.runner.summary import EpisodeStats, EpisodeSummary, finish_episode, round_record
 from forte_torch.runner.video import VideoRecorder
 from forte_torch.sim.plant import Plant
@@ -74,7 +82,10 @@ def run_episode(config: EpisodeConfig | Mapping[str, Any], *,
             out-of-range values raise :class:`~forte_torch.exceptions.ConfigError` naming
             the field, before anything runs).
         planner: an explicit planner instead of ``config.planner`` (tests, engines that share
-            a loaded model). It must follow the :class:`~forte_torch.planning.Planner` protocol.
+            a loaded model). It must follow the :class:`~forte_torch.planning.Planner` protocol
+            and is called in a thread of this process (``planner.isolation="process"``: pickled
+            into a worker process), or be a :class:`~forte_torch.planning.PlannerWorker`, whose
+            process keeps its model warm across episodes (the caller closes it).
     """
     cfg = EpisodeConfig.model_validate(config)
     threads = torch.get_num_threads()
@@ -93,7 +104,8 @@ class Episode:
     def __init__(self, cfg: EpisodeConfig, *, planner: Planner | None = None) -> None:
         self.t_start = time.perf_counter()
         self.cfg = cfg
-        self.run_dir = _prepare_run_dir(cfg)
+        if cfg.out_dir is not None:  # a file or a symlink in the way fails before any work
+            check_output_dir(cfg.out_dir, "out_dir", use="a run folder")
         scene = make_scene(cfg.scene, **cfg.scene_params)
         self.family = family_of_scene(cfg.scene)
         self.plant = Plant(scene, dataclasses.replace(cfg.plant, seed=cfg.seed))
@@ -102,15 +114,24 @@ class Episode:
         monitor = cfg.monitor
         if monitor.watchers is None:
             monitor = dataclasses.replace(monitor, watchers=self.family.watchers)
-        planner = planner if planner is not None else make_planner(cfg.planner)
+        # the planner is built where its calls run (planner.isolation: a worker process for
+        # model planners, which the manager shuts down when the episode ends)
         self.plans = PlanManager(
-            planner, self.facts,
+            planner if planner is not None else cfg.planner, self.facts,
             validate=cfg.validator_rules if cfg.use_validator else False,
             timeout_s=cfg.planner.timeout_s, n_phases=cfg.planner.n_phases,
             revision_mode=cfg.planner.revision_mode, monitor=monitor,
             check_feasibility=cfg.check_feasibility, latency_s=cfg.planner.sim_latency_s,
             reveal_validated_plan=cfg.planner.reveal_validated_plan,
-            image_fn=SceneImager(self.plant) if planner_needs_image(planner) else None)
+            isolation=cfg.planner.isolation)
+        try:
+            if self.plans.needs_image:  # a worker's planner is built by now (or its error raised)
+                self.plans.image_fn = SceneImager(self.plant)
+            # the folder is made once the planner exists: a missing plan file leaves no folder
+            self.run_dir = _prepare_run_dir(cfg)
+        except BaseException:
+            self.plans.close()
+            raise
         self.mppi_config = dataclasses.replace(
             cfg.mppi, dt=1.0 / self.plant.config.control_hz,
             max_offset=self.plant.config.osc.max_offset, seed=cfg.seed)
@@ -129,13 +150,16 @@ class Episode:
 
     def run(self) -> EpisodeSummary:
         """Plan, then step until success, the budget or a plant failure; write the summary."""
-        early = self.start()
-        if early is not None:
-            return early
-        for t in range(self.cfg.steps + 1):
-            if self.advance(t, self.step(t)):
-                break
-        return self.finish()
+        try:
+            early = self.start()
+            if early is not None:
+                return early
+            for t in range(self.cfg.steps + 1):
+                if self.advance(t, self.step(t)):
+                    break
+            return self.finish()
+        finally:
+            self.plans.close()  # done by then, unless the episode raised: no worker outlives it
 
     def start(self) -> EpisodeSummary | None:
         """Ask for the first plan and build the controller; the summary if it failed."""
@@ -360,9 +384,10 @@ def _prepare_run_dir(cfg: EpisodeConfig) -> Path | None:
     """Create the run folder, drop a stale summary, write the resolved config."""
     if cfg.out_dir is None:
         return None
-    run_dir = Path(cfg.out_dir)
+    run_dir = make_output_dir(cfg.out_dir, "out_dir", use="a run folder")
+    for name in (CONFIG_FILE, STEPS_FILE, SUMMARY_FILE, PLOT_FILE, VIDEO_FILE):
+        refuse_symlink(run_dir / name, "run file")  # a planted link: refused before the run
     try:
-        run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / SUMMARY_FILE).unlink(missing_ok=True)
         write_json(run_dir / CONFIG_FILE, cfg.resolved())
     except OSError as exc:

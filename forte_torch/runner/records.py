@@ -4,7 +4,7 @@ A run folder holds::
 
     config.json     the resolved EpisodeConfig (every default filled in)
     steps.jsonl     one JSON object per control step, flushed after each line
-    summary.json    the EpisodeSummary (written last: its presence marks a finished run)
+    summary.json    the EpisodeSummary (written last; a sweep's verify_run checks it)
     sigma_force.png Sigma_hat along the press axis and F_n with the band (needs matplotlib)
     episode.mp4     optional video
 """
@@ -12,12 +12,14 @@ A run folder holds::
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
+
+from forte_torch._safe_io import open_text_nofollow, write_bytes_nofollow, write_text_nofollow
 
 __all__ = [
     "CONFIG_FILE",
@@ -57,11 +59,10 @@ def jsonable(value: Any) -> Any:
 
 
 def write_json(path: Path, data: Any) -> Path:
-    """Write ``data`` as indented JSON atomically (temp file + rename)."""
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(jsonable(data), indent=1, sort_keys=False) + "\n", encoding="utf-8")
-    tmp.replace(path)
-    return path
+    """Write ``data`` as indented JSON atomically (temp file + rename), never through a
+    symlink (one at ``path`` raises :class:`~forte_torch._safe_io.UnsafePathError`)."""
+    text = json.dumps(jsonable(data), indent=1, sort_keys=False) + "\n"
+    return write_text_nofollow(path, text, what=f"run file {Path(path).name}")
 
 
 class StepLog:
@@ -78,8 +79,8 @@ class StepLog:
         self.records: list[dict[str, Any]] = []
         self.lines = 0
         self._digest = hashlib.sha256()
-        if path is not None:
-            self._fh = path.open("w", encoding="utf-8")
+        if path is not None:  # a fresh file, never written through a symlink
+            self._fh = open_text_nofollow(path, what=f"step log {path.name}")
 
     def write(self, record: Mapping[str, Any]) -> None:
         rec = jsonable(record)
@@ -198,5 +199,7 @@ def plot_episode(path: Path, records: Sequence[Mapping[str, Any]], *, k_true: fl
     ax2.set_ylabel("force [N]")
     ax2.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    write_bytes_nofollow(path, buf.getvalue(), what=f"plot {Path(path).name}")
     return path

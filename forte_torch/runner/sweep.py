@@ -15,8 +15,10 @@ A sweep config (JSON, or TOML on Python >= 3.11) holds::
     }
 
 Every grid point is validated as an :class:`EpisodeConfig` before any run starts. A run
-whose folder already holds ``summary.json`` is skipped, so Ctrl-C and the same command
-again resumes. Each worker gets its whole config and nothing else (no global state).
+whose folder verifies (:func:`verify_run`: a summary that passes its typed schema, matches
+its step log and, by its summary digest, its own content and ``config.json``) is skipped,
+so Ctrl-C and the same command again resumes; any other run is run again. Each worker
+gets its whole config and nothing else (no global state).
 """
 
 from __future__ import annotations
@@ -24,21 +26,24 @@ from __future__ import annotations
 import copy
 import itertools
 import json
+import logging
 import os
+import re
 import sys
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from forte_torch.exceptions import ConfigError
-from forte_torch.runner.config import EpisodeConfig, set_path
+from forte_torch._safe_io import check_output_dir
+from forte_torch.exceptions import ConfigError, SummaryError
+from forte_torch.runner.config import EpisodeConfig, check_run_name, set_path
 from forte_torch.runner.episode import run_episode
 from forte_torch.runner.records import CONFIG_FILE, STEPS_FILE, SUMMARY_FILE, log_digest, write_json
-from forte_torch.runner.summary import EpisodeSummary
+from forte_torch.runner.summary import EpisodeSummary, load_summary, summary_digest
 
 __all__ = [
     "SweepConfig",
@@ -67,18 +72,19 @@ def load_sweep_config(path: str | Path) -> SweepConfig:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"sweep config {str(path)!r} does not exist")
-    text = path.read_text(encoding="utf-8")
+    from forte_torch.runner.inputs import parse_json, parse_toml
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"sweep config {str(path)!r} cannot be read as UTF-8 text: {exc}") from None
+    what = f"sweep config {str(path)!r}"
     if path.suffix == ".toml":
         if sys.version_info < (3, 11):
             raise ConfigError("TOML sweep configs need Python >= 3.11; use JSON")
-        import tomllib
-
-        data = tomllib.loads(text)
+        data = parse_toml(text, what=what)  # depth-limited; a syntax error names the line
     else:
-        try:
-            data = json.loads(text)
-        except ValueError as exc:
-            raise ConfigError(f"sweep config {path.name} is not valid JSON: {exc}") from exc
+        data = parse_json(text, what=what)
     return SweepConfig.model_validate(data)
 
 
@@ -87,8 +93,10 @@ def _label(key: str, value: Any) -> str:
     if isinstance(value, float) and value.is_integer():
         value = int(value)
     text = json.dumps(value) if not isinstance(value, str) else value
-    return f"{short}={text}".replace(" ", "").replace('"', "").replace("[", "").replace(
+    label = f"{short}={text}".replace(" ", "").replace('"', "").replace("[", "").replace(
         "]", "").replace(",", "-").replace("{", "").replace("}", "").replace(":", "-")
+    # anything else a run name does not accept (a '/' of a folder value...) becomes '-'
+    return re.sub(r"[^A-Za-z0-9_.=+-]", "-", label)
 
 
 def expand_sweep(sweep: SweepConfig) -> list[EpisodeConfig]:
@@ -110,6 +118,7 @@ def expand_sweep(sweep: SweepConfig) -> list[EpisodeConfig]:
         specs.append((d, str(d.get("name") or f"run{i}")))
     seen: set[str] = set()
     for d, name in specs:
+        check_run_name(name, "sweep run name")  # one folder under out_dir, never '..'
         if name in seen:
             raise ConfigError(f"two sweep runs share the name {name!r}; give them distinct names")
         seen.add(name)
@@ -119,14 +128,22 @@ def expand_sweep(sweep: SweepConfig) -> list[EpisodeConfig]:
     return out
 
 
+_log = logging.getLogger(__name__)
+
+
 @dataclass(frozen=True)
 class SweepResult:
-    """What a sweep did: every run's summary, and which were run now or skipped."""
+    """What a sweep did: every run's summary, and which were run now or skipped.
+
+    ``damaged``: the runs rerun because their folder held a summary that did not verify
+    (:func:`verify_run`); ``reasons``: why, per run (the line the sweep logged).
+    """
 
     summaries: list[EpisodeSummary]
     ran: list[str]
     skipped: list[str]
     damaged: list[str] = field(default_factory=list)
+    reasons: dict[str, str] = field(default_factory=dict)
 
     @property
     def errors(self) -> list[EpisodeSummary]:
@@ -140,14 +157,30 @@ def _run_safely(cfg: EpisodeConfig) -> EpisodeSummary:
     try:
         return run_episode(cfg)
     except Exception as exc:  # recorded as the run's status, reported at the end
-        summary = EpisodeSummary.failed(cfg, f"{type(exc).__name__}: {exc}")
-        if cfg.out_dir is not None:
-            try:
-                Path(cfg.out_dir).mkdir(parents=True, exist_ok=True)
-                write_json(Path(cfg.out_dir) / SUMMARY_FILE, summary.to_dict())
-            except OSError:
-                pass  # the folder itself is the problem: the summary still reaches the caller
-        return summary
+        return _failed(cfg, f"{type(exc).__name__}: {exc}")
+
+
+def _failed(cfg: EpisodeConfig, error: str) -> EpisodeSummary:
+    """The ``error`` summary of a run, also written to its folder where that works."""
+    summary = EpisodeSummary.failed(cfg, error)
+    if cfg.out_dir is not None:
+        try:
+            Path(cfg.out_dir).mkdir(parents=True, exist_ok=True)
+            write_json(Path(cfg.out_dir) / SUMMARY_FILE, summary.to_dict())
+        except (OSError, ConfigError):
+            pass  # the folder itself is the problem: the summary still reaches the caller
+    return summary
+
+
+def _lost(config_jsons: list[dict[str, Any]], why: str) -> list[dict[str, Any]]:
+    """The summaries of a job whose worker process died (the local engine's ``lost``):
+    each run is an ``error`` run, so the sweep goes on and a resume runs it again."""
+    out = []
+    for c in config_jsons:
+        cfg = EpisodeConfig.model_validate(c)
+        _log.warning("sweep: run %s: %s; recorded as status error", cfg.run_name, why)
+        out.append(_failed(cfg, f"WorkerDied: {why}").to_dict())
+    return out
 
 
 def _worker(config_json: dict[str, Any]) -> dict[str, Any]:
@@ -164,51 +197,98 @@ def _job(config_jsons: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [s.to_dict() for s in run_episodes_safely(cfgs)]
 
 
-def verify_run(run_dir: str | Path) -> tuple[EpisodeSummary | None, str]:
-    """Check a run folder: ``(summary, "finished")`` only when ``summary.json`` parses and
-    ``steps.jsonl`` has the line count and digest the summary recorded; else
-    ``(None, reason)`` with reason ``missing``, ``corrupt summary``, ``error run``,
-    ``no log digest``, ``missing log`` or ``log does not match``."""
-    run_dir = Path(run_dir)
-    path = run_dir / SUMMARY_FILE
-    if not path.is_file():
-        return None, "missing"
+_NO_MATCH = ("summary does not match its config.json and step log "
+             "(edited, or copied from another run)")
+
+
+def _read_config(run_dir: Path) -> dict[str, Any] | None:
+    """The run folder's ``config.json`` as a JSON object, or None (missing, unreadable)."""
     try:
-        summary = EpisodeSummary.from_dict(json.loads(path.read_text(encoding="utf-8")))
-    except (ValueError, TypeError):
-        return None, "corrupt summary"
-    if summary.status == "error":
-        return None, "error run"
+        data = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _check_folder(run_dir: Path, summary: EpisodeSummary, raw: dict[str, Any]) -> str | None:
+    """Why a parsed, non-error summary does not belong to its folder (None: it does): its
+    step log must have the line count and digest it records, and its summary digest must
+    cover its own content and the folder's ``config.json``."""
     if summary.log_digest is None or summary.log_lines is None:
-        return None, "no log digest"
+        return "no log digest"
     log = run_dir / STEPS_FILE
     if not log.is_file():
-        return None, "missing log"
+        return "missing log"
     if log_digest(log) != (summary.log_lines, summary.log_digest):
-        return None, "log does not match"
-    return summary, "finished"
+        return "log does not match"
+    if summary.summary_digest is None:
+        return "no summary digest (written by an older forte_torch): run again to check it"
+    config = _read_config(run_dir)
+    if config is None:
+        return "config.json is missing or not a JSON object"
+    if summary_digest(raw, config) != summary.summary_digest:
+        return _NO_MATCH
+    return None
+
+
+def verify_run(run_dir: str | Path) -> tuple[EpisodeSummary | None, str]:
+    """Check a run folder: ``(summary, "finished")`` only when ``summary.json`` parses
+    through the typed schema (:meth:`EpisodeSummary.from_dict`), ``steps.jsonl`` has the
+    line count and digest the summary recorded, and the summary digest covers the
+    summary's content and ``config.json`` (:func:`~forte_torch.runner.summary.summary_digest`);
+    the summary's ``run_dir`` is then this folder (it may have been moved). Else
+    ``(None, reason)`` with reason ``missing``, ``corrupt summary: <field and why>``,
+    ``error run``, ``no log digest``, ``missing log``, ``log does not match``, ``no summary
+    digest ...``, ``config.json is missing ...`` or ``summary does not match ...``."""
+    run_dir = Path(run_dir)
+    path = run_dir / SUMMARY_FILE
+    if not path.exists() and not path.is_symlink():
+        return None, "missing"
+    try:
+        summary, raw = load_summary(path)
+    except SummaryError as exc:
+        return None, f"corrupt summary: {exc}"
+    if summary.status == "error":
+        return None, "error run"
+    why = _check_folder(run_dir, summary, raw)
+    if why is not None:
+        return None, why
+    return replace(summary, run_dir=str(run_dir)), "finished"
 
 
 def _done(cfg: EpisodeConfig) -> tuple[EpisodeSummary | None, str]:
     """:func:`verify_run`, and the run folder's ``config.json`` must be this config (a
     folder a different config finished, e.g. another planner with the same run names, is
-    run again: ``config changed``). ``threads`` is not part of the comparison."""
+    run again: ``config changed``). ``threads``, ``out_dir`` and ``planner.isolation`` are
+    not part of the comparison (a moved sweep folder resumes as it is)."""
     assert cfg.out_dir is not None
     summary, why = verify_run(cfg.out_dir)
     if summary is None:
         return summary, why
-    try:
-        on_disk = json.loads((Path(cfg.out_dir) / CONFIG_FILE).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None, "config changed"
-    want = cfg.resolved()
-    if not isinstance(on_disk, dict):
-        return None, "config changed"
-    on_disk.pop("threads", None)
-    want.pop("threads", None)
-    if on_disk != json.loads(json.dumps(want)):
-        return None, "config changed"
+    on_disk = _read_config(Path(cfg.out_dir))
+    if on_disk is None:
+        return None, "config changed (config.json unreadable)"
+    want = json.loads(json.dumps(cfg.resolved()))
+    for d in (on_disk, want):
+        d.pop("threads", None)
+        d.pop("out_dir", None)
+        if isinstance(d.get("planner"), dict):  # where the planner ran, not what it answered
+            d["planner"].pop("isolation", None)
+    if on_disk != want:
+        return None, f"config changed ({_first_difference(on_disk, want)} differs)"
     return summary, why
+
+
+def _first_difference(a: Any, b: Any, where: str = "") -> str:
+    """The dotted path of the first place two JSON values differ (for messages)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            if a.get(key, _MISSING) != b.get(key, _MISSING):
+                return _first_difference(a.get(key), b.get(key), f"{where}.{key}" if where else key)
+    return where or "the config"
+
+
+_MISSING = object()
 
 
 def results_dir_of(configs: Sequence[EpisodeConfig]) -> Path | None:
@@ -218,6 +298,13 @@ def results_dir_of(configs: Sequence[EpisodeConfig]) -> Path | None:
     if not dirs:
         return None
     return Path(os.path.commonpath(dirs))
+
+
+def _check_address(engine: str, address: str | None) -> None:
+    """``address`` only with Ray: checked up front, since the in-process path never reaches
+    :func:`~forte_torch.runner.engines.run_jobs` (which would refuse it too)."""
+    if address is not None and engine != "ray":
+        raise ConfigError(f"--address joins a Ray cluster; it needs --engine ray (got engine {engine!r})")
 
 
 def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, progress: bool = True,
@@ -251,7 +338,8 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
     if workers is not None and workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
     if engine not in ENGINES:
-        run_jobs(_job, [], engine=engine)  # raises the unknown-engine error
+        list(run_jobs(_job, [], engine=engine))  # raises the unknown-engine error (a generator)
+    _check_address(engine, address)
     if not isinstance(batch, int) or batch < 1:
         raise ConfigError(f"batch must be an integer >= 1 (runs stepped together), got {batch!r}")
     seen = Counter(c.run_name for c in configs)
@@ -259,7 +347,9 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
     if dupes:
         raise ConfigError(f"run names must be unique within a sweep; repeated: {', '.join(dupes[:5])}"
                           + (" ..." if len(dupes) > 5 else ""))
-    summaries, todo, skipped, damaged = _split_finished(configs)
+    _check_folders(configs, results_dir if write_table else None)
+    summaries, todo, skipped, reasons = _split_finished(configs)
+    damaged = list(reasons)
     bar = _progress(len(configs), len(skipped), progress)
     ran: list[str] = []
 
@@ -281,11 +371,12 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
             for cfg in todo:
                 record(cfg.run_name, _run_safely(cfg))
         else:
-            results = run_jobs(_job, payload, engine=engine, workers=workers, address=address)
+            results = run_jobs(_job, payload, engine=engine, workers=workers, address=address,
+                               lost=_lost)
             try:
                 for i, out in results:
                     for cfg, d in zip(jobs[i], out, strict=True):
-                        record(cfg.run_name, EpisodeSummary.from_dict(d))
+                        record(cfg.run_name, _from_worker(cfg, d))
             finally:
                 results.close()
     finally:
@@ -294,16 +385,38 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
         if write_table:
             _write_table(configs, summaries, results_dir)
     order = [c.run_name for c in configs]
-    return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped, damaged)
+    return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped, damaged,
+                       reasons)
+
+
+def _from_worker(cfg: EpisodeConfig, data: dict[str, Any]) -> EpisodeSummary:
+    """A worker's summary dict, type-checked (one that does not check is an error run)."""
+    try:
+        return EpisodeSummary.from_dict(data)
+    except SummaryError as exc:
+        return _failed(cfg, f"SummaryError: the worker returned a bad summary: {exc}")
+
+
+def _check_folders(configs: Sequence[EpisodeConfig], results_dir: str | Path | None) -> None:
+    """Every run folder, the folders holding them and the results folder are usable
+    (:func:`~forte_torch._safe_io.check_output_dir`), before any run starts."""
+    dirs = {Path(c.out_dir) for c in configs if c.out_dir is not None}
+    for d in sorted({d.parent for d in dirs}):
+        check_output_dir(d, "out_dir", use="a sweep folder")
+    for d in sorted(dirs):
+        check_output_dir(d, "sweep run", use="a run folder")
+    if results_dir is not None:
+        check_output_dir(results_dir, "results_dir", use="a results folder")
 
 
 def _split_finished(configs: Sequence[EpisodeConfig]) -> tuple[
-        dict[str, EpisodeSummary], list[EpisodeConfig], list[str], list[str]]:
-    """``(summaries of finished runs, runs to do, skipped names, damaged names)``."""
+        dict[str, EpisodeSummary], list[EpisodeConfig], list[str], dict[str, str]]:
+    """``(summaries of finished runs, runs to do, skipped names, damaged name -> reason)``;
+    each damaged run is logged as one warning line."""
     summaries: dict[str, EpisodeSummary] = {}
     todo: list[EpisodeConfig] = []
     skipped: list[str] = []
-    damaged: list[str] = []
+    damaged: dict[str, str] = {}
     for cfg in configs:
         s, why = _done(cfg)
         if s is not None:
@@ -311,8 +424,9 @@ def _split_finished(configs: Sequence[EpisodeConfig]) -> tuple[
             skipped.append(cfg.run_name)
         else:
             todo.append(cfg)
-            if why not in ("missing", "error run"):
-                damaged.append(cfg.run_name)  # a half-written or edited run: rerun it
+            if why not in ("missing", "error run"):  # a half-written or edited run: rerun it
+                damaged[cfg.run_name] = why
+                _log.warning("sweep: run %s is run again: %s", cfg.run_name, why)
     return summaries, todo, skipped, damaged
 
 
@@ -350,10 +464,14 @@ def _progress(total: int, done: int, enabled: bool) -> Any:
 
 def summaries_in(paths: Sequence[str | Path], *,
                  skipped: list[tuple[str, str]] | None = None) -> list[EpisodeSummary]:
-    """Every readable ``summary.json`` under the given run or sweep folders (sorted by path).
+    """Every valid ``summary.json`` under the given run or sweep folders (sorted by path),
+    each with ``run_dir`` set to the folder it is in.
 
-    A summary that does not parse is left out; with ``skipped`` given, ``(path, reason)``
-    is appended there for each one.
+    A summary that does not parse through the typed schema is left out, and so is one with
+    a summary digest that does not match its folder (its step log or ``config.json``: an
+    edited summary, or one copied from another run); with ``skipped`` given,
+    ``(path, reason)`` is appended there for each one. A summary without a digest (an
+    ``error`` run, or one written before summary digests) is read as it is.
     """
     found: list[Path] = []
     for p in paths:
@@ -369,8 +487,14 @@ def summaries_in(paths: Sequence[str | Path], *,
     out = []
     for f in found:
         try:
-            out.append(EpisodeSummary.from_dict(json.loads(f.read_text(encoding="utf-8"))))
-        except (ValueError, TypeError, UnicodeDecodeError) as exc:
-            if skipped is not None:
-                skipped.append((str(f), f"{type(exc).__name__}: {str(exc)[:120]}"))
+            summary, raw = load_summary(f)
+        except SummaryError as exc:
+            why: str | None = str(exc)
+        else:
+            why = (_check_folder(f.parent, summary, raw)
+                   if summary.summary_digest is not None else None)
+        if why is None:
+            out.append(replace(summary, run_dir=str(f.parent)))
+        elif skipped is not None:
+            skipped.append((str(f), why))
     return out
