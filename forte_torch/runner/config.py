@@ -22,7 +22,6 @@ Units: forces [N], lengths [m], stiffness [N/m], times [s].
 
 from __future__ import annotations
 
-import dataclasses
 import re
 import typing
 from collections.abc import Mapping
@@ -35,7 +34,7 @@ from forte_torch.estimation.config import EstimatorConfig
 from forte_torch.exceptions import ConfigError, ForteError, did_you_mean
 from forte_torch.planning.factory import PlannerConfig
 from forte_torch.planning.monitor import MonitorConfig
-from forte_torch.runner.inputs import number_problems
+from forte_torch.runner.inputs import field_types, number_problems
 from forte_torch.sim.config import PlantConfig
 
 __all__ = ["RUN_NAME_RULE", "EpisodeConfig", "check_run_name", "explain_validation_error", "set_path"]
@@ -223,22 +222,12 @@ def _check_numbers(data: Mapping[str, Any]) -> None:
         raise ConfigError(_PREFIX + "; ".join(problems))
 
 
-def _fields_of(tp: Any) -> dict[str, Any] | None:
-    """Field name -> type of a pydantic model or a dataclass (None for anything else)."""
-    if isinstance(tp, type) and issubclass(tp, BaseModel):
-        return {k: f.annotation for k, f in tp.model_fields.items()}
-    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-        hints = typing.get_type_hints(tp)
-        return {f.name: hints.get(f.name, Any) for f in dataclasses.fields(tp)}
-    return None
-
-
 def _container(tp: Any) -> Any:
     """The model or dataclass inside ``tp`` (``X | None`` and the like), else ``tp``."""
-    if _fields_of(tp) is not None:
+    if field_types(tp) is not None:
         return tp
     for arg in typing.get_args(tp):
-        if _fields_of(arg) is not None:
+        if field_types(arg) is not None:
             return arg
     return tp
 
@@ -248,7 +237,7 @@ def _walk(model: type, loc: tuple[Any, ...]) -> tuple[list[str], Any]:
     path: list[str] = []
     tp: Any = model
     for part in loc:
-        fields = _fields_of(_container(tp))
+        fields = field_types(_container(tp))
         if fields is not None and part in fields:
             path.append(str(part))
             tp = fields[part]
@@ -273,7 +262,7 @@ def explain_validation_error(exc: ValidationError, model: type) -> str:
         if kind in ("extra_forbidden", "unexpected_keyword_argument"):
             parent, tp = _walk(model, loc[:-1])
             key = str(loc[-1])
-            fields = _fields_of(_container(tp)) or {}
+            fields = field_types(_container(tp)) or {}
             accepted = sorted(k for k in fields if not k.startswith("_"))
             where = ".".join([*parent, key])
             hint = did_you_mean(key, accepted, prefix="".join(f"{p}." for p in parent))

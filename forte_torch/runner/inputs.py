@@ -34,7 +34,7 @@ from pydantic import BaseModel
 
 from forte_torch.exceptions import ConfigError
 
-__all__ = ["MAX_DEPTH", "nesting_depth", "number_problems", "parse_json", "parse_json_or_text",
+__all__ = ["MAX_DEPTH", "field_types", "nesting_depth", "number_problems", "parse_json", "parse_json_or_text",
            "parse_toml"]
 
 #: Deepest nesting of objects and arrays accepted in JSON and TOML config input.
@@ -113,7 +113,7 @@ def parse_toml(text: str, *, what: str) -> Any:
 
 
 @functools.cache
-def _fields(tp: type) -> dict[str, Any] | None:
+def field_types(tp: Any) -> dict[str, Any] | None:
     """Field name -> type of a pydantic model or a dataclass (None for anything else)."""
     if isinstance(tp, type) and issubclass(tp, BaseModel):
         return {k: f.annotation for k, f in tp.model_fields.items()}
@@ -195,9 +195,9 @@ def _join(path: str, key: Any) -> str:
 def _walk(v: Any, opts: list[Any], path: str, out: list[str]) -> None:
     if Any in opts:
         return
-    model = next((o for o in opts if _fields(o) is not None), None)
+    model = next((o for o in opts if field_types(o) is not None), None)
     if model is not None and (isinstance(v, Mapping) or isinstance(v, model)):
-        fields = _fields(model) or {}
+        fields = field_types(model) or {}
         items = v.items() if isinstance(v, Mapping) else ((k, getattr(v, k)) for k in fields)
         for key, child in items:
             if key in fields:  # an unknown key is pydantic's to report
