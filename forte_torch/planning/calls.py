@@ -153,11 +153,11 @@ def start_call(planner: Any, context: PlanContext, *, validate: bool | str,
                timeout_s: float, check_feasibility: bool = True) -> Any:
     """Start one guarded call in a worker; poll or wait on the returned :class:`PendingCall`
     (a thread; a :class:`~forte_torch.planning.worker.ProcessCall` when ``planner`` is a
-    :class:`~forte_torch.planning.worker.PlannerWorker`, whose process holds the planner)."""
-    from forte_torch.planning.worker import PlannerWorker
-
-    if isinstance(planner, PlannerWorker):
-        return planner.start_call(context, validate=validate, timeout_s=timeout_s,
+    :class:`~forte_torch.planning.worker.PlannerWorker`, whose process holds the planner:
+    any planner object that starts its own calls, through a ``start_call`` method)."""
+    own = getattr(planner, "start_call", None)
+    if callable(own):
+        return own(context, validate=validate, timeout_s=timeout_s,
                                   check_feasibility=check_feasibility)
     return PendingCall(planner, context, validate=validate, timeout_s=timeout_s,
                        check_feasibility=check_feasibility)
