@@ -2,7 +2,9 @@
 
 The latency row (2-step force and pose latency, k in {50, 200, 800} x seeds 0-4) is rerun
 here with the sweep's own configs and compared with the row as the README states it: the
-number of successes and which runs end at ``budget``.
+number of successes and which runs end at ``budget``. The statuses are what this kind of
+machine computes: they were identical under torch's AVX-512 and AVX2 kernels in all 120
+fault runs, while Sigma_hat differed in the last digits, so only statuses are compared.
 """
 
 from __future__ import annotations
