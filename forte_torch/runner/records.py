@@ -31,6 +31,7 @@ __all__ = [
     "jsonable",
     "log_digest",
     "plot_episode",
+    "read_config",
     "read_step_records",
     "read_steps",
     "write_json",
@@ -56,6 +57,16 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     return value
+
+
+def read_config(run_dir: str | Path) -> dict[str, Any] | None:
+    """A run folder's ``config.json`` as a JSON object, or None (missing, unreadable, not
+    JSON, nested too deeply, or not an object)."""
+    try:
+        data = json.loads((Path(run_dir) / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def write_json(path: Path, data: Any) -> Path:

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from forte_torch._safe_io import make_output_dir, replaced_via_private_dir, write_text_nofollow
-from forte_torch.runner.records import CONFIG_FILE
+from forte_torch.runner.records import read_config
 from forte_torch.runner.summary import EpisodeSummary
 
 __all__ = [
@@ -96,14 +96,7 @@ def summary_row(summary: EpisodeSummary, config: Mapping[str, Any] | None = None
 
 
 def _config_of(summary: EpisodeSummary) -> dict[str, Any] | None:
-    if summary.run_dir is None:
-        return None
-    path = Path(summary.run_dir) / CONFIG_FILE
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError):
-        return None
-    return data if isinstance(data, dict) else None  # a config is a JSON object
+    return None if summary.run_dir is None else read_config(summary.run_dir)
 
 
 def results_rows(summaries: Iterable[EpisodeSummary],

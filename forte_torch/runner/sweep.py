@@ -42,7 +42,13 @@ from forte_torch._safe_io import check_output_dir
 from forte_torch.exceptions import ConfigError, SummaryError
 from forte_torch.runner.config import EpisodeConfig, check_run_name, set_path
 from forte_torch.runner.episode import run_episode
-from forte_torch.runner.records import CONFIG_FILE, STEPS_FILE, SUMMARY_FILE, log_digest, write_json
+from forte_torch.runner.records import (
+    STEPS_FILE,
+    SUMMARY_FILE,
+    log_digest,
+    read_config,
+    write_json,
+)
 from forte_torch.runner.summary import EpisodeSummary, load_summary, summary_digest
 
 __all__ = [
@@ -201,15 +207,6 @@ _NO_MATCH = ("summary does not match its config.json and step log "
              "(edited, or copied from another run)")
 
 
-def _read_config(run_dir: Path) -> dict[str, Any] | None:
-    """The run folder's ``config.json`` as a JSON object, or None (missing, unreadable)."""
-    try:
-        data = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError):
-        return None
-    return data if isinstance(data, dict) else None
-
-
 def _check_folder(run_dir: Path, summary: EpisodeSummary, raw: dict[str, Any]) -> str | None:
     """Why a parsed, non-error summary does not belong to its folder (None: it does): its
     step log must have the line count and digest it records, and its summary digest must
@@ -223,7 +220,7 @@ def _check_folder(run_dir: Path, summary: EpisodeSummary, raw: dict[str, Any]) -
         return "log does not match"
     if summary.summary_digest is None:
         return "no summary digest (written by an older forte_torch): run again to check it"
-    config = _read_config(run_dir)
+    config = read_config(run_dir)
     if config is None:
         return "config.json is missing or not a JSON object"
     if summary_digest(raw, config) != summary.summary_digest:
@@ -265,7 +262,7 @@ def _done(cfg: EpisodeConfig) -> tuple[EpisodeSummary | None, str]:
     summary, why = verify_run(cfg.out_dir)
     if summary is None:
         return summary, why
-    on_disk = _read_config(Path(cfg.out_dir))
+    on_disk = read_config(Path(cfg.out_dir))
     if on_disk is None:
         return None, "config changed (config.json unreadable)"
     want = json.loads(json.dumps(cfg.resolved()))
