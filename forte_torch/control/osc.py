@@ -30,13 +30,14 @@ Static contact: with the EE at rest and an external force f on it (no moment),
 
 Two implementations of the same law are given: :func:`osc_torque` (torch, batched, the
 reference used in tests, with J from :mod:`forte_torch.kinematics`) and
-:func:`osc_torque_numpy` (NumPy, one state, used by the plant's 500 Hz inner loop for speed).
+:func:`osc_torques_numpy` (NumPy, B states, the plant's 500 Hz inner loop for all its
+environments; :func:`osc_torque_numpy` for one).
 Tests check that they agree.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -54,6 +55,7 @@ __all__ = [
     "orientation_error_numpy",
     "osc_torque",
     "osc_torque_numpy",
+    "osc_torques_numpy",
     "task_stiffness",
 ]
 
@@ -170,10 +172,8 @@ def osc_torque_numpy(
     dq: np.ndarray,
     config: OSCConfig,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
-    """NumPy twin of :func:`osc_torque` for one state, taking M through its products.
-
-    The plant calls this at the physics rate; MuJoCo's sparse factorisation supplies the
-    products, so no dense inverse of M is formed.
+    """NumPy twin of :func:`osc_torque` for one state, taking M through its products
+    (the law of :func:`osc_torques_numpy` on unbatched arrays).
 
     Args:
         jacobian: (6, 7) EE Jacobian.
@@ -184,25 +184,88 @@ def osc_torque_numpy(
     Returns:
         ``(tau (7,), task_force (6,), saturated)``.
     """
-    e_rot = orientation_error_numpy(rot, target_rot)
-    n = float(np.sqrt(e_rot @ e_rot))
-    if n > config.max_rot_error:
-        e_rot = e_rot * (config.max_rot_error / n)
-    xdot = jacobian @ dq
-    acc = np.empty(6)
-    acc[:3] = config.kp * (target_pos - pos) - config.kd * xdot[:3]
-    acc[3:] = config.kp_rot * e_rot - config.kd_rot * xdot[3:]
+    tau, force, sat = _osc_law(jacobian, minv_jt, mass_posture, bias, pos, rot, target_pos,
+                               target_rot, dq, config)
+    return tau, force, bool(sat)
+
+
+def osc_torques_numpy(
+    *,
+    jacobian: np.ndarray,
+    minv_jt: np.ndarray,
+    mass_posture: np.ndarray,
+    bias: np.ndarray,
+    pos: np.ndarray,
+    rot: np.ndarray,
+    target_pos: np.ndarray,
+    target_rot: np.ndarray,
+    dq: np.ndarray,
+    config: OSCConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The OSC law of :func:`osc_torque` for B states at once, in NumPy, taking M through
+    its products: the plant's 500 Hz inner loop for all its environments in one call.
+
+    MuJoCo's sparse factorisation supplies the products, so no dense inverse of M is
+    formed. Each row goes through the same operations as a row alone (stacked matrix
+    products and inverses work matrix by matrix; ``tests/control/test_osc.py`` checks the
+    bits), so a row's torques do not depend on which rows share its batch.
+
+    Args:
+        jacobian: (B, 6, 7) EE Jacobians.
+        minv_jt: (B, 7, 6) M^-1 J^T.
+        mass_posture: (B, 7) M (kn (q0 - q) - dn dq), the posture torques before projection.
+        bias, dq: (B, 7). pos (B, 3), rot (B, 3, 3), target_pos (B, 3), target_rot (B, 3, 3).
+
+    Returns:
+        ``(tau (B, 7), task_force (B, 6), saturated (B,) bool)``.
+    """
+    if jacobian.shape[0] == 1:  # unbatched arrays: fewer, cheaper NumPy calls, the same bits
+        tau, force, sat = _osc_law(jacobian[0], minv_jt[0], mass_posture[0], bias[0], pos[0], rot[0],
+                                   target_pos[0], target_rot[0], dq[0], config)
+        return tau[None], force[None], np.array([sat])
+    return _osc_law(jacobian, minv_jt, mass_posture, bias, pos, rot, target_pos, target_rot, dq, config)
+
+
+def _osc_law(jacobian: np.ndarray, minv_jt: np.ndarray, mass_posture: np.ndarray, bias: np.ndarray,
+             pos: np.ndarray, rot: np.ndarray, target_pos: np.ndarray, target_rot: np.ndarray,
+             dq: np.ndarray, config: OSCConfig) -> tuple[np.ndarray, np.ndarray, Any]:
+    """The law on arrays with or without one leading batch dimension. (Method calls and
+    ufunc reductions rather than NumPy's Python-level wrappers: this runs 500 times per
+    simulated second per environment.)"""
+    c = rot @ target_rot.swapaxes(-1, -2)
+    if c.ndim == 2:  # one state: scalar reads are cheaper than fancy indexing
+        e_rot = 0.5 * np.array([c[1, 2] - c[2, 1], c[2, 0] - c[0, 2], c[0, 1] - c[1, 0]])
+        n = float(np.sqrt(e_rot @ e_rot))
+        if n > config.max_rot_error:
+            e_rot = e_rot * (config.max_rot_error / n)
+    else:
+        e_rot = 0.5 * (c[:, _SKEW_ROW, _SKEW_COL] - c[:, _SKEW_COL, _SKEW_ROW])
+        # the norm clip, row by row where it may act (one dot per row, as for a row alone)
+        near = np.add.reduce(e_rot * e_rot, axis=-1) > 0.81 * config.max_rot_error ** 2
+        if np.logical_or.reduce(near, axis=None):
+            for i in np.flatnonzero(near):
+                n = float(np.sqrt(e_rot[i] @ e_rot[i]))
+                if n > config.max_rot_error:
+                    e_rot[i] = e_rot[i] * (config.max_rot_error / n)
+    xdot = (jacobian @ dq[..., None])[..., 0]
+    acc = np.empty((*jacobian.shape[:-2], 6))
+    acc[..., :3] = config.kp * (target_pos - pos) - config.kd * xdot[..., :3]
+    acc[..., 3:] = config.kp_rot * e_rot - config.kd_rot * xdot[..., 3:]
     lam = np.linalg.inv(jacobian @ minv_jt)
-    F = lam @ acc
+    force = (lam @ acc[..., None])[..., 0]
     if config.force_limit is not None:
-        np.clip(F[:3], -config.force_limit, config.force_limit, out=F[:3])
-    jbar = minv_jt @ lam  # (7, 6)
-    tau = jacobian.T @ F + mass_posture - jacobian.T @ (jbar.T @ mass_posture) + bias
+        np.clip(force[..., :3], -config.force_limit, config.force_limit, out=force[..., :3])
+    jbar_t = (minv_jt @ lam).swapaxes(-1, -2)  # (..., 6, 7)
+    jt = jacobian.swapaxes(-1, -2)  # (..., 7, 6)
+    tau = ((jt @ force[..., None])[..., 0] + mass_posture
+           - (jt @ (jbar_t @ mass_posture[..., None]))[..., 0] + bias)
     lim = _limits_array(config.torque_limits)
-    saturated = bool((np.abs(tau) > lim).any())
-    return np.minimum(np.maximum(tau, -lim), lim), F, saturated
+    saturated = np.logical_or.reduce(np.abs(tau) > lim, axis=-1)
+    return np.minimum(np.maximum(tau, -lim), lim), force, saturated
 
 
+_SKEW_ROW = np.array([1, 2, 0])  # e_rot reads c[1, 2] - c[2, 1], c[2, 0] - c[0, 2], c[0, 1] - c[1, 0]
+_SKEW_COL = np.array([2, 0, 1])
 _LIMIT_ARRAYS: dict[tuple[float, ...], np.ndarray] = {}
 
 

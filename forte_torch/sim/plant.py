@@ -40,6 +40,7 @@ physics step and a state dict; no silent NaNs, no silent MuJoCo auto-reset.
 from __future__ import annotations
 
 import collections
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,7 +49,8 @@ import numpy as np
 import pytorch_kinematics as pk
 import torch
 
-from forte_torch.control.osc import osc_torque, osc_torque_numpy
+from forte_torch.control.config import OSCConfig
+from forte_torch.control.osc import osc_torque, osc_torque_numpy, osc_torques_numpy
 from forte_torch.exceptions import ConfigError, PlantError, ShapeError
 from forte_torch.kinematics.mjcf_chain import build_serial_chain
 from forte_torch.kinematics.panda import PANDA_JOINTS
@@ -61,6 +63,7 @@ __all__ = [
     "Observation",
     "Plant",
     "PlantConfig",
+    "control_steps",
     "estimator_inputs",
 ]
 
@@ -180,10 +183,7 @@ class Plant:
                                                       int(mujoco.mjtJoint.mjJNT_HINGE))
         ]
         self._kin: pk.SerialChain | None = None  # torch chain, built on first use (torch backend)
-        self._jac = np.zeros((6, m.nv))
-        self._buf7x6 = np.zeros((6, m.nv))
-        self._posture = np.zeros(m.nv)
-        self._mp = np.zeros(m.nv)
+        self._v = _Views(m, self.data, self._site)
         self._qdd = np.zeros(m.nv)
         self._mq = np.zeros(m.nv)
         self.reset(seed=cfg.seed)
@@ -200,6 +200,8 @@ class Plant:
         self._physics_step = 0
         self._control_step = 0
         self._warn_counts = d.warning.number.copy()
+        self._warn_total = int(self._warn_counts.sum())  # counts only grow until a reset
+        self._max_qacc2 = float(self.config.max_qacc) ** 2
         self._rot_target = d.site_xmat[self._site].reshape(3, 3).copy()
         self._tau_ext = np.zeros(7)
         self._tau_meas = np.zeros(7)
@@ -269,6 +271,11 @@ class Plant:
 
     def _check(self) -> None:
         d = self.data
+        qacc = d.qacc
+        # fast path: no new warning and |qacc|^2 within max_qacc^2 (NaN fails the test);
+        # anything else takes the full check below, which decides
+        if qacc @ qacc <= self._max_qacc2 and int(d.warning.number.sum()) == self._warn_total:
+            return
         counts = d.warning.number
         peak = float(np.abs(d.qacc).max(initial=0.0))  # NaN propagates: fails the test below
         if peak <= self.config.max_qacc and not (counts > self._warn_counts).any():
@@ -294,6 +301,10 @@ class Plant:
         MuJoCo warning after ``mj_step1``, before the OSC reads the state. MuJoCo resets the
         data itself on a NaN position, so the time reported is the one before the step."""
         d = self.data
+        if int(d.warning.number.sum()) == self._warn_total:
+            # mj_step1 itself checks qpos and qvel (NaN, inf or beyond 1e10 raises a MuJoCo
+            # warning and resets the data): no new warning, nothing non-finite
+            return
         counts = d.warning.number
         new = counts > self._warn_counts
         if np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all() and not new.any():
@@ -319,14 +330,18 @@ class Plant:
                 self.data.qvel[self._dadr] = 1e6
         return f.torque_spike_at_step is not None and k == f.torque_spike_at_step
 
-    def _physics_step_with(self, tau: np.ndarray) -> None:
-        """mj_step2 with ``tau`` after a fresh mj_step1 (the caller did step1)."""
+    def _physics_step_with(self, tau: np.ndarray, dq0: np.ndarray | None = None,
+                           bias: np.ndarray | None = None) -> np.ndarray:
+        """mj_step2 with ``tau`` after a fresh mj_step1 (the caller did step1); returns this
+        physics step's external-torque estimate (7,). ``dq0`` and ``bias`` (7,): copies of
+        the arm's qvel and qfrc_bias after step1, if the caller has them."""
         m, d = self.model, self.data
         d.ctrl[:] = tau
         self._pre_state = (d.qpos.copy(), d.qvel.copy())  # for the error report: MuJoCo
         self._pre_time = float(d.time)  # resets the data itself after a bad-qacc warning
-        dq0 = d.qvel[:7].copy()
-        bias = d.qfrc_bias[:7].copy()
+        if dq0 is None or bias is None:
+            dq0 = d.qvel[:7].copy()
+            bias = d.qfrc_bias[:7].copy()
         mujoco.mj_step2(m, d)
         self._physics_step += 1
         self._check()
@@ -337,8 +352,8 @@ class Plant:
         np.subtract(d.qvel[:7], dq0, out=qdd[:7])
         qdd[:7] *= 1.0 / m.opt.timestep
         mujoco.mj_mulM(m, d, self._mq, qdd)
-        self._tau_ext_acc += self._mq[:7] + bias - tau_meas
         self._tau_meas = tau_meas
+        return self._mq[:7] + bias - tau_meas
 
     def step(self, tau: torch.Tensor | np.ndarray, n: int = 1) -> None:
         """Apply joint torques ``tau`` (7,) [N m] (clipped to the motor limits) for ``n`` physics steps."""
@@ -353,26 +368,31 @@ class Plant:
             t_before = float(self.data.time)
             mujoco.mj_step1(self.model, self.data)
             self._check_state(t_before)
-            self._physics_step_with(tau)
+            self._tau_ext_acc += self._physics_step_with(tau)
         self._tau_ext = self._tau_ext_acc / n
         self._push_sensing()
 
-    def _osc_numpy(self, target: np.ndarray) -> tuple[np.ndarray, bool]:
-        m, d, cfg = self.model, self.data, self.config.osc
-        J = self._jac
-        mujoco.mj_jacSite(m, d, J[:3], J[3:], self._site)
-        minv_jt = self._buf7x6
-        mujoco.mj_solveM(m, d, minv_jt, J)  # rows: M^-1 J^T columns
-        q, dq = d.qpos[:7], d.qvel[:7]
-        self._posture[:7] = cfg.null_kp * (self._home - q) - cfg.null_kd * dq
-        mujoco.mj_mulM(m, d, self._mp, self._posture)
+    def _osc_one(self, target: np.ndarray) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
+        """The NumPy OSC law at the current state (after mj_step1 or a refresh), with
+        MuJoCo's products M^-1 J^T and M posture (no dense M): ``(tau, saturated, dq, bias)``,
+        the last two copies of the arm's qvel and qfrc_bias."""
+        m, d, v, cfg = self.model, self.data, self._v, self.config.osc
+        mujoco.mj_jacSite(m, d, v.jacp, v.jacr, self._site)
+        mujoco.mj_solveM(m, d, v.minv, v.jac)  # rows: M^-1 J^T columns
+        dq0, bias = v.dq7.copy(), v.bias7.copy()
+        v.posture7[:] = cfg.null_kp * (self._home - v.q7) - cfg.null_kd * dq0
+        mujoco.mj_mulM(m, d, v.mp, v.posture)
         tau, _, sat = osc_torque_numpy(
-            jacobian=J[:, :7], minv_jt=minv_jt[:, :7].T, mass_posture=self._mp[:7],
-            bias=d.qfrc_bias[:7], pos=d.site_xpos[self._site],
-            rot=d.site_xmat[self._site].reshape(3, 3), target_pos=target,
-            target_rot=self._rot_target, dq=dq, config=cfg,
-        )
-        return tau, sat
+            jacobian=v.jac7, minv_jt=v.minv_t7, mass_posture=v.mp7, bias=bias, pos=v.xpos,
+            rot=v.xmat.reshape(3, 3), target_pos=target, target_rot=self._rot_target, dq=dq0,
+            config=cfg)
+        return tau, sat, dq0, bias
+
+    def osc_torque_fast(self, target: np.ndarray | torch.Tensor) -> np.ndarray:
+        """The inner loop's OSC torques (7,) at the current state (the NumPy law with
+        MuJoCo's sparse products), to compare with :meth:`osc_torque_torch`."""
+        self._refresh()
+        return self._osc_one(np.asarray(target, dtype=np.float64))[0]
 
     def osc_torque_torch(self, target: np.ndarray | torch.Tensor) -> torch.Tensor:
         """Reference OSC torques (7,) at the current state via the torch law and our chain."""
@@ -405,6 +425,11 @@ class Plant:
         Returns:
             the :class:`Observation` at the end of the step.
         """
+        return self.control_step_to(self.action_target(action), _refreshed=True)
+
+    def action_target(self, action: torch.Tensor | np.ndarray) -> np.ndarray:
+        """The EE target (3,) [m] that ``action`` commands at the current state: measured EE
+        position + the action clipped per axis to ``config.osc.max_offset``."""
         u = np.asarray(action.detach().cpu() if isinstance(action, torch.Tensor) else action,
                        dtype=np.float64)
         if u.shape != (3,):
@@ -413,8 +438,7 @@ class Plant:
             raise PlantError("non-finite action", step=self._physics_step, state={"action": u})
         lim = self.config.osc.max_offset
         self._refresh()
-        target = self.data.site_xpos[self._site] + np.clip(u, -lim, lim)
-        return self.control_step_to(target, _refreshed=True)
+        return self.data.site_xpos[self._site] + np.clip(u, -lim, lim)
 
     def control_step_to(self, target_pos: torch.Tensor | np.ndarray, *, _refreshed: bool = False) -> Observation:
         """One control step towards an absolute EE target (3,) [m], without the offset clip."""
@@ -422,38 +446,33 @@ class Plant:
                             else target_pos, dtype=np.float64).copy()
         if target.shape != (3,):
             raise ShapeError(f"target_pos must have shape (3,), got {target.shape}")
-        m, d = self.model, self.data
-        use_torch = self.config.backend is OSCBackend.TORCH
+        out = control_steps([self], target[None])[0]
+        if isinstance(out, PlantError):
+            raise out
+        return out
+
+    def _begin_control_step(self) -> bool:
+        """Faults and accumulators before the substeps; returns whether a spike is on."""
         self._tau_ext_acc = np.zeros(7)
-        sat_any = False
-        n = self.config.substeps
         spike = self._inject()
         if spike:
-            d.qfrc_applied[self._dadr] = self.config.faults.torque_spike_Nm
-        for _ in range(n):
-            t_before = float(d.time)
-            mujoco.mj_step1(m, d)
-            self._check_state(t_before)
-            try:
-                if use_torch:
-                    tau_t, sat = self._osc_torch(target)
-                    tau = tau_t.numpy()
-                else:
-                    tau, sat = self._osc_numpy(target)
-            except (np.linalg.LinAlgError, FloatingPointError) as exc:
-                raise PlantError(f"the OSC failed at physics step {self._physics_step} (control "
-                                 f"step {self._control_step}, t={t_before:.4f} s): {exc}",
-                                 step=self._physics_step,
-                                 state={"time": t_before, "control_step": self._control_step}) from None
-            sat_any |= sat
-            self._physics_step_with(tau)
+            self.data.qfrc_applied[self._dadr] = self.config.faults.torque_spike_Nm
+        return spike
+
+    def _end_control_step(self, spike: bool, saturated: bool) -> Observation:
         if spike:
-            d.qfrc_applied[self._dadr] = 0.0
-        self._tau_ext = self._tau_ext_acc / n
-        self._saturated = sat_any
+            self.data.qfrc_applied[self._dadr] = 0.0
+        self._tau_ext = self._tau_ext_acc / self.config.substeps
+        self._saturated = saturated
         self._control_step += 1
         self._push_sensing()
         return self.observe()
+
+    def _osc_error(self, exc: Exception, t_before: float) -> PlantError:
+        return PlantError(f"the OSC failed at physics step {self._physics_step} (control "
+                          f"step {self._control_step}, t={t_before:.4f} s): {exc}",
+                          step=self._physics_step,
+                          state={"time": t_before, "control_step": self._control_step})
 
     def target_to_action(self, target_pos: np.ndarray | torch.Tensor) -> np.ndarray:
         """The action (3,) [m] that commands ``target_pos``, clipped to ``max_offset``."""
@@ -576,3 +595,244 @@ class Plant:
         return {"time": float(d.time), "physics_step": self._physics_step,
                 "control_step": self._control_step, "qpos": d.qpos.tolist(),
                 "qvel": d.qvel.tolist()}
+
+
+class _Views:
+    """Live NumPy views into one plant's MjData (no binding wrapper built per access) and
+    its scratch rows, for the inner loop of :func:`control_steps`."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, site: int) -> None:
+        nv = model.nv
+        self.qpos, self.qvel, self.qacc, self.ctrl = data.qpos, data.qvel, data.qacc, data.ctrl
+        self.q7, self.dq7 = data.qpos[:7], data.qvel[:7]
+        self.bias7, self.act7 = data.qfrc_bias[:7], data.qfrc_actuator[:7]
+        self.warn = data.warning.number
+        self.xpos, self.xmat = data.site_xpos[site], data.site_xmat[site]
+        self.pre_q, self.pre_dq = np.zeros(model.nq), np.zeros(nv)
+        # one row's scratch (a plant stepped alone)
+        self.jac, self.minv = np.zeros((6, nv)), np.zeros((6, nv))  # minv rows: M^-1 J^T columns
+        self.jacp, self.jacr, self.jac7, self.minv_t7 = self.jac[:3], self.jac[3:], self.jac[:, :7], self.minv[:, :7].T
+        self.posture, self.mp = np.zeros(nv), np.zeros(nv)
+        self.posture7, self.mp7 = self.posture[:7], self.mp[:7]
+
+
+def control_steps(plants: Sequence[Plant], targets: np.ndarray) -> list[Observation | PlantError]:
+    """One control step of every plant towards its absolute EE target, in lockstep.
+
+    Each physics step runs ``mj_step1`` for every plant, then the OSC once for all plants
+    that share an :class:`OSCConfig` (:func:`~forte_torch.control.osc.osc_torques_numpy`),
+    then ``mj_step2`` and the external-torque estimate, again batched. MuJoCo steps each
+    plant's data in turn (its C calls are the inner loop); the NumPy work between them is
+    done once for all rows. A plant's physics does not depend on the others: each row goes
+    through the same operations as alone (``Plant.control_step_to`` is this function for
+    one plant).
+
+    Args:
+        plants: B plants (any scenes; their physics step counts may differ).
+        targets: (B, 3) EE position targets [m], world.
+
+    Returns:
+        per plant, its :class:`Observation` after the step, or the :class:`PlantError` that
+        ended it (a blow-up, a MuJoCo warning, a failed OSC); the other plants go on.
+    """
+    b = len(plants)
+    targets = np.asarray(targets, dtype=np.float64).reshape(b, 3)
+    out: list[Observation | PlantError | None] = [None] * b
+    spikes = [p._begin_control_step() for p in plants]
+    saturated = np.zeros(b, dtype=bool)
+    acc = np.zeros((b, 7))  # each row's tau_ext, summed over the substeps
+    substeps = [p.config.substeps for p in plants]
+    for s in range(max(substeps, default=0)):
+        rows = [i for i in range(b) if out[i] is None and s < substeps[i]]
+        if rows:
+            _substep(plants, rows, targets, acc, saturated, out)
+    for i, p in enumerate(plants):
+        if out[i] is None:
+            p._tau_ext_acc = acc[i]
+            out[i] = p._end_control_step(spikes[i], bool(saturated[i]))
+        elif spikes[i]:
+            p.data.qfrc_applied[p._dadr] = 0.0
+    return out  # type: ignore[return-value]
+
+
+def _substep(plants: Sequence[Plant], rows: list[int], targets: np.ndarray, acc: np.ndarray,
+             saturated: np.ndarray, out: list[Any]) -> None:
+    """One physics step of ``rows``: mj_step1, the OSC, mj_step2, tau_ext into ``acc``; a row
+    that fails gets its :class:`PlantError` in ``out`` and leaves."""
+    t_before: dict[int, float] = {}
+    for i in rows:
+        p = plants[i]
+        t_before[i] = p.data.time
+        mujoco.mj_step1(p.model, p.data)
+    if len(rows) == 1 and plants[rows[0]].config.backend is not OSCBackend.TORCH:  # a row alone
+        i = rows[0]
+        p = plants[i]
+        if int(p._v.warn.sum()) != p._warn_total:
+            try:
+                p._check_state(t_before[i])
+            except PlantError as exc:
+                out[i] = exc
+                return
+        _osc_substep_one(p, i, targets, acc, saturated, out, t_before)
+        return
+    rows = _checked(plants, rows, out, lambda p, i: p._check_state(t_before[i]))
+    groups: list[tuple[OSCConfig, list[int]]] = []
+    for i in rows:
+        p = plants[i]
+        if p.config.backend is OSCBackend.TORCH:  # the reference law, row by row
+            try:
+                tau_t, sat = p._osc_torch(targets[i])
+            except (np.linalg.LinAlgError, FloatingPointError, RuntimeError) as exc:
+                out[i] = p._osc_error(exc, t_before[i])
+                continue
+            saturated[i] |= sat
+            try:
+                acc[i] += p._physics_step_with(tau_t.numpy())
+            except PlantError as exc:
+                out[i] = exc
+            continue
+        for cfg, members in groups:
+            if cfg == p.config.osc:
+                members.append(i)
+                break
+        else:
+            groups.append((p.config.osc, [i]))
+    for cfg, members in groups:
+        if len(members) == 1:
+            _osc_substep_one(plants[members[0]], members[0], targets, acc, saturated, out, t_before)
+        else:
+            _osc_substep(plants, members, cfg, targets, acc, saturated, out, t_before)
+
+
+def _osc_substep_one(p: Plant, i: int, targets: np.ndarray, acc: np.ndarray, saturated: np.ndarray,
+                     out: list[Any], t_before: dict[int, float]) -> None:
+    """:func:`_osc_substep` for a row alone (a single episode): the plant's own buffers and
+    unbatched arrays, fewer NumPy calls; the same operations, the same bits."""
+    try:
+        tau, sat, dq0, bias = p._osc_one(targets[i])
+    except (np.linalg.LinAlgError, FloatingPointError) as exc:
+        out[i] = p._osc_error(exc, t_before[i])
+        return
+    saturated[i] |= sat
+    try:
+        acc[i] += p._physics_step_with(tau, dq0, bias)
+    except PlantError as exc:
+        out[i] = exc
+
+
+def _checked(plants: Sequence[Plant], rows: list[int], out: list[Any], check: Any) -> list[int]:
+    """``rows`` without those whose MuJoCo warning count grew (their full ``check`` decides,
+    and an error goes to ``out``)."""
+    warn = np.stack([plants[i]._v.warn for i in rows]).sum(axis=1)
+    kept = []
+    for i, w in zip(rows, warn.tolist(), strict=True):
+        if w != plants[i]._warn_total:
+            try:
+                check(plants[i], i)
+            except PlantError as exc:
+                out[i] = exc
+                continue
+        kept.append(i)
+    return kept
+
+
+def _osc_substep(plants: Sequence[Plant], rows: list[int], cfg: OSCConfig, targets: np.ndarray,
+                 acc: np.ndarray, saturated: np.ndarray, out: list[Any],
+                 t_before: dict[int, float]) -> None:
+    """The OSC (NumPy law, one call for ``rows``), mj_step2 and tau_ext of rows that share
+    ``cfg``, after their mj_step1. MuJoCo writes J, M^-1 J^T and the M products straight
+    into batch rows; NumPy works on the batch."""
+    k = len(rows)
+    nvs = {plants[i].model.nv for i in rows}
+    if len(nvs) > 1:  # batch rows need one width: split by the models' dof count
+        for nv in sorted(nvs):
+            _osc_substep(plants, [i for i in rows if plants[i].model.nv == nv], cfg, targets, acc,
+                         saturated, out, t_before)
+        return
+    nv = nvs.pop()
+    vs = [plants[i]._v for i in rows]
+    jac, minv = np.zeros((k, 6, nv)), np.zeros((k, 6, nv))
+    q, dq, bias = np.empty((k, 7)), np.empty((k, 7)), np.empty((k, 7))
+    pos, rot, home, rot_target = np.empty((k, 3)), np.empty((k, 9)), np.empty((k, 7)), np.empty((k, 3, 3))
+    for j, (i, v) in enumerate(zip(rows, vs, strict=True)):
+        p = plants[i]
+        jj = jac[j]
+        mujoco.mj_jacSite(p.model, p.data, jj[:3], jj[3:], p._site)
+        mujoco.mj_solveM(p.model, p.data, minv[j], jj)  # rows: M^-1 J^T columns
+        q[j], dq[j], bias[j], pos[j], rot[j] = v.q7, v.dq7, v.bias7, v.xpos, v.xmat
+        home[j], rot_target[j] = p._home, p._rot_target
+    posture = np.zeros((k, nv))
+    posture[:, :7] = cfg.null_kp * (home - q) - cfg.null_kd * dq
+    mass_posture = np.zeros((k, nv))
+    for j, i in enumerate(rows):
+        mujoco.mj_mulM(plants[i].model, plants[i].data, mass_posture[j], posture[j])
+    inputs = dict(jacobian=jac[:, :, :7], minv_jt=np.swapaxes(minv[:, :, :7], -1, -2),
+                  mass_posture=mass_posture[:, :7], bias=bias, pos=pos, rot=rot.reshape(k, 3, 3),
+                  target_rot=rot_target, dq=dq)
+    try:
+        tau, _, sat = osc_torques_numpy(target_pos=targets[rows], config=cfg, **inputs)
+    except (np.linalg.LinAlgError, FloatingPointError):
+        # find the row(s) that failed: each alone (the others' torques are the same)
+        tau, sat = np.zeros((k, 7)), np.zeros(k, dtype=bool)
+        for j, i in enumerate(rows):
+            try:
+                t1, _, s1 = osc_torques_numpy(target_pos=targets[i:i + 1], config=cfg,
+                                              **{name: a[j:j + 1] for name, a in inputs.items()})
+                tau[j], sat[j] = t1[0], s1[0]
+            except (np.linalg.LinAlgError, FloatingPointError) as exc:
+                out[i] = plants[i]._osc_error(exc, t_before[i])
+    warn = np.empty((k, len(vs[0].warn)), dtype=vs[0].warn.dtype)
+    ok = []
+    for j, (i, v) in enumerate(zip(rows, vs, strict=True)):
+        if out[i] is not None:
+            continue
+        p = plants[i]
+        saturated[i] |= sat[j]
+        v.ctrl[:] = tau[j]
+        np.copyto(v.pre_q, v.qpos)  # for the error report: MuJoCo resets the data itself
+        np.copyto(v.pre_dq, v.qvel)  # after a bad-qacc warning
+        p._pre_time = t_before[i]
+        mujoco.mj_step2(p.model, p.data)
+        p._physics_step += 1
+        warn[j] = v.warn
+        # the blow-up check: |qacc| and new warnings (anything odd: the full check decides)
+        if not (v.qacc @ v.qacc <= p._max_qacc2):
+            if not _passes(p, out, i):
+                continue
+        ok.append(j)
+    wsum = warn.sum(axis=1)
+    ok = [j for j in ok if wsum[j] == plants[rows[j]]._warn_total or _passes(plants[rows[j]], out, rows[j])]
+    if not ok:
+        return
+    # tau_ext from measurable signals: M (dq+ - dq)/dt + bias - tau_measured, with M at the
+    # pre-step state (qM still holds that state's inertia until the next step1)
+    n = len(ok)
+    dq_after, tau_meas = np.empty((n, 7)), np.empty((n, 7))
+    for r, j in enumerate(ok):
+        dq_after[r], tau_meas[r] = vs[j].dq7, vs[j].act7
+    qdd = np.zeros((n, nv))
+    np.subtract(dq_after, dq[ok], out=qdd[:, :7])
+    qdd[:, :7] *= np.array([1.0 / plants[rows[j]].model.opt.timestep for j in ok])[:, None]
+    mq = np.zeros((n, nv))
+    for r, j in enumerate(ok):
+        p = plants[rows[j]]
+        mujoco.mj_mulM(p.model, p.data, mq[r], qdd[r])
+    idx = [rows[j] for j in ok]
+    acc[idx] += mq[:, :7] + bias[ok] - tau_meas
+    for r, i in enumerate(idx):
+        plants[i]._tau_meas = tau_meas[r]
+
+
+def _passes(p: Plant, out: list[Any], i: int) -> bool:
+    """The full blow-up check of a row after mj_step2 (its error to ``out``)."""
+    try:
+        _check_after_step(p, i)
+    except PlantError as exc:
+        out[i] = exc
+        return False
+    return True
+
+
+def _check_after_step(p: Plant, i: int) -> None:
+    p._pre_state = (p._v.pre_q.copy(), p._v.pre_dq.copy())
+    p._check()

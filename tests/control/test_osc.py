@@ -59,7 +59,7 @@ def test_torch_reference_and_numpy_inner_loop_agree() -> None:
         plant.data.qvel[:7] = rng.normal(0, 0.3, 7)
         target = plant.observe().ee_pos.numpy() + rng.uniform(-0.05, 0.05, 3)
         ref = plant.osc_torque_torch(target)
-        fast, _ = plant._osc_numpy(target)
+        fast = plant.osc_torque_fast(target)
         torch.testing.assert_close(torch.from_numpy(fast), ref, atol=1e-8, rtol=1e-8)
 
 
