@@ -4,7 +4,7 @@ For each scene with cached SmolLM2 plans (force-hold on the foam wall; wall-lift
 the tilted spring where their pools allow), every cached plan starts one run. Run i's K
 candidates are its own plan and the next K-1 of the scene's pool (cyclic; K is capped at
 the pool size), each validated with the full rules against the facts the episode's planner
-sees, and scored by the surrogate episode (:mod:`forte_torch.planning.verify`: the torch
+sees, and scored by the surrogate episode (:mod:`forte_torch.runner.verify`: the torch
 contact model under each plan's own prior Sigma_hat, the box pushed ahead of the hand to
 its reaction surface, no simulator, no k). The best candidate runs in MuJoCo (contact set
 on, the episode seed is the run's own plan seed). K = 1 is the run's own plan. The
@@ -61,7 +61,7 @@ def candidates_of(pool: list[dict[str, Any]], i: int, k_count: int) -> list[int]
 
 def main(argv: Sequence[str] | None = None) -> int:
     from forte_torch.planning import PlanContext, ScriptedPlanner, model_share, process_raw_text
-    from forte_torch.planning.verify import VerifyConfig, score_plans, surrogate_start
+    from forte_torch.runner.verify import VerifyConfig, score_plans, surrogate_start
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     C.add_common_args(p, "plan_verification_box")

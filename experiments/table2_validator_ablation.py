@@ -11,7 +11,7 @@ per run, and the episode's MPPI seed is the plan's seed, so runs differ in both)
     contact-target contract);
   * ``verified``: plan verification (beyond the paper): K candidates of the same prompt
     (the run's own plan and the next K-1 of the pool), each validated with the full rules
-    and scored by the surrogate episode (:mod:`forte_torch.planning.verify`: the torch
+    and scored by the surrogate episode (:mod:`forte_torch.runner.verify`: the torch
     contact model under each plan's own prior, no simulator, no k); the best one runs.
 
 The model arms replay their plan's raw text at every planner call (the first plan and each
@@ -176,7 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from forte_torch.planning import ScriptedPlanner
     from forte_torch.planning.prompts import PlanContext
     from forte_torch.planning.share import model_share
-    from forte_torch.planning.verify import VerifyConfig, score_plans, surrogate_start
+    from forte_torch.runner.verify import VerifyConfig, score_plans, surrogate_start
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     C.add_common_args(p, "table2_validator_ablation")

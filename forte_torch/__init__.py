@@ -23,7 +23,7 @@ API_GROUPS: dict[str, dict[str, str]] = {
     "run an episode": {
         "EpisodeConfig": "forte_torch.runner.config",
         "EpisodeSummary": "forte_torch.runner.summary",
-        "run_episode": "forte_torch.runner.episode",
+        "run_episode": "forte_torch.runner.loop",
         "read_steps": "forte_torch.runner.records",
         "run_sweep": "forte_torch.runner.sweep",
     },
@@ -97,7 +97,7 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
     from forte_torch.planning.schema import PhasePlan
     from forte_torch.planning.validators import validate_plan
     from forte_torch.runner.config import EpisodeConfig
-    from forte_torch.runner.episode import run_episode
+    from forte_torch.runner.loop import run_episode
     from forte_torch.runner.records import read_steps
     from forte_torch.runner.summary import EpisodeSummary
     from forte_torch.runner.sweep import run_sweep

@@ -11,6 +11,11 @@ The sequential reference runs the first min(B, --seq-max) of the same configs on
 time; the script also checks that their summaries equal the batched ones (status, steps,
 in-band counts exactly; Σ̂ to 1e-6) and exits non-zero if not.
 
+A second table splits the time per episode-step into the loop's stages, from the
+summaries' ``timing`` (the median repeat): the plant (MuJoCo and the 500 Hz OSC), the MPPI
+(with the safety layer), the estimator, the planner calls, and the rest (sense, monitor,
+evaluate, record: the CPU time not in the others).
+
     python experiments/benchmarks/bench_batched.py [--steps 50] [--repeats 3] [--tiny]
 """
 
@@ -51,6 +56,16 @@ def same(a, b) -> bool:
     return True
 
 
+STAGES = ("plant_s", "mppi_s", "estimator_s", "planner_s")
+
+
+def split(summaries, cpu_s: float, steps: int) -> list[float]:
+    """ms per episode-step in each of :data:`STAGES`, then the rest of ``cpu_s``."""
+    n = len(summaries) * steps
+    parts = [1e3 * sum(s.timing.get(k, 0.0) for s in summaries) / n for k in STAGES]
+    return [*parts, 1e3 * cpu_s / n - sum(parts)]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="batched lockstep episodes vs sequential run_episode")
     p.add_argument("--batches", type=int, nargs="+", default=[1, 8, 32, 128])
@@ -70,17 +85,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'B':>4} {'seq ep/core-s':>14} {'batched ep/core-s':>18} {'ratio':>6} "
           f"{'seq ms/step':>12} {'batched ms/step/ep':>19} {'batched wall s':>15} {'summaries':>10}")
     ok = True
+    splits = []
     for b in args.batches:
         cfgs = configs(b, args.steps, mppi)
         ref = cfgs[:min(b, args.seq_max)]
         seq_rates, bat_rates, walls = [], [], []
         seq_out = bat_out = None
+        seq_runs, bat_runs = [], []
         for _ in range(args.repeats):
             cpu, _, seq_out = timed(lambda: [run_episode(c) for c in ref])
             seq_rates.append(len(ref) / cpu)
+            seq_runs.append((cpu, seq_out))
             cpu, wall, bat_out = timed(lambda: run_episodes(cfgs))
             bat_rates.append(b / cpu)
+            bat_runs.append((cpu, bat_out))
             walls.append(wall)
+        for kind, runs in (("sequential", seq_runs), ("batched", bat_runs)):
+            cpu, outs = sorted(runs, key=lambda r: r[0])[len(runs) // 2]
+            splits.append((b, kind, split(outs, cpu, args.steps)))
         equal = all(same(a, s) for a, s in zip(seq_out, bat_out, strict=False))
         ok &= equal
         seq, bat = statistics.median(seq_rates), statistics.median(bat_rates)
@@ -88,6 +110,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{1e3 / (bat * args.steps):>19.2f} {statistics.median(walls):>15.2f} "
               f"{'equal' if equal else 'DIFFER':>10}")
     print("target: >= 5x episodes per core-second at B = 32, with the same summaries")
+    print("\nms per episode-step, by stage (the median repeat)")
+    print(f"{'B':>4} {'run':>10} " + " ".join(f"{k[:-2]:>9}" for k in STAGES) + f" {'rest':>9} {'total':>9}")
+    for b, kind, parts in splits:
+        print(f"{b:>4} {kind:>10} " + " ".join(f"{v:>9.2f}" for v in parts) + f" {sum(parts):>9.2f}")
     return 0 if ok else 1
 
 

@@ -29,6 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from forte_torch.control.config import OSCConfig
     from forte_torch.planning.cache import (
         load_cache_entries,
         refresh_cache,
@@ -57,11 +58,11 @@ def run(args: argparse.Namespace) -> int:
         for old, new in moved:
             print(f"  {old} -> {new}")
     if args.action == "refresh":
-        changed = refresh_cache(directory)
+        changed = refresh_cache(directory, osc=OSCConfig())
         print(f"refreshed {len(changed)} entr{'y' if len(changed) == 1 else 'ies'}")
         for name in changed:
             print(f"  {name}")
-    n, problems = verify_cache(directory)
+    n, problems = verify_cache(directory, osc=OSCConfig())  # the default plant's OSC gains
     if problems:
         print(f"plan cache {directory}: {len(problems)} problem(s) in {n} entries")
         for p in problems:

@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = build_config(args)
     if cfg.video and cfg.out_dir is None:
         raise ConfigError("--video needs a run folder (the MP4 goes there): drop --no-out")
-    from forte_torch.runner.episode import run_episode
+    from forte_torch.runner.loop import run_episode
     from forte_torch.runner.report import run_table
 
     summary = run_episode(cfg)

@@ -27,9 +27,9 @@ _EXPORTS = {
     "MPPIResult": "forte_torch.control.mppi",
     "adaptive_temperature": "forte_torch.control.mppi",
     "mppi_step": "forte_torch.control.mppi",
-    "noise_factor": "forte_torch.control.mppi",
+    "noise_factor": "forte_torch.control.noise",
     "refine_plan": "forte_torch.control.mppi",
-    "sample_cost": "forte_torch.control.mppi",
+    "sample_cost": "forte_torch.control.contact_cost",
     "OSCOutput": "forte_torch.control.osc",
     "clip_action": "forte_torch.control.osc",
     "orientation_error": "forte_torch.control.osc",
@@ -45,7 +45,7 @@ _EXPORTS = {
     "rollout_positions": "forte_torch.control.rollout",
     "rollout_relative": "forte_torch.control.rollout",
     "RolloutKind": "forte_torch.control.config",
-    "make_rollout": "forte_torch.control.mppi",
+    "make_rollout": "forte_torch.control.models",
     "ContactRollout": "forte_torch.control.models",
     "ContactStepModule": "forte_torch.control.models",
     "ModuleRollout": "forte_torch.control.models",
@@ -122,6 +122,7 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         RolloutKind,
         TemperatureMode,
     )
+    from forte_torch.control.contact_cost import sample_cost
     from forte_torch.control.controller import ContactReading, ForceController
     from forte_torch.control.cost import (
         CostParams,
@@ -139,18 +140,17 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         MujocoRolloutConfig,
         Rollout,
         RolloutModel,
+        make_rollout,
         rollout_cost_terms,
     )
     from forte_torch.control.mppi import (
         EnergyAwareMPPI,
         MPPIResult,
         adaptive_temperature,
-        make_rollout,
         mppi_step,
-        noise_factor,
         refine_plan,
-        sample_cost,
     )
+    from forte_torch.control.noise import noise_factor
     from forte_torch.control.osc import (
         OSCOutput,
         clip_action,

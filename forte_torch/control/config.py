@@ -221,7 +221,7 @@ class MPPIConfig:
             if not all(0 <= v <= 0.05 for v in std) or not any(v > 0 for v in std):
                 raise ConfigError(f"{own}noise_std must be one or three values in [0, 0.05] m, not all zero, got {self.noise_std!r}")
         else:
-            from forte_torch.control.mppi import noise_factor  # torch only for a covariance
+            from forte_torch.control.noise import noise_factor  # torch only for a covariance
 
             noise_factor(self)  # raises on a covariance that is not PSD
         try:

@@ -23,7 +23,8 @@ import torch
 
 from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
 from forte_torch.control.cost import CostParams
-from forte_torch.control.mppi import EnergyAwareMPPI, make_rollout
+from forte_torch.control.models import make_rollout
+from forte_torch.control.mppi import EnergyAwareMPPI
 from forte_torch.control.osc import task_stiffness
 from forte_torch.control.rollout import ContactState, osc_settling_fraction
 from forte_torch.estimation.config import EstimatorConfig

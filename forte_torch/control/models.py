@@ -14,7 +14,16 @@ with ``actions`` ``(B, N, H, 3)`` target offsets [m] (the OSC tracks ``x_k + u_k
 A model may also offer ``fused_cost(state, params, actions) -> CostTerms`` (B, N): the
 eq. (3) terms it can compute faster than from its :class:`Rollout` (the task-space contact
 model does, and that fused path is the MPPI's default, so the default numbers are exactly
-those of :func:`forte_torch.control.mppi.sample_cost`).
+those of :func:`forte_torch.control.contact_cost.sample_cost`).
+
+Two attributes tell the MPPI what it may do with a model, so that it never asks which class
+a model is (every model here sets both; a model that sets neither reads as differentiable
+and not the contact model):
+
+* ``differentiable``: gradients flow through the rollout (``mppi.refine_steps`` needs it);
+* ``is_contact_model``: the model is the task-space contact model, so eq. (3) of it is the
+  fused :func:`~forte_torch.control.contact_cost.sample_cost` the MPPI takes as its default
+  path (and ``mppi.compile`` may compile).
 
 Three models ship:
 
@@ -32,7 +41,7 @@ Three models ship:
 
 :func:`rollout_cost_terms` scores any :class:`Rollout` with eq. (3) (energy as
 ``delta . F``, ``F_pred = |n . F|``), so a model that predicts force its own way is scored
-by the same four terms.
+by the same four terms. :func:`make_rollout` builds the model an :class:`MPPIConfig` names.
 """
 
 from __future__ import annotations
@@ -45,6 +54,8 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 import torch
 
+from forte_torch.control.config import MPPIConfig, RolloutKind
+from forte_torch.control.contact_cost import face_state, sample_cost
 from forte_torch.control.cost import (
     CostParams,
     CostTerms,
@@ -52,7 +63,7 @@ from forte_torch.control.cost import (
     penetration,
     push_cone_cost,
 )
-from forte_torch.control.rollout import ContactState, rollout_relative
+from forte_torch.control.rollout import ContactState, contact_step_matrices, rollout_relative
 from forte_torch.exceptions import ConfigError, MissingDependencyError, ShapeError
 
 __all__ = [
@@ -64,6 +75,7 @@ __all__ = [
     "Rollout",
     "RolloutModel",
     "check_actions",
+    "make_rollout",
     "rollout_cost_terms",
 ]
 
@@ -83,7 +95,9 @@ class Rollout(NamedTuple):
 
 @runtime_checkable
 class RolloutModel(Protocol):
-    """``model(state, params, actions (B, N, H, 3)) -> Rollout``; see the module docstring."""
+    """``model(state, params, actions (B, N, H, 3)) -> Rollout``; see the module docstring
+    (also for the ``differentiable`` and ``is_contact_model`` attributes the MPPI reads; they
+    are not members here, so that any callable still passes ``isinstance``)."""
 
     def __call__(self, state: ContactState, params: CostParams, actions: torch.Tensor) -> Rollout: ...
 
@@ -102,11 +116,9 @@ def check_actions(actions: torch.Tensor, state: ContactState) -> tuple[int, int,
 
 def face_sigma(state: ContactState, params: CostParams) -> torch.Tensor:
     """The ``(B, 3, 3)`` stiffness the contact (set) predicts force with (see
-    :func:`forte_torch.control.mppi.face_state`)."""
+    :func:`forte_torch.control.contact_cost.face_state`)."""
     if not params.has_set:
         return state.sigma_hat
-    from forte_torch.control.mppi import face_state
-
     return face_state(state, params).sigma_hat
 
 
@@ -118,7 +130,7 @@ def rollout_cost_terms(rollout: Rollout, actions: torch.Tensor, state: ContactSt
     normal (the cost module's definition); the energy is ``lambda_E delta . F`` (which is
     ``lambda_E delta^T Sigma_hat delta`` for the contact model) and ``F_pred = |n . F|``.
     With a contact set the tracking term is measured to its rectangle and the push-cone
-    term is added, as in :func:`forte_torch.control.mppi.sample_cost`.
+    term is added, as in :func:`forte_torch.control.contact_cost.sample_cost`.
     """
     pos, force = rollout.positions, rollout.force
     b = pos.shape[0]
@@ -147,9 +159,10 @@ def rollout_cost_terms(rollout: Rollout, actions: torch.Tensor, state: ContactSt
 class ContactRollout:
     """The task-space contact model (:func:`forte_torch.control.rollout.rollout_relative`):
     the default rollout model. Differentiable; its ``fused_cost`` is the MPPI's default
-    cost path (:func:`forte_torch.control.mppi.sample_cost`)."""
+    cost path (:func:`forte_torch.control.contact_cost.sample_cost`)."""
 
     differentiable = True
+    is_contact_model = True
 
     def __call__(self, state: ContactState, params: CostParams, actions: torch.Tensor) -> Rollout:
         b, _, _ = check_actions(actions, state)
@@ -163,8 +176,6 @@ class ContactRollout:
         return Rollout(pos, force)
 
     def fused_cost(self, state: ContactState, params: CostParams, actions: torch.Tensor) -> CostTerms:
-        from forte_torch.control.mppi import sample_cost
-
         return sample_cost(state, params, actions)
 
     def __repr__(self) -> str:
@@ -178,8 +189,6 @@ class ContactStepModule(torch.nn.Module):
 
     def forward(self, e: torch.Tensor, u: torch.Tensor, state: ContactState,
                 normal: torch.Tensor) -> torch.Tensor:
-        from forte_torch.control.rollout import contact_step_matrices
-
         m, g = contact_step_matrices(state.sigma_hat, state.k_c, state.alpha)
         a = state.alpha.reshape(-1, 1, 1)
         contact = ((e + u) * normal.unsqueeze(1)).sum(-1, keepdim=True) > 0      # (B, N, 1)
@@ -199,6 +208,7 @@ class ModuleRollout(torch.nn.Module):
     """
 
     differentiable = True
+    is_contact_model = False
 
     def __init__(self, module: torch.nn.Module) -> None:
         super().__init__()
@@ -305,11 +315,12 @@ class MujocoRollout:
     ``k_n = n^T Sigma_hat n`` (MuJoCo's spring dead band: no force while the depth is
     negative), i.e. a spring button along n with the controller's estimate, no contact
     solver; the force is ``k_n max(depth, 0) n``. Lateral stiffness is not modelled (the
-    face of a contact set in :func:`~forte_torch.control.mppi.face_state`). Not
+    face of a contact set in :func:`~forte_torch.control.contact_cost.face_state`). Not
     differentiable: the returned tensors carry no graph.
     """
 
     differentiable = False
+    is_contact_model = False
 
     def __init__(self, config: MujocoRolloutConfig | None = None) -> None:
         try:
@@ -418,3 +429,12 @@ class MujocoRollout:
 
     def __repr__(self) -> str:
         return f"MujocoRollout({self.config})"
+
+
+def make_rollout(config: MPPIConfig) -> RolloutModel | None:
+    """The rollout model ``config.rollout`` names: None for the built-in contact model (the
+    MPPI's default path), a :class:`MujocoRollout` for ``mujoco``. It lives with the models
+    it picks from, so the MPPI itself knows only the protocol."""
+    if config.rollout is RolloutKind.CONTACT:
+        return None
+    return MujocoRollout(MujocoRolloutConfig(dt=config.dt, timestep=config.sim_timestep))

@@ -33,14 +33,11 @@ from typing import TYPE_CHECKING, NamedTuple
 import torch
 
 from forte_torch.control.config import MPPIConfig, TemperatureMode
-from forte_torch.control.cost import (
-    CostParams,
-    CostTerms,
-    cost_terms,
-    horizon_cost_terms,
-    set_horizon_cost_terms,
-)
-from forte_torch.control.rollout import ContactState, rollout_positions, rollout_relative
+from forte_torch.control.contact_cost import sample_cost
+from forte_torch.control.cost import CostParams, CostTerms, cost_terms
+from forte_torch.control.noise import noise_factor
+from forte_torch.control.rollout import ContactState, rollout_positions
+from forte_torch.control.terms import make_cost_fn
 from forte_torch.exceptions import ConfigError, ShapeError
 
 if TYPE_CHECKING:
@@ -54,35 +51,11 @@ __all__ = [
     "MPPIResult",
     "adaptive_temperature",
     "adaptive_temperatures",
-    "make_rollout",
     "mppi_step",
-    "noise_factor",
+    "noise_factor",  # defined in control.noise, re-exported: the MPPI's noise factor
     "refine_plan",
-    "sample_cost",
+    "sample_cost",  # defined in control.contact_cost, re-exported: the MPPI's default cost
 ]
-
-
-def noise_factor(config: MPPIConfig) -> torch.Tensor:
-    """``L`` (3, 3) float64 with ``L L^T = Sigma_u``; raises ConfigError if Sigma_u is not PSD."""
-    if config.noise_covariance is not None:
-        cov = torch.as_tensor(config.noise_covariance, dtype=torch.float64)
-        if cov.shape != (3, 3):
-            raise ConfigError(f"noise_covariance must be 3x3, got shape {tuple(cov.shape)}")
-        if not bool(torch.isfinite(cov).all()):
-            raise ConfigError("noise_covariance must be finite")
-        if not torch.allclose(cov, cov.T, atol=1e-12, rtol=1e-9):
-            raise ConfigError(f"noise_covariance must be symmetric, got {cov.tolist()}")
-        evals, evecs = torch.linalg.eigh(cov)
-        if float(evals.min()) < -1e-12 * max(1.0, float(evals.abs().max())):
-            raise ConfigError(
-                f"noise_covariance must be positive semi-definite; its eigenvalues are {evals.tolist()}")
-        if float(evals.max()) <= 0:
-            raise ConfigError("noise_covariance is zero: MPPI needs some exploration noise")
-        return evecs * evals.clamp_min(0).sqrt()
-    std = torch.as_tensor(config.noise_std, dtype=torch.float64).reshape(-1)
-    if std.numel() not in (1, 3) or not bool(torch.isfinite(std).all()) or not bool((std >= 0).all()) or not bool((std > 0).any()):
-        raise ConfigError(f"noise_std must be one or three finite values >= 0 (not all zero) [m], got {config.noise_std!r}")
-    return torch.diag(std.expand(3).clone())
 
 
 class MPPIInputs(NamedTuple):
@@ -129,32 +102,6 @@ class MPPIResult(NamedTuple):
     valid: torch.Tensor
     ess: torch.Tensor
     temperature: torch.Tensor | None = None
-
-
-def sample_cost(state: ContactState, params: CostParams, actions: torch.Tensor) -> CostTerms:
-    """Roll ``actions`` ``(B, N, H, 3)`` out and return eq. (3) per sample, ``(B, N)`` per term."""
-    if params.has_set:
-        state = face_state(state, params)
-        rel = rollout_relative(state, params.normal.expand(state.batch_size, 3), actions)
-        return set_horizon_cost_terms(rel, actions, params, state.x_contact, state.sigma_hat, state.k_c)
-    rel = rollout_relative(state, params.normal.expand(state.batch_size, 3), actions)
-    return horizon_cost_terms(rel, params, state.x_contact, state.sigma_hat)
-
-
-def face_state(state: ContactState, params: CostParams) -> ContactState:
-    """The state a contact set's face sees: where the set has an extent (a face, not a
-    point), the environment pushes back along the face normal only, with the stiffness
-    ``n^T Sigma_hat n`` (Sigma_hat -> (n^T Sigma_hat n) n n^T), so sliding along the face
-    neither predicts force nor stores energy. A zero-size set keeps the full Sigma_hat (a
-    point target's)."""
-    b = state.batch_size
-    n = params.normal.expand(b, 3).to(state.sigma_hat.dtype)
-    k_n = torch.einsum("bi,bij,bj->b", n, state.sigma_hat, n)
-    along = k_n.reshape(b, 1, 1) * n.unsqueeze(-1) * n.unsqueeze(-2)
-    extent = (params.range_hi - params.range_lo).expand(b, 2).abs().sum(-1) > 0
-    sigma = torch.where(extent.reshape(b, 1, 1), along, state.sigma_hat)
-    return ContactState(x_ee=state.x_ee, x_contact=state.x_contact, sigma_hat=sigma,
-                        k_c=state.k_c, alpha=state.alpha)
 
 
 def shift_plan(plan: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
@@ -405,12 +352,12 @@ class EnergyAwareMPPI:
         self._generators: dict[str, torch.Generator] = {}
         self._plan: torch.Tensor | None = None
         self._next_temperature: list[float] | None = None
-        from forte_torch.control.models import ContactRollout
-        from forte_torch.control.terms import make_cost_fn
-
         self.rollout = rollout
         self.terms = dict(terms or {})
-        default = (rollout is None or isinstance(rollout, ContactRollout)) and not self.terms and eq3
+        # the model says whether it is the contact model (the protocol's is_contact_model):
+        # then eq. (3) alone is the fused sample_cost, which mppi.compile may compile
+        contact = rollout is None or bool(getattr(rollout, "is_contact_model", False))
+        default = contact and not self.terms and eq3
         differentiable = getattr(rollout, "differentiable", True) if rollout is not None else True
         if self.config.refine_steps > 0 and not differentiable:
             raise ConfigError(f"mppi.refine_steps needs a differentiable rollout model; {rollout!r} is not "
@@ -581,18 +528,6 @@ class EnergyAwareMPPI:
         pos = rollout_positions(state, params.normal.expand(state.batch_size, 3), plan.unsqueeze(1))
         terms = cost_terms(pos, params, state.x_contact, state.sigma_hat)
         return pos[:, 0], CostTerms(*(None if t is None else t[:, 0] for t in terms))
-
-
-def make_rollout(config: MPPIConfig) -> RolloutModel | None:
-    """The rollout model ``config.rollout`` names: None for the built-in contact model (the
-    MPPI's default path), a :class:`~forte_torch.control.models.MujocoRollout` for ``mujoco``."""
-    from forte_torch.control.config import RolloutKind
-
-    if config.rollout is RolloutKind.CONTACT:
-        return None
-    from forte_torch.control.models import MujocoRollout, MujocoRolloutConfig
-
-    return MujocoRollout(MujocoRolloutConfig(dt=config.dt, timestep=config.sim_timestep))
 
 
 def _replace_seed(config: MPPIConfig, seed: int) -> MPPIConfig:

@@ -14,7 +14,7 @@ terms beside them, each ``(B, N)``, in ``extra``. ``total`` and ``named()`` incl
 the controller's log records every term by name.
 
 With the default rollout model and no user terms the MPPI keeps its fused eq. (3) path
-(:func:`~forte_torch.control.mppi.sample_cost`): the default numbers do not change.
+(:func:`~forte_torch.control.contact_cost.sample_cost`): the default numbers do not change.
 """
 
 from __future__ import annotations

@@ -1,6 +1,9 @@
 """Phase plans: schema, validator machinery, semantic monitor, planners and prompts (paper §II-C).
 
-The task families' own rules and templates live in :mod:`forte_torch.tasks`.
+The task families' own rules and templates live in :mod:`forte_torch.tasks`; plan
+verification (the surrogate episode that scores candidate plans on the contact model) lives
+in :mod:`forte_torch.runner.verify`, since it builds the plant and the MPPI, which this
+package does not import.
 """
 
 from __future__ import annotations
@@ -20,12 +23,6 @@ _EXPORTS = {
     "ShareReport": "forte_torch.planning.share",
     "cost_relevant_values": "forte_torch.planning.share",
     "model_share": "forte_torch.planning.share",
-    "PlanScore": "forte_torch.planning.verify",
-    "SurrogateStart": "forte_torch.planning.verify",
-    "VerifyConfig": "forte_torch.planning.verify",
-    "score_plans": "forte_torch.planning.verify",
-    "select_plan": "forte_torch.planning.verify",
-    "surrogate_start": "forte_torch.planning.verify",
     "CACHE_FORMAT": "forte_torch.planning.cache",
     "CacheEntry": "forte_torch.planning.cache",
     "CachedPlanner": "forte_torch.planning.cache",
@@ -153,7 +150,6 @@ __all__ = [
     "PlanEditor",
     "PlanManager",
     "PlanOutcome",
-    "PlanScore",
     "PlanValidator",
     "Planner",
     "PlannerConfig",
@@ -169,7 +165,6 @@ __all__ = [
     "ScriptedPlanner",
     "SemanticMonitor",
     "ShareReport",
-    "SurrogateStart",
     "TaskFrame",
     "TextPlanner",
     "TransformersPlanner",
@@ -177,7 +172,6 @@ __all__ = [
     "Trigger",
     "ValidationResult",
     "ValidatorConfig",
-    "VerifyConfig",
     "build_compact_messages",
     "build_messages",
     "cache_root",
@@ -211,10 +205,7 @@ __all__ = [
     "resume_index",
     "round6",
     "rule_edit",
-    "score_plans",
-    "select_plan",
     "start_call",
-    "surrogate_start",
     "trigger_fired",
     "validate_plan",
     "verify_cache",
@@ -318,13 +309,5 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         get_validator,
         round6,
         validate_plan,
-    )
-    from forte_torch.planning.verify import (
-        PlanScore,
-        SurrogateStart,
-        VerifyConfig,
-        score_plans,
-        select_plan,
-        surrogate_start,
     )
     from forte_torch.planning.worker import PlannerWorker, ProcessCall

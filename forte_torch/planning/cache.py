@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from forte_torch import _registry
 from forte_torch.exceptions import ConfigError, PlannerError
 from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
@@ -296,21 +297,25 @@ class CacheProblem:
         return f"{self.file}: {self.what}"
 
 
-def machine_facts(facts: SceneFacts) -> SceneFacts:
+def machine_facts(facts: SceneFacts, osc: Any) -> SceneFacts:
     """The facts this machine derives from an entry's declared facts: the stored derived
     part dropped and computed again by the scene's family (with the OSC gains the entry
-    was written with), as an episode on this machine would before it looks the plan up."""
-    import dataclasses as dc
+    was written with), as an episode on this machine would before it looks the plan up.
 
-    from forte_torch.control.config import OSCConfig
-    from forte_torch.tasks import family_of_scene
+    ``osc`` is the OSC configuration that episode runs with (a dataclass: the
+    :class:`~forte_torch.control.OSCConfig` the caller builds, e.g. ``OSCConfig()``); the
+    entry's stored gains (``kp``, ``max_offset``) replace its own. The caller passes it
+    because planning sits below control and imports nothing from it; the family comes from
+    the registry, not from :mod:`forte_torch.tasks`, for the same reason."""
+    import dataclasses as dc
 
     robot = facts.extra.get("robot") if isinstance(facts.extra, Mapping) else None
     gains = {k: float(robot[k]) for k in ("kp", "max_offset")
              if isinstance(robot, Mapping) and isinstance(robot.get(k), (int, float))}
     extra = {k: v for k, v in facts.extra.items() if k != "robot"}
     declared = dc.replace(facts, extra=extra)
-    return family_of_scene(facts.scene).robot_facts(declared, dc.replace(OSCConfig(), **gains))
+    family, _ = _registry.scene_entry(facts.scene)
+    return family.robot_facts(declared, dc.replace(osc, **gains))
 
 
 def _numbers_differ(stored: Any, live: Any, path: str = "") -> str | None:
@@ -368,7 +373,7 @@ def entry_record_problems(d: Mapping[str, Any]) -> list[str]:
     return out
 
 
-def _entry_problems(entry: CacheEntry) -> list[CacheProblem]:
+def _entry_problems(entry: CacheEntry, osc: Any) -> list[CacheProblem]:
     d, name, out = entry.data, entry.path.name, []
     malformed = entry_record_problems(d)
     if malformed:  # a malformed entry is a problem, not a crash
@@ -380,7 +385,7 @@ def _entry_problems(entry: CacheEntry) -> list[CacheProblem]:
     if facts_hash(facts) != entry.facts_hash:
         out.append(CacheProblem(name, "facts_hash does not match its facts record"))
     try:
-        live = machine_facts(facts)
+        live = machine_facts(facts, osc)
     except Exception as exc:  # the scene or its family is gone: every lookup misses
         return [*out, CacheProblem(name, f"this machine cannot derive the scene's facts: {exc}")]
     if facts_hash(live) != entry.facts_hash:
@@ -428,24 +433,25 @@ def _entry_problems(entry: CacheEntry) -> list[CacheProblem]:
     return out
 
 
-def verify_cache(directory: str | Path) -> tuple[int, list[CacheProblem]]:
+def verify_cache(directory: str | Path, *, osc: Any) -> tuple[int, list[CacheProblem]]:
     """Re-derive every entry of ``directory`` from its raw text and facts; returns the number
-    of entries and every disagreement (none: the cache tells the truth)."""
+    of entries and every disagreement (none: the cache tells the truth). ``osc``: the OSC
+    configuration this machine's episodes run with (see :func:`machine_facts`)."""
     entries = load_cache_entries(directory)
     problems: list[CacheProblem] = []
     for e in entries:
-        problems += _entry_problems(e)
+        problems += _entry_problems(e, osc)
     return len(entries), problems
 
 
-def refresh_cache(directory: str | Path) -> list[str]:
+def refresh_cache(directory: str | Path, *, osc: Any) -> list[str]:
     """Re-derive the validated parts (and ``.plan.json``) of every stale entry with the
     current validator; the raw text, prompt and metadata are kept. Returns the files
     rewritten. Entries whose prompt no longer matches are left alone (they are another
-    prompt's, and ``verify`` keeps reporting them)."""
+    prompt's, and ``verify`` keeps reporting them). ``osc`` as in :func:`verify_cache`."""
     changed = []
     for e in load_cache_entries(directory):
-        problems = _entry_problems(e)
+        problems = _entry_problems(e, osc)
         if not problems or any("prompt" in p.what or "facts" in p.what or "malformed" in p.what
                                or "lookup" in p.what or "robot model" in p.what for p in problems):
             continue

@@ -16,8 +16,8 @@ _EXPORTS = {
     "EpisodeConfig": "forte_torch.runner.config",
     "explain_validation_error": "forte_torch.runner.config",
     "Episode": "forte_torch.runner.episode",
-    "run_episode": "forte_torch.runner.episode",
-    "run_episodes": "forte_torch.runner.batched",
+    "run_episode": "forte_torch.runner.loop",
+    "run_episodes": "forte_torch.runner.loop",
     "read_step_records": "forte_torch.runner.records",
     "read_steps": "forte_torch.runner.records",
     "STEP_FIELDS": "forte_torch.runner.fields",
@@ -32,6 +32,12 @@ _EXPORTS = {
     "load_sweep_config": "forte_torch.runner.sweep",
     "run_sweep": "forte_torch.runner.sweep",
     "summaries_in": "forte_torch.runner.sweep",
+    "PlanScore": "forte_torch.runner.verify",
+    "SurrogateStart": "forte_torch.runner.verify",
+    "VerifyConfig": "forte_torch.runner.verify",
+    "score_plans": "forte_torch.runner.verify",
+    "select_plan": "forte_torch.runner.verify",
+    "surrogate_start": "forte_torch.runner.verify",
 }
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
@@ -39,10 +45,10 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
-    from forte_torch.runner.batched import run_episodes
     from forte_torch.runner.config import EpisodeConfig, explain_validation_error
-    from forte_torch.runner.episode import Episode, run_episode
+    from forte_torch.runner.episode import Episode
     from forte_torch.runner.fields import STEP_FIELDS
+    from forte_torch.runner.loop import run_episode, run_episodes
     from forte_torch.runner.records import read_step_records, read_steps
     from forte_torch.runner.results import results_frame, results_rows, write_results
     from forte_torch.runner.summary import EpisodeStats, EpisodeSummary
@@ -53,4 +59,12 @@ if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
         load_sweep_config,
         run_sweep,
         summaries_in,
+    )
+    from forte_torch.runner.verify import (
+        PlanScore,
+        SurrogateStart,
+        VerifyConfig,
+        score_plans,
+        select_plan,
+        surrogate_start,
     )

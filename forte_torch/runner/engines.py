@@ -1,7 +1,7 @@
 """Where a sweep's runs execute: in this process, in local worker processes, or as Ray tasks.
 
 A sweep hands an engine *jobs*: each job is a list of resolved episode configs (one run, or
-a batch of runs that :func:`~forte_torch.runner.batched.run_episodes` steps in lockstep),
+a batch of runs that :func:`~forte_torch.runner.loop.run_episodes` steps in lockstep),
 and each job comes back as the list of its summaries. A job is a pure function of its
 configs, so every engine gives the same summaries; only where and when they run differs.
 The engine never decides what is finished: the sweep checks the run folders before it

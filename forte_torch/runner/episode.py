@@ -8,8 +8,7 @@ Each stage is a named object from the package it belongs to: the task family
 the :class:`~forte_torch.planning.PlanManager` (planner, validator, monitor, revisions) and
 the :class:`~forte_torch.sim.Plant`. This module only wires them and records what happened.
 
-:func:`run_episode` is a pure function of its :class:`EpisodeConfig` (and the files it
-names): the same config and seed give the same summary, so any engine can dispatch it.
+The loop that steps episodes (one, or B in lockstep) is :mod:`forte_torch.runner.loop`.
 The controller side reads only the plant's :class:`~forte_torch.sim.Observation`, the robot
 model (J, M for the controller stiffness) and the scene's declared geometry; ground truth
 (:meth:`Plant.ground_truth`) is logged, never fed back.
@@ -24,6 +23,7 @@ from collections.abc import Generator, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import numpy as np
 import torch
 
 from forte_torch._safe_io import check_output_dir, make_output_dir, refuse_symlink
@@ -45,13 +45,13 @@ from forte_torch.runner.records import (
 from forte_torch.runner.scene_image import SceneImager
 from forte_torch.runner.summary import EpisodeStats, EpisodeSummary, finish_episode, round_record
 from forte_torch.runner.video import VideoRecorder
-from forte_torch.sim.plant import Plant
+from forte_torch.sim.plant import Observation, Plant
 from forte_torch.sim.scenes import make_scene
 from forte_torch.tasks import family_of_scene
 from forte_torch.tasks.base import StepReading
 from forte_torch.tasks.geometry import phase_cost_params
 
-__all__ = ["ActRequest", "Episode", "EstimateRequest", "run_episode"]
+__all__ = ["ActRequest", "Episode", "EstimateRequest"]
 
 
 class EstimateRequest(NamedTuple):
@@ -70,32 +70,6 @@ class ActRequest(NamedTuple):
     params: Any  # CostParams of batch 1
     prior: torch.Tensor  # (3,) action prior [m per step]
     push: bool = False  # plan in pushes (ForceController.push_map)
-
-
-def run_episode(config: EpisodeConfig | Mapping[str, Any], *,
-                planner: Planner | None = None) -> EpisodeSummary:
-    """Run one closed-loop episode and return its summary (writes the run folder if
-    ``config.out_dir`` is set).
-
-    Args:
-        config: an :class:`EpisodeConfig` or a mapping validated into one (unknown keys and
-            out-of-range values raise :class:`~forte_torch.exceptions.ConfigError` naming
-            the field, before anything runs).
-        planner: an explicit planner instead of ``config.planner`` (tests, engines that share
-            a loaded model). It must follow the :class:`~forte_torch.planning.Planner` protocol
-            and is called in a thread of this process (``planner.isolation="process"``: pickled
-            into a worker process), or be a :class:`~forte_torch.planning.PlannerWorker`, whose
-            process keeps its model warm across episodes (the caller closes it).
-    """
-    cfg = EpisodeConfig.model_validate(config)
-    threads = torch.get_num_threads()
-    if cfg.threads is not None:
-        torch.set_num_threads(cfg.threads)
-    try:
-        with torch.no_grad():
-            return Episode(cfg, planner=planner).run()
-    finally:
-        torch.set_num_threads(threads)
 
 
 class Episode:
@@ -148,19 +122,6 @@ class Episode:
     def _prior(self, topology: Any) -> torch.Tensor:
         return prior_matrix(topology, self.cfg.estimator.levels, dtype=torch.float64)
 
-    def run(self) -> EpisodeSummary:
-        """Plan, then step until success, the budget or a plant failure; write the summary."""
-        try:
-            early = self.start()
-            if early is not None:
-                return early
-            for t in range(self.cfg.steps + 1):
-                if self.advance(t, self.step(t)):
-                    break
-            return self.finish()
-        finally:
-            self.plans.close()  # done by then, unless the episode raised: no worker outlives it
-
     def start(self) -> EpisodeSummary | None:
         """Ask for the first plan and build the controller; the summary if it failed."""
         first = self.plans.start()
@@ -196,25 +157,33 @@ class Episode:
         self.status, self.error, self.last_step = "budget", None, 0
         return None
 
-    def advance(self, t: int, done: bool) -> bool:
-        """After step ``t`` (``done``: it ended the episode): apply the action to the plant.
-        Returns True when the episode is over (done, or the plant failed)."""
+    def target(self, t: int, done: bool) -> np.ndarray | None:
+        """After step ``t`` (``done``: it ended the episode): the plant target (3,) [m] that
+        the step's action commands, or None when the episode is over."""
         self.last_step = t
         if done:
             self.status = "success" if self.stats.success_step is not None else "budget"
-            return True
-        tp = time.perf_counter()
+            return None
         try:
-            self.obs = self.plant.control_step(self.action)
+            return self.plant.action_target(self.action)
         except PlantError as exc:
-            self.status, self.error, self.last_step = "plant_error", f"PlantError: {exc}", t + 1
-            self.counts["plant_error"] += 1
+            self._plant_failed(exc, t)
+            return None
+
+    def land(self, t: int, result: Observation | PlantError) -> bool:
+        """Take the plant's answer to step ``t``'s action (its observation, or the error
+        that ended it); True when the episode is over."""
+        if isinstance(result, PlantError):
+            self._plant_failed(result, t)
             return True
-        finally:
-            self.timing["plant_s"] += time.perf_counter() - tp
+        self.obs = result
         if self.video is not None:
             self.video.grab(t)
         return False
+
+    def _plant_failed(self, exc: PlantError, t: int) -> None:
+        self.status, self.error, self.last_step = "plant_error", f"PlantError: {exc}", t + 1
+        self.counts["plant_error"] += 1
 
     def finish(self) -> EpisodeSummary:
         """The summary of an episode that :meth:`advance` ended (or that ran out of steps)."""
@@ -224,19 +193,9 @@ class Episode:
             last_step = self.stats.success_step
         return self._finish(self.status, self.error, last_step, self.controller.sigma)
 
-    def step(self, t: int) -> bool:
-        """One control step up to the action (``self.action``); True when the episode ends."""
-        stages = self.stages(t)
-        try:
-            request = next(stages)
-            while True:
-                request = stages.send(self.serve(request))
-        except StopIteration as stop:
-            return bool(stop.value)
-
     def serve(self, request: EstimateRequest | ActRequest) -> Any:
         """Answer one of :meth:`stages`' requests with this episode's own controller (what
-        :func:`~forte_torch.runner.batched.run_episodes` does for B episodes at once)."""
+        :func:`~forte_torch.runner.loop.run_episodes` does for B episodes at once)."""
         ctl = self.controller
         assert ctl is not None
         t0 = time.perf_counter()

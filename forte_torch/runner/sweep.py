@@ -41,7 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from forte_torch._safe_io import check_output_dir
 from forte_torch.exceptions import ConfigError, SummaryError
 from forte_torch.runner.config import EpisodeConfig, check_run_name, set_path
-from forte_torch.runner.episode import run_episode
+from forte_torch.runner.loop import run_episode, run_episodes
 from forte_torch.runner.records import (
     STEPS_FILE,
     SUMMARY_FILE,
@@ -197,10 +197,18 @@ def _job(config_jsons: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One engine job: a single run, or a batch stepped in lockstep (summaries as dicts)."""
     if len(config_jsons) == 1:
         return [_worker(config_jsons[0])]
-    from forte_torch.runner.batched import run_episodes_safely
-
     cfgs = [EpisodeConfig.model_validate(c) for c in config_jsons]
     return [s.to_dict() for s in run_episodes_safely(cfgs)]
+
+
+def run_episodes_safely(cfgs: Sequence[EpisodeConfig]) -> list[EpisodeSummary]:
+    """:func:`~forte_torch.runner.loop.run_episodes` for a sweep: if the batch raises,
+    each run is retried alone so that only a run that itself raises becomes an ``error``
+    summary."""
+    try:
+        return run_episodes(cfgs)
+    except Exception:  # the batch as a whole failed: find out which run, one at a time
+        return [_run_safely(c) for c in cfgs]
 
 
 _NO_MATCH = ("summary does not match its config.json and step log "
@@ -318,7 +326,7 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
         engine: ``local`` (default) or ``ray`` (``pip install 'forte-torch[ray]'``).
         address: a Ray cluster to join (``ray`` only); None starts Ray locally.
         batch: runs per job; B > 1 steps up to B runs of one scene in lockstep in one
-            process (:func:`~forte_torch.runner.batched.run_episodes`: batched estimator
+            process (:func:`~forte_torch.runner.loop.run_episodes`: batched estimator
             and MPPI calls, the same summaries as running each alone).
         progress, on_result: a tqdm bar (when tqdm is installed) and a per-run callback.
         results_dir, write_table: where ``results.csv`` goes (below).

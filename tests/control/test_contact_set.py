@@ -11,8 +11,9 @@ import torch
 from torch.testing import assert_close
 
 from forte_torch.control.config import MPPIConfig
+from forte_torch.control.contact_cost import sample_cost
 from forte_torch.control.cost import CostParams, cost_terms, outside_rectangle, push_cone_cost
-from forte_torch.control.mppi import EnergyAwareMPPI, sample_cost
+from forte_torch.control.mppi import EnergyAwareMPPI
 from forte_torch.control.rollout import ContactState
 
 D = torch.float64

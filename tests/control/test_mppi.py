@@ -7,7 +7,8 @@ import torch
 from torch.testing import assert_close
 
 from forte_torch.control.cost import CostParams, CostTerms, penetration, predicted_force
-from forte_torch.control.mppi import EnergyAwareMPPI, MPPIConfig, mppi_step, noise_factor
+from forte_torch.control.mppi import EnergyAwareMPPI, MPPIConfig, mppi_step
+from forte_torch.control.noise import noise_factor
 from forte_torch.control.rollout import ContactState, osc_settling_fraction, predict_step
 from forte_torch.exceptions import ConfigError
 
@@ -191,7 +192,7 @@ def test_nan_sigma_never_gives_nan_action():
 
 def test_partial_nan_costs_get_zero_weight():
     def some_nan(state, params, actions):
-        from forte_torch.control.mppi import sample_cost
+        from forte_torch.control.contact_cost import sample_cost
         t = sample_cost(state, params, actions)
         tr = t.tracking.clone()
         tr[:, ::2] = float("nan")

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from forte_torch.cli import main
+from forte_torch.control.config import OSCConfig
 from forte_torch.planning.cache import (
     declared_facts,
     facts_from_dict,
@@ -96,7 +97,7 @@ def test_declared_facts_drop_only_the_derived_fields():
 
 def test_machine_facts_rederive_the_stored_reach_numbers():
     e = _box_entries()[0]
-    live = machine_facts(e.facts())
+    live = machine_facts(e.facts(), OSCConfig())
     assert facts_hash(live) == e.facts_hash
     stored = e.data["facts"]["extra"]["robot"]["poses"][0]["k_c"]
     import torch
@@ -128,7 +129,7 @@ def test_box_cache_lookups_from_a_fresh_process_find_every_shipped_entry():
         want = sorted(e.path.name for e in _box_entries()
                       if e.data["scene"] == scene and e.facts_hash == key and e.seed is not None
                       and e.prompt_hash == prompt_hash(build_messages(
-                          PlanContext(facts=machine_facts(e.facts()), n_phases=3))))
+                          PlanContext(facts=machine_facts(e.facts(), OSCConfig()), n_phases=3))))
         assert want, f"the shipped cache holds {scene} entries of the default scene"
         assert found[scene] == want
 
@@ -146,7 +147,7 @@ def _old_rule_key(facts: dict) -> str:
 
 
 def test_verify_passes_on_the_shipped_cache():
-    n, problems = verify_cache(SHIPPED)
+    n, problems = verify_cache(SHIPPED, osc=OSCConfig())
     assert n == len(load_cache_entries(SHIPPED)) and problems == [], "\n".join(map(str, problems))
 
 
@@ -163,7 +164,7 @@ def test_verify_fails_where_another_machine_wrote_the_box_keys(tmp_path, capsys)
         data["facts"] = facts
         data["facts_hash"] = _old_rule_key(facts)
         e.path.write_text(json.dumps(data, indent=1) + "\n")
-    _, problems = verify_cache(plans)
+    _, problems = verify_cache(plans, osc=OSCConfig())
     misses = {p.file for p in problems if "a lookup on this machine misses" in p.what}
     assert misses == {e.path.name for e in load_cache_entries(plans) if e.data["scene"] in BOX_SCENES}
     assert main(["cache", "verify", str(plans)]) == 1
@@ -178,7 +179,7 @@ def test_verify_fails_when_the_robot_model_moved(tmp_path):
     data = copy.deepcopy(dict(e.data))
     data["facts"]["extra"]["robot"] = _perturb(data["facts"]["extra"]["robot"], 1e-3)
     e.path.write_text(json.dumps(data, indent=1) + "\n")
-    problems = [p for p in verify_cache(plans)[1] if p.file == e.path.name]
+    problems = [p for p in verify_cache(plans, osc=OSCConfig())[1] if p.file == e.path.name]
     assert [p.what.split(":")[0] for p in problems] == ["the robot model changed"]
 
 
@@ -189,7 +190,7 @@ def test_verify_allows_last_bit_differences_in_the_reach_numbers(tmp_path):
             data = copy.deepcopy(dict(e.data))
             data["facts"]["extra"]["robot"] = _perturb(data["facts"]["extra"]["robot"], 1e-12)
             e.path.write_text(json.dumps(data, indent=1) + "\n")
-    assert verify_cache(plans)[1] == []
+    assert verify_cache(plans, osc=OSCConfig())[1] == []
 
 
 @pytest.mark.parametrize("edit", [
@@ -210,7 +211,7 @@ def test_verify_reports_a_malformed_entry_in_one_line(tmp_path, capsys, edit):
     data = json.loads(src.read_text())
     edit(data)
     (plans / src.name).write_text(json.dumps(data))
-    n, problems = verify_cache(plans)
+    n, problems = verify_cache(plans, osc=OSCConfig())
     assert n == 1 and problems and all("malformed entry" in p.what for p in problems)
     assert main(["cache", "verify", str(plans)]) == 1
     out = capsys.readouterr().out
@@ -236,11 +237,11 @@ def test_rekey_gives_old_rule_entries_the_current_key_and_keeps_the_raw_text(tmp
     raw = src.path.with_suffix(".raw.txt").read_text()
     (plans / old_name).with_suffix(".raw.txt").write_text(raw)
     (plans / old_name).with_suffix(".plan.json").write_text(src.path.with_suffix(".plan.json").read_text())
-    assert any("a lookup on this machine misses" in p.what for p in verify_cache(plans)[1])
+    assert any("a lookup on this machine misses" in p.what for p in verify_cache(plans, osc=OSCConfig())[1])
     assert main(["cache", "rekey", str(plans)]) == 0
     assert f"-> {src.path.name}" in capsys.readouterr().out
     assert sorted(p.name for p in plans.iterdir()) == sorted(
         [src.path.name, src.path.with_suffix(".raw.txt").name, src.path.with_suffix(".plan.json").name])
-    assert verify_cache(plans)[1] == []
+    assert verify_cache(plans, osc=OSCConfig())[1] == []
     assert (plans / src.path.name).with_suffix(".raw.txt").read_text() == raw
     assert json.loads((plans / src.path.name).read_text())["raw_text"] == data["raw_text"]

@@ -10,6 +10,7 @@ import pytest
 from planning_helpers import spring_facts
 
 from forte_torch.cli import main
+from forte_torch.control.config import OSCConfig
 from forte_torch.planning import CachedPlanner, ScriptedPlanner, propose
 from forte_torch.planning.cache import (
     CacheEntryExistsError,
@@ -25,7 +26,7 @@ SHIPPED = Path(__file__).resolve().parents[2] / "experiments" / "plans"
 
 
 def test_the_shipped_cache_verifies():
-    n, problems = verify_cache(SHIPPED)
+    n, problems = verify_cache(SHIPPED, osc=OSCConfig())
     assert n >= 12
     assert problems == [], "\n".join(map(str, problems))
 
@@ -45,17 +46,17 @@ def _copy_one(tmp_path: Path) -> Path:
 
 def test_verify_fails_on_a_stale_validated_plan_and_refresh_fixes_it(tmp_path, capsys):
     entry = _copy_one(tmp_path)
-    assert verify_cache(tmp_path)[1] == []
+    assert verify_cache(tmp_path, osc=OSCConfig())[1] == []
     data = json.loads(entry.read_text())
     data["validated_plan"]["phases"][1]["force_band"] = [9.0, 9.5]  # what another rule set wrote
     entry.write_text(json.dumps(data, indent=1) + "\n")
-    _, problems = verify_cache(tmp_path)
+    _, problems = verify_cache(tmp_path, osc=OSCConfig())
     assert any("stale validated_plan" in p.what for p in problems)
     assert main(["cache", "verify", str(tmp_path)]) == 1
     assert "stale validated_plan" in capsys.readouterr().out
     raw_before = data["raw_text"]
-    assert refresh_cache(tmp_path) == [entry.name]
-    assert verify_cache(tmp_path)[1] == []
+    assert refresh_cache(tmp_path, osc=OSCConfig()) == [entry.name]
+    assert verify_cache(tmp_path, osc=OSCConfig())[1] == []
     assert json.loads(entry.read_text())["raw_text"] == raw_before  # the model's text is untouched
 
 
@@ -68,7 +69,7 @@ def test_verify_fails_on_a_tampered_plan_file_and_an_old_validator_version(tmp_p
     data = json.loads(entry.read_text())
     data["validator_version"] = VALIDATOR_VERSION - 1
     entry.write_text(json.dumps(data))
-    whats = [p.what for p in verify_cache(tmp_path)[1]]
+    whats = [p.what for p in verify_cache(tmp_path, osc=OSCConfig())[1]]
     assert "is not the validated plan" in whats
     assert any("validator_version" in w for w in whats)
     # an entry of another validator version is not a cache hit
@@ -115,4 +116,4 @@ def test_forte_plan_refuses_to_overwrite_and_cache_replay_writes_nothing(tmp_pat
     assert main(["plan", "--task", "spring_button", "--k", "200", "--planner", "cache",
                  "--out", str(tmp_path)]) == 0
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == snapshot
-    assert verify_cache(tmp_path)[1] == []
+    assert verify_cache(tmp_path, osc=OSCConfig())[1] == []

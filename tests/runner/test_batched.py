@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from forte_torch.exceptions import ConfigError
-from forte_torch.runner import batched as batched_mod
+from forte_torch.runner import loop as batched_mod
 from forte_torch.runner import run_episode
-from forte_torch.runner.batched import run_episodes
+from forte_torch.runner.loop import run_episodes
 
 CONFIGS = [
     {"scene_params": {"k": 50}, "seed": 0},

@@ -10,7 +10,6 @@ import torch
 from forte_torch.exceptions import PlantError
 from forte_torch.planning import ScriptedPlanner
 from forte_torch.runner import EpisodeSummary, read_step_records, run_episode
-from forte_torch.sim import Plant
 
 
 @pytest.fixture(scope="module")
@@ -89,14 +88,16 @@ def test_planner_exception_mid_episode_keeps_the_plan(tmp_path):
 
 
 def test_plant_error_ends_the_episode_and_keeps_the_log(tmp_path, monkeypatch):
-    real = Plant.control_step
+    from forte_torch.runner import loop
 
-    def flaky(self, action):
-        if self._control_step == 7:
-            raise PlantError("physics blew up (injected)", step=self.physics_steps)
-        return real(self, action)
+    real = loop.control_steps
 
-    monkeypatch.setattr(Plant, "control_step", flaky)
+    def flaky(plants, targets):  # the loop's plant step: this plant fails at its 8th step
+        outs = real(plants, targets)
+        return [PlantError("physics blew up (injected)", step=p.physics_steps)
+                if p._control_step == 8 else o for p, o in zip(plants, outs, strict=True)]
+
+    monkeypatch.setattr(loop, "control_steps", flaky)
     out = tmp_path / "boom"
     s = run_episode({"scene_params": {"k": 200.0}, "out_dir": str(out)})
     assert s.status == "plant_error" and not s.success

@@ -8,7 +8,7 @@ import pytest
 
 from forte_torch.cli import main
 from forte_torch.exceptions import ConfigError
-from forte_torch.runner import episode
+from forte_torch.runner import loop as episode
 from forte_torch.runner.sweep import SweepConfig, expand_sweep, run_sweep, summaries_in
 
 TINY = {"steps": 6, "mppi": {"num_samples": 16, "horizon": 4}, "plots": False}

@@ -1,20 +1,32 @@
 """The model share of a plan (one documented definition) and plan verification by the
-surrogate episode (issue 11)."""
+surrogate episode (issue 11). Verification is the runner's (:mod:`forte_torch.runner.verify`),
+so the file lives with the runner's tests."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-from planning_helpers import spring_facts
 
 from forte_torch.planning import ScriptedPlanner
 from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.share import cost_relevant_values, model_share
-from forte_torch.planning.verify import VerifyConfig, score_plans, select_plan, surrogate_start
+from forte_torch.runner.verify import VerifyConfig, score_plans, select_plan, surrogate_start
+from forte_torch.types import SceneFacts
 
 PLANS = Path(__file__).resolve().parents[2] / "experiments" / "plans"
+
+
+def spring_facts(k: float = 200.0) -> SceneFacts:
+    """The spring button's declared facts as the planning tests write them
+    (``tests/planning/planning_helpers.py``, which is on the path of those tests only)."""
+    return SceneFacts(
+        scene="spring_button", task_family="spring", objects=("button",),
+        press_axis=(0.0, 0.0, -1.0), contact_point=(0.55, 0.0, 0.12),
+        declared_stiffness=k, target_depth=0.02,
+        description="A spring-loaded push button stands on the floor in front of the robot.",
+    )
 
 
 def _template(k: float = 200.0):
@@ -115,7 +127,7 @@ def test_the_pushed_box_slides_to_its_reaction_surface_and_no_further(box_start)
 
     import torch
 
-    from forte_torch.planning.verify import push_body
+    from forte_torch.runner.verify import push_body
 
     plan = _box_template()
     phase = plan.phases[1]  # push: a contact set on the box's near face

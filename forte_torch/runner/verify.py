@@ -18,6 +18,9 @@ k is available. Ranking (best first): success in the surrogate (``success_consec
 in-band steps), then the earlier success step, then more in-band steps, then fewer
 over-force steps, then the earlier first contact. Ties keep the sampling order.
 
+The module belongs to the closed loop's layer, not to planning: it builds the plant, the
+family's geometry and the MPPI, which :mod:`forte_torch.planning` may not import.
+
     start = surrogate_start(episode_config)
     scores = score_plans([plan_a, plan_b], start)
     best = min(range(len(scores)), key=lambda i: scores[i].rank_key)
@@ -171,12 +174,10 @@ class PlanScore:
 def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
                 config: VerifyConfig | None = None) -> list[PlanScore]:
     """Run one surrogate episode per plan, batched; their scores, in order."""
-    from forte_torch.control.config import MPPIConfig, TemperatureMode
-    from forte_torch.control.cost import penetration, predicted_force
-    from forte_torch.control.mppi import EnergyAwareMPPI, adaptive_temperatures, mppi_step
+    from forte_torch.control.config import MPPIConfig
+    from forte_torch.control.mppi import EnergyAwareMPPI
     from forte_torch.control.rollout import ContactState, predict_step
     from forte_torch.estimation.priors import prior_matrix
-    from forte_torch.runner.batched import _cat_params, _row
     from forte_torch.tasks.geometry import phase_cost_params
 
     cfg = config or VerifyConfig()
@@ -204,41 +205,10 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
     eye = torch.eye(3, dtype=dt_)
     kc_inv = torch.linalg.inv(kc0)  # the push map k_n K_c^-1 (K_c is fixed in the surrogate)
     for t in range(cfg.steps):
-        faces, pts, params, priors, normals, maps = [], [], [], [], [], []
+        pts, params, priors, normals, maps = [], [], [], [], []
         for i, mon in enumerate(monitors):
-            geometry = geometries[i]
-            face = push_body(geometry, mon.phase, x[i])
-            x_c = geometry.contact_point(face, x[i])
-            n = face.normal.to(dt_).reshape(3)
-            delta = penetration(x[i].reshape(1, 3), x_c.reshape(1, 3), n.reshape(1, 3))
-            f = float(predicted_force(delta, sigma[i:i + 1], n.reshape(1, 3)).reshape(()))
-            depth = float((x[i] - x_c) @ n)
-            in_contact = depth > 0
-            # the monitor reads what the loop's family metrics give it: the distance to the
-            # next proximity target (the contact set's rectangle), the force and contact
-            res = mon.step(Metrics(
-                step=t, ee_to_contact_m=geometry.proximity_distance(mon.plan, mon.state.phase_index,
-                                                                    x[i], face),
-                force_n=f, in_contact=in_contact))
-            phase = mon.phase
-            face = geometry.of(phase)
-            x_c = geometry.contact_point(face, x[i])
-            st = stats[i]
-            lo, hi = sorted((phase.f_min, phase.f_max))
-            if in_contact and st["first_contact"] is None:
-                st["first_contact"] = t
-            st["max_f"] = max(st["max_f"], f)
-            in_band = res.phase_index > 0 and in_contact and lo <= f <= hi and f >= cfg.in_band_min_force_N
-            if f > hi and res.phase_index > 0:
-                st["over"] += 1
-            if in_band:
-                st["in_band"] += 1
-                streak[i] += 1
-                if streak[i] >= cfg.success_consecutive and st["success_step"] is None:
-                    st["success_step"] = t
-            else:
-                streak[i] = 0
-            faces.append(face)
+            phase, face, x_c, in_contact = _observe(mon, geometries[i], x[i], sigma[i:i + 1], t,
+                                                    stats[i], streak, i, cfg)
             pts.append(x_c.to(dt_).reshape(3))
             normals.append(face.normal.to(dt_).reshape(3))
             params.append(phase_cost_params(phase, face, cfg.band_margin, dt_))
@@ -255,29 +225,84 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
         x_c_all = torch.stack(pts)
         state = ContactState.create(x_ee=x, x_contact=x_c_all, sigma_hat=sigma, k_c=k_c, alpha=alpha,
                                     dtype=dt_)
-        inputs = [m.prepare(state.index(j), params[j], priors[j]) for j, m in enumerate(mppis)]
-        noise = torch.cat([torch.randn((1, mcfg.num_samples, mcfg.horizon, 3), generator=x.generator,
-                                       dtype=dt_) for x in inputs])
-        temperature = torch.tensor([float(x.temperature) for x in inputs], dtype=dt_)
-        amap = torch.stack(maps) if any(pushing) else None  # None: the offsets path, exactly
-        result = mppi_step(torch.cat([x.plan for x in inputs]), torch.cat([x.prior for x in inputs]),
-                           state, _cat_params(params), noise_l=mppis[0].noise_factor,
-                           max_offset=inputs[0].bound, num_samples=mcfg.num_samples,
-                           num_warm=mcfg.num_warm, temperature=temperature,
-                           include_nominal=mcfg.include_nominal, noise=noise, action_map=amap)
-        temps = adaptive_temperatures(result.costs, [mcfg.target_ess] * b, [mcfg.temperature] * b) \
-            if mcfg.temperature_mode is TemperatureMode.ADAPTIVE else [None] * b
-        for j, m in enumerate(mppis):
-            m.commit(_row(result, j), state.index(j), params[j], inputs[j].bound,
-                     next_temperature=None if temps[j] is None else [temps[j]],
-                     action_map=None if amap is None else amap[j:j + 1])
-        action = result.action.reshape(b, 3)
+        action = _batched_mppi_step(mppis, mcfg, state, params, priors, maps, pushing)
         x = predict_step(state, torch.stack(normals), action)
     return [PlanScore(success=st["success_step"] is not None, success_step=st["success_step"],
                       steps_in_band=st["in_band"], over_force_steps=st["over"],
                       first_contact_step=st["first_contact"], max_force_n=round(st["max_f"], 6),
                       final_phase=monitors[i].state.phase_index)
             for i, st in enumerate(stats)]
+
+
+def _observe(mon: SemanticMonitor, geometry: Any, x_i: torch.Tensor, sigma_i: torch.Tensor, t: int,
+             st: dict[str, Any], streak: list[int], i: int, cfg: VerifyConfig) -> tuple[Any, Any, Any, bool]:
+    """Candidate ``i``'s step before the MPPI: the force its prior ``sigma_i`` (1, 3, 3)
+    predicts at ``x_i``, the monitor's phase switch on it, and the step's tally in ``st`` and
+    ``streak[i]``. Returns ``(phase, face, contact point, in contact)`` after the switch."""
+    from forte_torch.control.cost import penetration, predicted_force
+
+    dt_ = torch.float64
+    face = push_body(geometry, mon.phase, x_i)
+    x_c = geometry.contact_point(face, x_i)
+    n = face.normal.to(dt_).reshape(3)
+    delta = penetration(x_i.reshape(1, 3), x_c.reshape(1, 3), n.reshape(1, 3))
+    f = float(predicted_force(delta, sigma_i, n.reshape(1, 3)).reshape(()))
+    depth = float((x_i - x_c) @ n)
+    in_contact = depth > 0
+    # the monitor reads what the loop's family metrics give it: the distance to the
+    # next proximity target (the contact set's rectangle), the force and contact
+    res = mon.step(Metrics(
+        step=t, ee_to_contact_m=geometry.proximity_distance(mon.plan, mon.state.phase_index,
+                                                            x_i, face),
+        force_n=f, in_contact=in_contact))
+    phase = mon.phase
+    face = geometry.of(phase)
+    x_c = geometry.contact_point(face, x_i)
+    lo, hi = sorted((phase.f_min, phase.f_max))
+    if in_contact and st["first_contact"] is None:
+        st["first_contact"] = t
+    st["max_f"] = max(st["max_f"], f)
+    in_band = res.phase_index > 0 and in_contact and lo <= f <= hi and f >= cfg.in_band_min_force_N
+    if f > hi and res.phase_index > 0:
+        st["over"] += 1
+    if in_band:
+        st["in_band"] += 1
+        streak[i] += 1
+        if streak[i] >= cfg.success_consecutive and st["success_step"] is None:
+            st["success_step"] = t
+    else:
+        streak[i] = 0
+    return phase, face, x_c, in_contact
+
+
+def _batched_mppi_step(mppis: list[Any], mcfg: Any, state: Any, params: list[Any],
+                       priors: list[torch.Tensor], maps: list[torch.Tensor],
+                       pushing: list[bool]) -> torch.Tensor:
+    """One MPPI step of every candidate in one batched :func:`mppi_step` call, each drawing
+    its noise from its own controller's generator and keeping its own plan; the actions (B, 3)."""
+    from forte_torch.control.config import TemperatureMode
+    from forte_torch.control.mppi import adaptive_temperatures, mppi_step
+    from forte_torch.runner.loop import _cat_params, _row
+
+    b = len(mppis)
+    dt_ = torch.float64
+    inputs = [m.prepare(state.index(j), params[j], priors[j]) for j, m in enumerate(mppis)]
+    noise = torch.cat([torch.randn((1, mcfg.num_samples, mcfg.horizon, 3), generator=x.generator,
+                                   dtype=dt_) for x in inputs])
+    temperature = torch.tensor([float(x.temperature) for x in inputs], dtype=dt_)
+    amap = torch.stack(maps) if any(pushing) else None  # None: the offsets path, exactly
+    result = mppi_step(torch.cat([x.plan for x in inputs]), torch.cat([x.prior for x in inputs]),
+                       state, _cat_params(params), noise_l=mppis[0].noise_factor,
+                       max_offset=inputs[0].bound, num_samples=mcfg.num_samples,
+                       num_warm=mcfg.num_warm, temperature=temperature,
+                       include_nominal=mcfg.include_nominal, noise=noise, action_map=amap)
+    temps = adaptive_temperatures(result.costs, [mcfg.target_ess] * b, [mcfg.temperature] * b) \
+        if mcfg.temperature_mode is TemperatureMode.ADAPTIVE else [None] * b
+    for j, m in enumerate(mppis):
+        m.commit(_row(result, j), state.index(j), params[j], inputs[j].bound,
+                 next_temperature=None if temps[j] is None else [temps[j]],
+                 action_map=None if amap is None else amap[j:j + 1])
+    return result.action.reshape(b, 3)
 
 
 def push_body(geometry: Any, phase: Phase, x_ee: torch.Tensor) -> Any:

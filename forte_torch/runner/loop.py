@@ -1,26 +1,32 @@
-"""Batched lockstep episodes: B episodes of one task family in one process.
+"""The closed loop, written once: B episodes of one task family stepped in lockstep.
 
 :func:`run_episodes` builds one :class:`~forte_torch.runner.Episode` per config and steps
-them together. Every control step runs each episode's :meth:`Episode.stages
-<forte_torch.runner.Episode.stages>` (sense, monitor, plan/revise, evaluate, record: the
-same code as a single episode) up to its two requests, and answers them:
+them together; :func:`run_episode` is ``run_episodes([config])[0]`` (with an optional
+explicit planner). Every control step runs each episode's :meth:`Episode.stages
+<forte_torch.runner.Episode.stages>` (sense, monitor, plan/revise, evaluate, record) up to
+its two requests, and answers them:
 
 * **estimate**: each episode's own update (a batch of one; see :meth:`_Lockstep._estimate`);
 * **act**: one batched MPPI step over ``(B, N, H, 3)`` (one per compatible MPPI
   configuration), each episode's noise drawn from its own seeded generator, its own warm
-  start and adaptive temperature, then its own safety layer.
+  start and adaptive temperature, then its own safety layer;
+
+then the plants of all B episodes take one control step together
+(:func:`~forte_torch.sim.plant.control_steps`: MuJoCo per environment, the 500 Hz OSC
+once for all B rows per physics step).
 
 Episodes that are done (success, budget, plant error) drop out of the batch: the done
-mask. The plants step per environment (MuJoCo, with the 500 Hz NumPy OSC of each plant).
+mask.
 
-Equivalence: an episode's row does not depend on its neighbours. Its summary equals running
-it alone with :func:`~forte_torch.runner.run_episode`: status, step and in-band counts
-exactly, Sigma_hat bitwise in our tests, alone, in a pair and among 48 mixed configs, under
-the machine's native vector width and under AVX2 (``tests/runner/test_batch_rows.py``).
-The one batch-dependent path there was, the estimator's (a Python-float path up to 8
-elements, tensors beyond), is served per episode. The batched MPPI call shares one
-(B, N, H, 3) tensor, and its kernels treat each row alone (per-row reductions over N and
-H, batched matrix products of one shape per row).
+Equivalence: an episode's row does not depend on its neighbours. Its summary and step log
+equal running it alone: status, step and in-band counts exactly, Sigma_hat and the step
+log bitwise in our tests, alone, in a pair and among 48 mixed configs, under the machine's
+native vector width and under AVX2 (``tests/runner/test_batch_rows.py``). The one
+batch-dependent path there was, the estimator's (a Python-float path up to 8 elements,
+tensors beyond), is served per episode. The batched MPPI call shares one (B, N, H, 3)
+tensor, and its kernels treat each row alone (per-row reductions over N and H, batched
+matrix products of one shape per row); the batched OSC likewise
+(:func:`~forte_torch.control.osc.osc_torques_numpy`).
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import torch
 
 from forte_torch.control.config import TemperatureMode
@@ -37,20 +44,46 @@ from forte_torch.control.cost import CostParams
 from forte_torch.control.mppi import MPPIResult, adaptive_temperatures, mppi_step
 from forte_torch.control.rollout import ContactState
 from forte_torch.exceptions import ConfigError
+from forte_torch.planning.results import Planner
 from forte_torch.runner.config import EpisodeConfig
 from forte_torch.runner.episode import ActRequest, Episode, EstimateRequest
 from forte_torch.runner.summary import EpisodeSummary
+from forte_torch.sim.plant import control_steps
 
-__all__ = ["run_episodes", "run_episodes_safely"]
+__all__ = ["run_episode", "run_episodes"]
 
 
-def run_episodes(configs: Sequence[EpisodeConfig | Mapping[str, Any]]) -> list[EpisodeSummary]:
+def run_episode(config: EpisodeConfig | Mapping[str, Any], *,
+                planner: Planner | None = None) -> EpisodeSummary:
+    """Run one closed-loop episode and return its summary (writes the run folder if
+    ``config.out_dir`` is set): :func:`run_episodes` for a batch of one.
+
+    It is a pure function of its :class:`EpisodeConfig` (and the files it names): the same
+    config and seed give the same summary, so any engine can dispatch it.
+
+    Args:
+        config: an :class:`EpisodeConfig` or a mapping validated into one (unknown keys and
+            out-of-range values raise :class:`~forte_torch.exceptions.ConfigError` naming
+            the field, before anything runs).
+        planner: an explicit planner instead of ``config.planner`` (tests, engines that share
+            a loaded model). It must follow the :class:`~forte_torch.planning.Planner` protocol
+            and is called in a thread of this process (``planner.isolation="process"``: pickled
+            into a worker process), or be a :class:`~forte_torch.planning.PlannerWorker`, whose
+            process keeps its model warm across episodes (the caller closes it).
+    """
+    return run_episodes([config], planners=[planner])[0]
+
+
+def run_episodes(configs: Sequence[EpisodeConfig | Mapping[str, Any]], *,
+                 planners: Sequence[Planner | None] | None = None) -> list[EpisodeSummary]:
     """Run B episodes of one task family in lockstep; their summaries, in order.
 
     Args:
         configs: episode configs (or mappings validated into them), all of one task family;
             distinct ``out_dir`` values (or None). ``threads`` of the first config sets
             torch's threads for the whole batch.
+        planners: optional, one per config: an explicit planner instead of that config's
+            ``planner`` (None: the config's); see :func:`run_episode`.
 
     Raises:
         ConfigError: an invalid config, configs of several families, or a shared out_dir.
@@ -58,6 +91,11 @@ def run_episodes(configs: Sequence[EpisodeConfig | Mapping[str, Any]]) -> list[E
     cfgs = [EpisodeConfig.model_validate(c) for c in configs]
     if not cfgs:
         return []
+    if planners is None:
+        planners = [None] * len(cfgs)
+    if len(planners) != len(cfgs):
+        raise ConfigError(f"run_episodes: got {len(planners)} planners for {len(cfgs)} configs "
+                          "(one per config, or none)")
     from forte_torch.tasks import family_of_scene
 
     fams = {type(family_of_scene(c.scene)).__name__: c.scene for c in cfgs}
@@ -73,24 +111,13 @@ def run_episodes(configs: Sequence[EpisodeConfig | Mapping[str, Any]]) -> list[E
     episodes: list[Episode] = []
     try:
         with torch.no_grad():
-            for c in cfgs:
-                episodes.append(Episode(c))
+            for c, planner in zip(cfgs, planners, strict=True):
+                episodes.append(Episode(c, planner=planner))
             return _Lockstep(episodes).run()
     finally:
         for ep in episodes:  # a batch that raised leaves no planner worker behind
             ep.plans.close()
         torch.set_num_threads(threads)
-
-
-def run_episodes_safely(cfgs: Sequence[EpisodeConfig]) -> list[EpisodeSummary]:
-    """:func:`run_episodes` for a sweep: if the batch raises, each run is retried alone so
-    that only a run that itself raises becomes an ``error`` summary."""
-    from forte_torch.runner.sweep import _run_safely
-
-    try:
-        return run_episodes(cfgs)
-    except Exception:  # the batch as a whole failed: find out which run, one at a time
-        return [_run_safely(c) for c in cfgs]
 
 
 class _Lockstep:
@@ -111,16 +138,37 @@ class _Lockstep:
         t = 0
         while active:
             done = self._step(t, active)
-            still = []
+            moving: list[tuple[int, np.ndarray]] = []
             for i in active:
-                if self.eps[i].advance(t, done[i]):
+                target = self.eps[i].target(t, done[i])
+                if target is None:
                     out[i] = self.eps[i].finish()
                 else:
-                    still.append(i)
-            active = still
+                    moving.append((i, target))
+            active = self._move(t, moving, out)
             t += 1
         assert all(s is not None for s in out)
         return out  # type: ignore[return-value]
+
+    def _move(self, t: int, moving: list[tuple[int, np.ndarray]],
+              out: list[EpisodeSummary | None]) -> list[int]:
+        """One control step of the moving episodes' plants together; the episodes still
+        running after it (the others are finished into ``out``)."""
+        if not moving:
+            return []
+        t0 = time.perf_counter()
+        results = control_steps([self.eps[i].plant for i, _ in moving],
+                                np.stack([target for _, target in moving]))
+        share = (time.perf_counter() - t0) / len(moving)
+        still = []
+        for (i, _), result in zip(moving, results, strict=True):
+            ep = self.eps[i]
+            ep.timing["plant_s"] += share
+            if ep.land(t, result):
+                out[i] = ep.finish()
+            else:
+                still.append(i)
+        return still
 
     def _step(self, t: int, active: list[int]) -> dict[int, bool]:
         """One control step of every active episode; whether each ended."""
