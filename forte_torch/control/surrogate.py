@@ -3,9 +3,10 @@
 The closed loop of the force controller, run entirely on the torch task-space contact model
 so that the task's objective has gradients in the controller's parameters:
 
-* **plant**: the first-order OSC response of :mod:`forte_torch.control.rollout` with the
-  TRUE environment ``k n n^T`` (a spring button along n) and the controller stiffness
-  ``K_c``; the sensed force is ``k n n^T delta``;
+* **plant**: :class:`~forte_torch.control.plants.DifferentiablePlant`, the first-order OSC
+  response of :mod:`forte_torch.control.rollout` with the TRUE environment ``k n n^T`` (a
+  spring button along n) and the controller stiffness ``K_c``; the sensed force is
+  ``k n n^T delta``;
 * **estimator**: eq. (2) with the normalised step (``eta0``), updated while in contact; the
   contact gate is a sigmoid of depth and force (or a straight-through indicator: hard
   forward, sigmoid backward) and the update is the SPD convex combination
@@ -36,7 +37,8 @@ import torch
 
 from forte_torch.control.cost import CostParams
 from forte_torch.control.mppi import mppi_step
-from forte_torch.control.rollout import ContactState, contact_step_matrices
+from forte_torch.control.plants import DifferentiablePlant
+from forte_torch.control.rollout import ContactState
 from forte_torch.estimation.riemannian import normalized_eta, riemannian_update
 from forte_torch.exceptions import ConfigError, ShapeError
 
@@ -268,9 +270,9 @@ def surrogate_episode(params: SurrogateParams, k: torch.Tensor, config: Surrogat
     alpha = torch.full((b,), cfg.alpha, dtype=dt, device=dev)
     x_c = torch.zeros(b, 3, dtype=dt, device=dev)
     goal = x_c + cfg.goal_depth * normal
-    m_true, g_true = contact_step_matrices(sigma_true + 1e-9 * eye, k_c, alpha)   # the plant's step
-    e = torch.zeros(b, 3, dtype=dt, device=dev)
-    e = e - cfg.start_height * normal
+    e0 = torch.zeros(b, 3, dtype=dt, device=dev)
+    plant = DifferentiablePlant(x_c + (e0 - cfg.start_height * normal), x_c, normal, sigma_true, k_c,
+                                alpha, 1.0 / 20.0)
     sigma = (cfg.prior * eye).expand(b, 3, 3).clone()
     f_star = k * cfg.d_target
     lo, hi = spring_band(f_star)
@@ -291,10 +293,12 @@ def surrogate_episode(params: SurrogateParams, k: torch.Tensor, config: Surrogat
     tau_band = cfg.smooth * width
     st = cfg.gates == "straight_through"
     for t in range(steps):
-        # ---- sense (the force of the true spring at the current position)
+        # ---- sense (the plant: the force of the true spring at the current position)
+        reading = plant.observe()
+        e = reading.ee_pos - x_c
         depth = (e * normal).sum(-1)
         delta = e * (depth > 0).to(dt).unsqueeze(-1)
-        force = torch.einsum("bij,bj->bi", sigma_true, delta)
+        force = reading.force
         f_n = (force * normal).sum(-1)
         forces.append(f_n)
         # ---- estimate: eq. (2), normalised step, behind the straight-through contact gate
@@ -331,10 +335,7 @@ def surrogate_episode(params: SurrogateParams, k: torch.Tensor, config: Surrogat
         u = res.action                                                           # (B, 3)
         plan = torch.cat([res.plan[:, 1:], prior.unsqueeze(1)], dim=1)
         # ---- plant: the OSC's first-order response against the true spring
-        p_t = e + u
-        inside = ((p_t * normal).sum(-1, keepdim=True) > 0)
-        e_contact = torch.einsum("bij,bj->bi", m_true, e) + torch.einsum("bij,bj->bi", g_true, u)
-        e = torch.where(inside, e_contact, e + alpha.reshape(b, 1) * u)
+        plant.apply(u)
     sigma_n = torch.einsum("bi,bij,bj->b", normal, sigma, normal)
     sig_err = torch.log(sigma_n / k).square()
     terms = {"out_of_band": out_band / steps, "over": over, "sigma": sig_err,

@@ -23,7 +23,6 @@ from collections.abc import Generator, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import numpy as np
 import torch
 
 from forte_torch._safe_io import check_output_dir, make_output_dir, refuse_symlink
@@ -157,18 +156,14 @@ class Episode:
         self.status, self.error, self.last_step = "budget", None, 0
         return None
 
-    def target(self, t: int, done: bool) -> np.ndarray | None:
-        """After step ``t`` (``done``: it ended the episode): the plant target (3,) [m] that
-        the step's action commands, or None when the episode is over."""
+    def moves(self, t: int, done: bool) -> bool:
+        """After step ``t`` (``done``: it ended the episode): whether the plant is to take
+        ``self.action`` (False: the episode is over)."""
         self.last_step = t
         if done:
             self.status = "success" if self.stats.success_step is not None else "budget"
-            return None
-        try:
-            return self.plant.action_target(self.action)
-        except PlantError as exc:
-            self._plant_failed(exc, t)
-            return None
+            return False
+        return True
 
     def land(self, t: int, result: Observation | PlantError) -> bool:
         """Take the plant's answer to step ``t``'s action (its observation, or the error

@@ -36,7 +36,6 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import numpy as np
 import torch
 
 from forte_torch.control.config import TemperatureMode
@@ -48,7 +47,7 @@ from forte_torch.planning.results import Planner
 from forte_torch.runner.config import EpisodeConfig
 from forte_torch.runner.episode import ActRequest, Episode, EstimateRequest
 from forte_torch.runner.summary import EpisodeSummary
-from forte_torch.sim.plant import control_steps
+from forte_torch.sim.batch import MujocoPlant
 
 __all__ = ["run_episode", "run_episodes"]
 
@@ -125,12 +124,23 @@ class _Lockstep:
 
     def __init__(self, episodes: list[Episode]) -> None:
         self.eps = episodes
+        self._observations: list[Any] = [None] * len(episodes)
+
+    @property
+    def plant(self) -> MujocoPlant:
+        """The episodes' plants behind the plant protocol (built once every episode started)."""
+        if self._plant is None:
+            self._plant = MujocoPlant([ep.plant for ep in self.eps], self._observations)
+        return self._plant
+
+    _plant: MujocoPlant | None = None
 
     def run(self) -> list[EpisodeSummary]:
         out: list[EpisodeSummary | None] = [None] * len(self.eps)
         active = []
         for i, ep in enumerate(self.eps):
             early = ep.start()
+            self._observations[i] = ep.obs
             if early is not None:
                 out[i] = early
             else:
@@ -138,33 +148,30 @@ class _Lockstep:
         t = 0
         while active:
             done = self._step(t, active)
-            moving: list[tuple[int, np.ndarray]] = []
+            moving = []
             for i in active:
-                target = self.eps[i].target(t, done[i])
-                if target is None:
-                    out[i] = self.eps[i].finish()
+                if self.eps[i].moves(t, done[i]):
+                    moving.append(i)
                 else:
-                    moving.append((i, target))
+                    out[i] = self.eps[i].finish()
             active = self._move(t, moving, out)
             t += 1
         assert all(s is not None for s in out)
         return out  # type: ignore[return-value]
 
-    def _move(self, t: int, moving: list[tuple[int, np.ndarray]],
-              out: list[EpisodeSummary | None]) -> list[int]:
+    def _move(self, t: int, moving: list[int], out: list[EpisodeSummary | None]) -> list[int]:
         """One control step of the moving episodes' plants together; the episodes still
         running after it (the others are finished into ``out``)."""
         if not moving:
             return []
         t0 = time.perf_counter()
-        results = control_steps([self.eps[i].plant for i, _ in moving],
-                                np.stack([target for _, target in moving]))
+        failed = self.plant.step_rows(moving, [self.eps[i].action for i in moving])
         share = (time.perf_counter() - t0) / len(moving)
         still = []
-        for (i, _), result in zip(moving, results, strict=True):
+        for i in moving:
             ep = self.eps[i]
             ep.timing["plant_s"] += share
-            if ep.land(t, result):
+            if ep.land(t, failed[i] if i in failed else self.plant.observation(i)):
                 out[i] = ep.finish()
             else:
                 still.append(i)

@@ -176,7 +176,8 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
     """Run one surrogate episode per plan, batched; their scores, in order."""
     from forte_torch.control.config import MPPIConfig
     from forte_torch.control.mppi import EnergyAwareMPPI
-    from forte_torch.control.rollout import ContactState, predict_step
+    from forte_torch.control.plants import ContactSurrogatePlant
+    from forte_torch.control.rollout import ContactState
     from forte_torch.estimation.priors import prior_matrix
     from forte_torch.tasks.geometry import phase_cost_params
 
@@ -193,10 +194,10 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
     sigma = torch.stack([prior_matrix([lvl.value for lvl in p.stiffness_prior], start.levels,
                                       dtype=dt_) for p in plans])                      # (B, 3, 3)
     kc0 = start.k_c.to(dt_)
-    k_c = kc0.expand(b, 3, 3)
-    alpha = torch.full((b,), start.alpha, dtype=dt_)
+    # the surrogate plant: the contact model under each candidate's own prior Sigma_hat
+    plant = ContactSurrogatePlant(start.x_ee.to(dt_).reshape(1, 3).repeat(b, 1), sigma,
+                                  kc0.expand(b, 3, 3), torch.full((b,), start.alpha, dtype=dt_), start.dt)
     monitors = [SemanticMonitor(p, MonitorConfig()) for p in plans]  # its revisions are not made
-    x = start.x_ee.to(dt_).reshape(1, 3).repeat(b, 1)
     streak = [0] * b
     stats = [dict(success_step=None, in_band=0, over=0, first_contact=None, max_f=0.0) for _ in range(b)]
     # each candidate moves its own copy of the object (a contact set follows the pushed body)
@@ -205,10 +206,16 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
     eye = torch.eye(3, dtype=dt_)
     kc_inv = torch.linalg.inv(kc0)  # the push map k_n K_c^-1 (K_c is fixed in the surrogate)
     for t in range(cfg.steps):
+        x = plant.observe().ee_pos
+        # the face each candidate's phase names (after pushing the body), where the force is read
+        faces = [push_body(geometries[i], mon.phase, x[i]) for i, mon in enumerate(monitors)]
+        points = [geometries[i].contact_point(face, x[i]) for i, face in enumerate(faces)]
+        plant.set_contact(torch.stack([p.to(dt_).reshape(3) for p in points]),
+                          torch.stack([f.normal.to(dt_).reshape(3) for f in faces]))
         pts, params, priors, normals, maps = [], [], [], [], []
         for i, mon in enumerate(monitors):
-            phase, face, x_c, in_contact = _observe(mon, geometries[i], x[i], sigma[i:i + 1], t,
-                                                    stats[i], streak, i, cfg)
+            phase, face, x_c, in_contact = _observe(mon, geometries[i], x[i], faces[i], points[i],
+                                                    plant.normal_force(i), t, stats[i], streak, i, cfg)
             pts.append(x_c.to(dt_).reshape(3))
             normals.append(face.normal.to(dt_).reshape(3))
             params.append(phase_cost_params(phase, face, cfg.band_margin, dt_))
@@ -222,11 +229,10 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
                 maps.append(float(n_f @ kc0 @ n_f) * kc_inv)
             else:
                 maps.append(eye)
-        x_c_all = torch.stack(pts)
-        state = ContactState.create(x_ee=x, x_contact=x_c_all, sigma_hat=sigma, k_c=k_c, alpha=alpha,
-                                    dtype=dt_)
-        action = _batched_mppi_step(mppis, mcfg, state, params, priors, maps, pushing)
-        x = predict_step(state, torch.stack(normals), action)
+        plant.set_contact(torch.stack(pts), torch.stack(normals))  # the face after the switch
+        state = ContactState.create(x_ee=x, x_contact=plant.x_contact, sigma_hat=sigma, k_c=plant.k_c,
+                                    alpha=plant.alpha, dtype=dt_)
+        plant.apply(_batched_mppi_step(mppis, mcfg, state, params, priors, maps, pushing))
     return [PlanScore(success=st["success_step"] is not None, success_step=st["success_step"],
                       steps_in_band=st["in_band"], over_force_steps=st["over"],
                       first_contact_step=st["first_contact"], max_force_n=round(st["max_f"], 6),
@@ -234,19 +240,15 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
             for i, st in enumerate(stats)]
 
 
-def _observe(mon: SemanticMonitor, geometry: Any, x_i: torch.Tensor, sigma_i: torch.Tensor, t: int,
-             st: dict[str, Any], streak: list[int], i: int, cfg: VerifyConfig) -> tuple[Any, Any, Any, bool]:
-    """Candidate ``i``'s step before the MPPI: the force its prior ``sigma_i`` (1, 3, 3)
-    predicts at ``x_i``, the monitor's phase switch on it, and the step's tally in ``st`` and
-    ``streak[i]``. Returns ``(phase, face, contact point, in contact)`` after the switch."""
-    from forte_torch.control.cost import penetration, predicted_force
-
+def _observe(mon: SemanticMonitor, geometry: Any, x_i: torch.Tensor, face: Any, x_c: torch.Tensor,
+             f: float, t: int, st: dict[str, Any], streak: list[int], i: int,
+             cfg: VerifyConfig) -> tuple[Any, Any, Any, bool]:
+    """Candidate ``i``'s step before the MPPI: with the force ``f`` [N] its plant row reads
+    at ``x_i`` on ``face`` (contact point ``x_c``), the monitor's phase switch, and the step's
+    tally in ``st`` and ``streak[i]``. Returns ``(phase, face, contact point, in contact)``
+    after the switch."""
     dt_ = torch.float64
-    face = push_body(geometry, mon.phase, x_i)
-    x_c = geometry.contact_point(face, x_i)
     n = face.normal.to(dt_).reshape(3)
-    delta = penetration(x_i.reshape(1, 3), x_c.reshape(1, 3), n.reshape(1, 3))
-    f = float(predicted_force(delta, sigma_i, n.reshape(1, 3)).reshape(()))
     depth = float((x_i - x_c) @ n)
     in_contact = depth > 0
     # the monitor reads what the loop's family metrics give it: the distance to the

@@ -1,4 +1,5 @@
-"""The MuJoCo world: scene registry, the plant (robot interface), sensing and rendering.
+"""The MuJoCo world: scene registry, the plant (robot interface), sensing and rendering;
+:class:`MujocoPlant` holds B plants behind the plant protocol.
 
 ``import forte_torch.sim`` compiles nothing; models are built by :func:`make_scene` (MJCF
 text) and compiled by :class:`Plant`. Rendering lives in :mod:`forte_torch.sim.render` and
@@ -12,6 +13,7 @@ from typing import TYPE_CHECKING
 from forte_torch._lazy import lazy_exports
 
 _EXPORTS = {
+    "MujocoPlant": "forte_torch.sim.batch",
     "CorruptionKind": "forte_torch.sim.config",
     "FaultConfig": "forte_torch.sim.config",
     "OSCBackend": "forte_torch.sim.config",
@@ -35,6 +37,7 @@ __all__ = [
     "CorruptionKind",
     "FaultConfig",
     "GroundTruth",
+    "MujocoPlant",
     "OSCBackend",
     "Observation",
     "Plant",
@@ -48,6 +51,7 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
+    from forte_torch.sim.batch import MujocoPlant
     from forte_torch.sim.config import CorruptionKind, FaultConfig, OSCBackend, PlantConfig
     from forte_torch.sim.plant import GroundTruth, Observation, Plant, estimator_inputs
     from forte_torch.sim.scenes import (

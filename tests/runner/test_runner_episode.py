@@ -88,16 +88,16 @@ def test_planner_exception_mid_episode_keeps_the_plan(tmp_path):
 
 
 def test_plant_error_ends_the_episode_and_keeps_the_log(tmp_path, monkeypatch):
-    from forte_torch.runner import loop
+    from forte_torch.sim import batch
 
-    real = loop.control_steps
+    real = batch.control_steps
 
     def flaky(plants, targets):  # the loop's plant step: this plant fails at its 8th step
         outs = real(plants, targets)
         return [PlantError("physics blew up (injected)", step=p.physics_steps)
                 if p._control_step == 8 else o for p, o in zip(plants, outs, strict=True)]
 
-    monkeypatch.setattr(loop, "control_steps", flaky)
+    monkeypatch.setattr(batch, "control_steps", flaky)
     out = tmp_path / "boom"
     s = run_episode({"scene_params": {"k": 200.0}, "out_dir": str(out)})
     assert s.status == "plant_error" and not s.success
