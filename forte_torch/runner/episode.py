@@ -117,6 +117,7 @@ class Episode:
         self.recent: deque[dict[str, Any]] = deque(maxlen=5)
         self.task_steps: list[dict[str, float]] = []
         self.feasibility: Any = None
+        self._params_memo: tuple[Any, ...] | None = None
 
     def _prior(self, topology: Any) -> torch.Tensor:
         return prior_matrix(topology, self.cfg.estimator.levels, dtype=torch.float64)
@@ -262,8 +263,7 @@ class Episode:
         if ctl.guard(reading, (phase.f_min, phase.f_max)):
             self.counts["safety_backoff"] += 1
         if not done:
-            params = phase_cost_params(phase, face, self.cfg.control.band_margin, ctl.dtype)
-            prior = torch.tensor([float(v) for v in phase.action_prior], dtype=ctl.dtype)
+            params, prior = self._cost_params(phase, face, ctl.dtype)
             # held by the contact (or carrying the body): plan in pushes (ForceController.push_map)
             push = bool(self.family.push_prior and face.is_set
                         and (reading.in_contact or face.mode != "press"))
@@ -272,6 +272,17 @@ class Episode:
                      f_true_n, mppi_log, task.extra, task_gt)
         self.timing["loop_s"] += time.perf_counter() - ts
         return done
+
+    def _cost_params(self, phase: Any, face: Any, dtype: torch.dtype) -> tuple[Any, torch.Tensor]:
+        """The phase's eq. (3) parameters on ``face`` and its action prior, built again only
+        when the phase or the face is a new object (a point target's face is cached by the
+        geometry; a contact set's moves with the sensed pose, a new face every step)."""
+        memo = self._params_memo
+        if memo is None or memo[0] is not phase or memo[1] is not face or memo[2] != dtype:
+            params = phase_cost_params(phase, face, self.cfg.control.band_margin, dtype)
+            prior = torch.tensor([float(v) for v in phase.action_prior], dtype=dtype)
+            memo = self._params_memo = (phase, face, dtype, params, prior)
+        return memo[3], memo[4]
 
     def _revise(self, mres: Any, metrics: Any, now_s: float) -> dict[str, Any] | None:
         """Hand a due revision to the plan manager (and land one in flight); adopt an

@@ -46,6 +46,15 @@ VIDEO_FILE = "episode.mp4"
 
 def jsonable(value: Any) -> Any:
     """Plain JSON data from nested tensors, arrays, tuples, enums and floats (NaN -> None)."""
+    t = type(value)
+    if t is float:  # exact built-in types first (what a rounded step record is made of)
+        return value if math.isfinite(value) else None
+    if t is int or t is bool or t is str or value is None:
+        return value
+    if t is list:
+        return [(v if math.isfinite(v) else None) if type(v) is float else jsonable(v) for v in value]
+    if t is dict:
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, Mapping):
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

@@ -275,12 +275,16 @@ def load_summary(path: str | Path) -> tuple[EpisodeSummary, dict[str, Any]]:
 
 def round_value(x: Any, nd: int = 6) -> Any:
     """``x`` as JSON-ready data, floats rounded to ``nd`` places (non-finite -> None)."""
+    t = type(x)
+    if t is float:  # the common leaves first: a step record holds hundreds of floats
+        return round(x, nd) if math.isfinite(x) else None
     if isinstance(x, torch.Tensor):
         x = x.detach().cpu().tolist()
-    if isinstance(x, np.ndarray):
+    elif isinstance(x, np.ndarray):
         x = x.tolist()
     if isinstance(x, list):
-        return [round_value(v, nd) for v in x]
+        return [(round(v, nd) if math.isfinite(v) else None) if type(v) is float else round_value(v, nd)
+                for v in x]
     if isinstance(x, float):
         return round(x, nd) if math.isfinite(x) else None
     return x

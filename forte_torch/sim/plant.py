@@ -42,7 +42,7 @@ from __future__ import annotations
 import collections
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -616,6 +616,15 @@ class _Views:
         self.posture7, self.mp7 = self.posture[:7], self.mp[:7]
 
 
+class _Goals(NamedTuple):
+    """What each row's OSC aims at during one control step: the EE target (B, 3), the
+    posture (B, 7) and the orientation (B, 3, 3)."""
+
+    targets: np.ndarray
+    home: np.ndarray
+    rot_target: np.ndarray
+
+
 def control_steps(plants: Sequence[Plant], targets: np.ndarray) -> list[Observation | PlantError]:
     """One control step of every plant towards its absolute EE target, in lockstep.
 
@@ -642,10 +651,12 @@ def control_steps(plants: Sequence[Plant], targets: np.ndarray) -> list[Observat
     saturated = np.zeros(b, dtype=bool)
     acc = np.zeros((b, 7))  # each row's tau_ext, summed over the substeps
     substeps = [p.config.substeps for p in plants]
+    goals = _Goals(targets, np.stack([p._home for p in plants]) if b else np.zeros((0, 7)),
+                   np.stack([p._rot_target for p in plants]) if b else np.zeros((0, 3, 3)))
     for s in range(max(substeps, default=0)):
         rows = [i for i in range(b) if out[i] is None and s < substeps[i]]
         if rows:
-            _substep(plants, rows, targets, acc, saturated, out)
+            _substep(plants, rows, goals, acc, saturated, out)
     for i, p in enumerate(plants):
         if out[i] is None:
             p._tau_ext_acc = acc[i]
@@ -655,7 +666,7 @@ def control_steps(plants: Sequence[Plant], targets: np.ndarray) -> list[Observat
     return out  # type: ignore[return-value]
 
 
-def _substep(plants: Sequence[Plant], rows: list[int], targets: np.ndarray, acc: np.ndarray,
+def _substep(plants: Sequence[Plant], rows: list[int], goals: _Goals, acc: np.ndarray,
              saturated: np.ndarray, out: list[Any]) -> None:
     """One physics step of ``rows``: mj_step1, the OSC, mj_step2, tau_ext into ``acc``; a row
     that fails gets its :class:`PlantError` in ``out`` and leaves."""
@@ -673,7 +684,7 @@ def _substep(plants: Sequence[Plant], rows: list[int], targets: np.ndarray, acc:
             except PlantError as exc:
                 out[i] = exc
                 return
-        _osc_substep_one(p, i, targets, acc, saturated, out, t_before)
+        _osc_substep_one(p, i, goals.targets, acc, saturated, out, t_before)
         return
     rows = _checked(plants, rows, out, lambda p, i: p._check_state(t_before[i]))
     groups: list[tuple[OSCConfig, list[int]]] = []
@@ -681,7 +692,7 @@ def _substep(plants: Sequence[Plant], rows: list[int], targets: np.ndarray, acc:
         p = plants[i]
         if p.config.backend is OSCBackend.TORCH:  # the reference law, row by row
             try:
-                tau_t, sat = p._osc_torch(targets[i])
+                tau_t, sat = p._osc_torch(goals.targets[i])
             except (np.linalg.LinAlgError, FloatingPointError, RuntimeError) as exc:
                 out[i] = p._osc_error(exc, t_before[i])
                 continue
@@ -699,9 +710,9 @@ def _substep(plants: Sequence[Plant], rows: list[int], targets: np.ndarray, acc:
             groups.append((p.config.osc, [i]))
     for cfg, members in groups:
         if len(members) == 1:
-            _osc_substep_one(plants[members[0]], members[0], targets, acc, saturated, out, t_before)
+            _osc_substep_one(plants[members[0]], members[0], goals.targets, acc, saturated, out, t_before)
         else:
-            _osc_substep(plants, members, cfg, targets, acc, saturated, out, t_before)
+            _osc_substep(plants, members, cfg, goals, acc, saturated, out, t_before)
 
 
 def _osc_substep_one(p: Plant, i: int, targets: np.ndarray, acc: np.ndarray, saturated: np.ndarray,
@@ -736,7 +747,7 @@ def _checked(plants: Sequence[Plant], rows: list[int], out: list[Any], check: An
     return kept
 
 
-def _osc_substep(plants: Sequence[Plant], rows: list[int], cfg: OSCConfig, targets: np.ndarray,
+def _osc_substep(plants: Sequence[Plant], rows: list[int], cfg: OSCConfig, goals: _Goals,
                  acc: np.ndarray, saturated: np.ndarray, out: list[Any],
                  t_before: dict[int, float]) -> None:
     """The OSC (NumPy law, one call for ``rows``), mj_step2 and tau_ext of rows that share
@@ -746,21 +757,21 @@ def _osc_substep(plants: Sequence[Plant], rows: list[int], cfg: OSCConfig, targe
     nvs = {plants[i].model.nv for i in rows}
     if len(nvs) > 1:  # batch rows need one width: split by the models' dof count
         for nv in sorted(nvs):
-            _osc_substep(plants, [i for i in rows if plants[i].model.nv == nv], cfg, targets, acc,
+            _osc_substep(plants, [i for i in rows if plants[i].model.nv == nv], cfg, goals, acc,
                          saturated, out, t_before)
         return
     nv = nvs.pop()
     vs = [plants[i]._v for i in rows]
     jac, minv = np.zeros((k, 6, nv)), np.zeros((k, 6, nv))
     q, dq, bias = np.empty((k, 7)), np.empty((k, 7)), np.empty((k, 7))
-    pos, rot, home, rot_target = np.empty((k, 3)), np.empty((k, 9)), np.empty((k, 7)), np.empty((k, 3, 3))
+    pos, rot = np.empty((k, 3)), np.empty((k, 9))
     for j, (i, v) in enumerate(zip(rows, vs, strict=True)):
         p = plants[i]
         jj = jac[j]
         mujoco.mj_jacSite(p.model, p.data, jj[:3], jj[3:], p._site)
         mujoco.mj_solveM(p.model, p.data, minv[j], jj)  # rows: M^-1 J^T columns
         q[j], dq[j], bias[j], pos[j], rot[j] = v.q7, v.dq7, v.bias7, v.xpos, v.xmat
-        home[j], rot_target[j] = p._home, p._rot_target
+    home, rot_target = goals.home[rows], goals.rot_target[rows]
     posture = np.zeros((k, nv))
     posture[:, :7] = cfg.null_kp * (home - q) - cfg.null_kd * dq
     mass_posture = np.zeros((k, nv))
@@ -770,13 +781,13 @@ def _osc_substep(plants: Sequence[Plant], rows: list[int], cfg: OSCConfig, targe
                   mass_posture=mass_posture[:, :7], bias=bias, pos=pos, rot=rot.reshape(k, 3, 3),
                   target_rot=rot_target, dq=dq)
     try:
-        tau, _, sat = osc_torques_numpy(target_pos=targets[rows], config=cfg, **inputs)
+        tau, _, sat = osc_torques_numpy(target_pos=goals.targets[rows], config=cfg, **inputs)
     except (np.linalg.LinAlgError, FloatingPointError):
         # find the row(s) that failed: each alone (the others' torques are the same)
         tau, sat = np.zeros((k, 7)), np.zeros(k, dtype=bool)
         for j, i in enumerate(rows):
             try:
-                t1, _, s1 = osc_torques_numpy(target_pos=targets[i:i + 1], config=cfg,
+                t1, _, s1 = osc_torques_numpy(target_pos=goals.targets[i:i + 1], config=cfg,
                                               **{name: a[j:j + 1] for name, a in inputs.items()})
                 tau[j], sat[j] = t1[0], s1[0]
             except (np.linalg.LinAlgError, FloatingPointError) as exc:
