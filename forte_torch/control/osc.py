@@ -44,7 +44,7 @@ import torch
 
 from forte_torch._tensor import check_trailing_shape
 from forte_torch.control.config import PANDA_TORQUE_LIMITS, OSCConfig
-from forte_torch.exceptions import ConfigError
+from forte_torch.exceptions import ConfigError, ShapeError
 
 __all__ = [
     "PANDA_TORQUE_LIMITS",
@@ -57,6 +57,7 @@ __all__ = [
     "osc_torque_numpy",
     "osc_torques_numpy",
     "task_stiffness",
+    "task_stiffness_numpy",
 ]
 
 class OSCOutput(NamedTuple):
@@ -283,12 +284,33 @@ def task_stiffness(jacobian: torch.Tensor, mass_matrix: torch.Tensor, kp: float)
     This is the static stiffness the environment feels at the EE (force per metre of
     position error, moments free), the one an MPPI rollout model of the closed loop needs.
     ``jacobian``: (..., 6, 7) or (..., 3, 7) (only the first three rows are used);
-    ``mass_matrix``: (..., 7, 7).
+    ``mass_matrix``: (..., 7, 7). :func:`task_stiffness_numpy` is its NumPy twin, step for
+    step, so the controller and the planning side's force capacity read one K_c.
     """
     check_trailing_shape(mass_matrix, (7, 7), "mass_matrix")
-    if jacobian.shape[-1] != 7 or jacobian.shape[-2] not in (3, 6):
-        raise ConfigError(f"jacobian must have shape (..., 6, 7) or (..., 3, 7), got {tuple(jacobian.shape)}")
+    _check_stiffness_jacobian(tuple(jacobian.shape))
     Jp = jacobian[..., :3, :]
     lam_inv = Jp @ torch.linalg.solve(mass_matrix, Jp.transpose(-1, -2))  # (..., 3, 3)
     K = kp * torch.linalg.inv(lam_inv)
     return 0.5 * (K + K.transpose(-1, -2))
+
+
+def task_stiffness_numpy(jacobian: np.ndarray, mass_matrix: np.ndarray, kp: float) -> np.ndarray:
+    """NumPy twin of :func:`task_stiffness` (the same shapes, the same steps), for callers
+    that hold MuJoCo's arrays and no tensors: the force capacity that judges a plan before
+    the episode (:func:`forte_torch.sim.reach.capacity_data`).
+    """
+    jacobian, mass_matrix = np.asarray(jacobian, dtype=np.float64), np.asarray(mass_matrix, dtype=np.float64)
+    if mass_matrix.ndim < 2 or mass_matrix.shape[-2:] != (7, 7):
+        raise ShapeError(f"mass_matrix must have shape (..., 7, 7), got {mass_matrix.shape}")
+    _check_stiffness_jacobian(jacobian.shape)
+    jp = jacobian[..., :3, :]
+    lam_inv = jp @ np.linalg.solve(mass_matrix, jp.swapaxes(-1, -2))  # (..., 3, 3)
+    k = kp * np.linalg.inv(lam_inv)
+    return 0.5 * (k + k.swapaxes(-1, -2))
+
+
+def _check_stiffness_jacobian(shape: tuple[int, ...]) -> None:
+    """The Jacobian rule both twins share: (..., 6, 7) or its translational rows (..., 3, 7)."""
+    if len(shape) < 2 or shape[-1] != 7 or shape[-2] not in (3, 6):
+        raise ConfigError(f"jacobian must have shape (..., 6, 7) or (..., 3, 7), got {shape}")

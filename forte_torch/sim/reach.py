@@ -1,9 +1,12 @@
 """What the robot can reach and push: inverse kinematics on the MuJoCo model, the hand's
 support along a direction, and the force the controller can exert at a pose.
 
-All three read only the robot model (kinematics, inertia, actuator limits) and the OSC
-gains, never an object's state, so the planning side may use them to judge a plan before
-the episode runs (the force-budget feasibility of the box families).
+All of it reads only the robot model (kinematics, inertia, actuator limits) and the OSC
+gains, never an object's state, so the planning side may use it to judge a plan before
+the episode runs (the force-budget feasibility of the box families). The force capacity
+comes in two steps: :func:`capacity_data` records a pose's numbers (JSON-ready, carried
+by scene facts) and :func:`force_capacity` reads them for any direction, the one
+implementation of the rule below.
 
 Force capacity at a configuration q along a unit direction d
 ------------------------------------------------------------
@@ -23,14 +26,17 @@ The capacity is ``min(s_osc, s_tau)`` [N]. The paper's 7.5 N (= Kp * max_offset)
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
 
+from forte_torch.control.osc import task_stiffness_numpy
 from forte_torch.exceptions import ConfigError
 
-__all__ = ["ForceCapacity", "force_capacity", "hand_support", "solve_ik"]
+__all__ = ["ForceCapacity", "capacity_data", "force_capacity", "hand_support", "solve_ik"]
 
 #: Bodies whose geoms make up the hand (fingers included).
 HAND_BODY_NAMES = ("hand", "left_finger", "right_finger")
@@ -111,6 +117,28 @@ def hand_support(model: mujoco.MjModel, data: mujoco.MjData, site: str, directio
     return best
 
 
+def capacity_data(model: mujoco.MjModel, q, site: str, *, kp: float) -> dict[str, list]:
+    """What :func:`force_capacity` needs at configuration ``q``, as lists (JSON-ready, so
+    that scene facts can carry them and a plan can be judged without the model).
+
+    Returns ``k_c`` (3, 3), the controller stiffness K_c = Lambda Kp
+    (:func:`~forte_torch.control.osc.task_stiffness_numpy`, the controller's own formula),
+    ``jt`` (7, 3) J_p^T, ``g`` (7,) the gravity torques at rest and ``tau_max`` (7,) the
+    motor limits.
+    """
+    sid = _site_id(model, site)
+    data = mujoco.MjData(model)
+    data.qpos[:7] = np.asarray(q, dtype=np.float64)
+    mujoco.mj_forward(model, data)
+    jp, jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, data, jp, jr, sid)
+    mfull = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, mfull)
+    j = jp[:, :7]
+    return {"k_c": task_stiffness_numpy(j, mfull[:7, :7], kp).tolist(), "jt": j.T.tolist(),
+            "g": data.qfrc_bias[:7].tolist(), "tau_max": np.abs(model.actuator_ctrlrange[:7, 1]).tolist()}
+
+
 @dataclass(frozen=True)
 class ForceCapacity:
     """The force the controller can exert along one direction at one pose [N].
@@ -120,41 +148,22 @@ class ForceCapacity:
         osc_n: the offset-limited force ``s_osc`` (Lambda Kp at the maximum target offset).
         torque_n: the torque-limited force ``s_tau`` (motor limits through J^T, gravity
             compensation included).
-        residual_m: the IK residual of the pose (0 when the pose is reached exactly).
     """
 
     available_n: float
     osc_n: float
     torque_n: float
-    residual_m: float
 
 
-def force_capacity(model: mujoco.MjModel, q, site: str, direction, *, kp: float,
-                   max_offset: float, residual: float = 0.0) -> ForceCapacity:
-    """Force capacity along ``direction`` at configuration ``q`` (see the module docstring)."""
-    sid = _site_id(model, site)
-    data = mujoco.MjData(model)
-    data.qpos[:7] = np.asarray(q, dtype=np.float64)
-    mujoco.mj_forward(model, data)
+def force_capacity(pose: Mapping[str, Any], direction, *, max_offset: float) -> ForceCapacity:
+    """Force capacity along ``direction`` at one pose (see the module docstring), from the
+    pose's :func:`capacity_data`."""
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
-    jp, jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
-    mujoco.mj_jacSite(model, data, jp, jr, sid)
-    j = jp[:, :7]
-    mfull = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, mfull)
-    minv = np.linalg.inv(mfull[:7, :7])
-    lam = np.linalg.inv(j @ minv @ j.T)
-    k_c = kp * lam
+    k_c = np.asarray(pose["k_c"])
     s_osc = max_offset / float(np.abs(np.linalg.solve(k_c, d)).max())
-    jt_d = j.T @ d
-    g = data.qfrc_bias[:7]
-    tau_max = np.abs(model.actuator_ctrlrange[:7, 1])
-    s_tau = np.inf
-    for i in range(7):
-        if abs(jt_d[i]) < 1e-12:
-            continue
-        room = tau_max[i] - np.sign(jt_d[i]) * g[i]
-        s_tau = min(s_tau, max(room, 0.0) / abs(jt_d[i]))
-    return ForceCapacity(available_n=float(min(s_osc, s_tau)), osc_n=float(s_osc),
-                         torque_n=float(s_tau), residual_m=float(residual))
+    jt_d = np.asarray(pose["jt"]) @ d
+    g, tau = np.asarray(pose["g"]), np.asarray(pose["tau_max"])
+    s_tau = min((max(tau[i] - np.sign(jt_d[i]) * g[i], 0.0) / abs(jt_d[i])
+                 for i in range(len(jt_d)) if abs(jt_d[i]) > 1e-12), default=np.inf)
+    return ForceCapacity(available_n=float(min(s_osc, s_tau)), osc_n=float(s_osc), torque_n=float(s_tau))

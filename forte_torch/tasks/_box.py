@@ -43,6 +43,7 @@ from forte_torch.types import SceneFacts, StiffnessLevel
 
 if TYPE_CHECKING:
     from forte_torch.sim.plant import Observation
+    from forte_torch.sim.reach import ForceCapacity
     from forte_torch.tasks.geometry import Face, FaceGeometry
 
 __all__ = ["BOX_HALF", "BOX_HOME_QPOS", "BOX_XY", "WALL_HALF", "BoxWallFamily", "BoxWallValidator",
@@ -222,14 +223,14 @@ def robot_capacity(contact: tuple[float, float, float], rise: float, kp: float,
 
     The pose: the fingertip site 1 cm before ``contact`` along +x (its leading point is about
     that far ahead of it) with the box scenes' start orientation, by IK on the robot model
-    alone (no object). Returns, per pose, the controller stiffness K_c = Lambda Kp (3, 3),
-    J_p^T (7, 3), the gravity torques g (7,), the motor limits (7,) and ``max_offset``, as
-    lists (JSON-ready); :func:`capacity_along` reads them.
+    alone (no object). Returns ``kp``, ``max_offset`` and, per pose, its target and IK
+    residual with :func:`forte_torch.sim.reach.capacity_data` (K_c, J_p^T, gravity torques,
+    motor limits), as lists (JSON-ready); :func:`capacity_along` reads them.
     """
     import mujoco
     import numpy as np
 
-    from forte_torch.sim.reach import solve_ik
+    from forte_torch.sim.reach import capacity_data, solve_ik
 
     m = _robot_model()
     d = mujoco.MjData(m)
@@ -242,39 +243,18 @@ def robot_capacity(contact: tuple[float, float, float], rise: float, kp: float,
     for dz in (0.0, rise):
         target = (contact[0] - 0.01, contact[1], contact[2] + dz)
         q, res = solve_ik(m, "ee_site", target, rot, q)
-        d.qpos[:7] = q
-        mujoco.mj_forward(m, d)
-        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        mujoco.mj_jacSite(m, d, jp, jr, sid)
-        full = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, d, full)
-        lam = np.linalg.inv(jp[:, :7] @ np.linalg.inv(full[:7, :7]) @ jp[:, :7].T)
         poses.append({"ee_target": [float(v) for v in target], "ik_residual": float(res),
-                      "k_c": (kp * lam).tolist(), "jt": jp[:, :7].T.tolist(),
-                      "g": d.qfrc_bias[:7].tolist(),
-                      "tau_max": np.abs(m.actuator_ctrlrange[:7, 1]).tolist()})
+                      **capacity_data(m, q, "ee_site", kp=kp)})
     return {"kp": kp, "max_offset": max_offset, "poses": poses}
 
 
-def capacity_along(robot: Mapping[str, Any], direction) -> dict[str, float]:
-    """The force [N] the controller can exert along ``direction`` (see
-    :mod:`forte_torch.sim.reach`): the least over the poses of min(offset-limited,
-    torque-limited)."""
-    import numpy as np
+def capacity_along(robot: Mapping[str, Any], direction) -> ForceCapacity:
+    """The force [N] the controller can exert along ``direction``: the least over the poses
+    of :func:`forte_torch.sim.reach.force_capacity` (min(offset-limited, torque-limited))."""
+    from forte_torch.sim.reach import ForceCapacity, force_capacity
 
-    d = np.asarray(direction, dtype=np.float64)
-    d = d / np.linalg.norm(d)
-    best = {"available_n": np.inf, "osc_n": np.inf, "torque_n": np.inf}
-    for pose in robot["poses"]:
-        k_c = np.asarray(pose["k_c"])
-        s_osc = robot["max_offset"] / float(np.abs(np.linalg.solve(k_c, d)).max())
-        jt_d = np.asarray(pose["jt"]) @ d
-        g, tau = np.asarray(pose["g"]), np.asarray(pose["tau_max"])
-        s_tau = min((max(tau[i] - np.sign(jt_d[i]) * g[i], 0.0) / abs(jt_d[i])
-                     for i in range(7) if abs(jt_d[i]) > 1e-12), default=np.inf)
-        if min(s_osc, s_tau) < best["available_n"]:
-            best = {"available_n": float(min(s_osc, s_tau)), "osc_n": float(s_osc), "torque_n": float(s_tau)}
-    return best
+    caps = (force_capacity(pose, direction, max_offset=robot["max_offset"]) for pose in robot["poses"])
+    return min(caps, key=lambda c: c.available_n, default=ForceCapacity(math.inf, math.inf, math.inf))
 
 
 def lift_requirement(mode: str, *, mass: float, mu_wall: float, mu_hand: float,
@@ -492,7 +472,7 @@ class BoxWallFamily(TaskFamily):
         own when :meth:`robot_facts` completed them)."""
         if "robot" in facts.extra:
             return float(facts.force_budget)
-        return round(capacity_along(self._robot(facts), facts.press_axis)["available_n"], 3)
+        return round(capacity_along(self._robot(facts), facts.press_axis).available_n, 3)
 
     def plans_contact_set(self, facts: SceneFacts) -> bool:
         return True
@@ -506,7 +486,7 @@ class BoxWallFamily(TaskFamily):
         cap = capacity_along(robot, facts.press_axis)
         extra = dict(facts.extra)
         extra["robot"] = robot
-        return dataclasses.replace(facts, force_budget=round(cap["available_n"], 3), extra=extra)
+        return dataclasses.replace(facts, force_budget=round(cap.available_n, 3), extra=extra)
 
     def _robot(self, facts: SceneFacts) -> Mapping[str, Any]:
         robot = facts.extra.get("robot")
@@ -534,16 +514,16 @@ class BoxWallFamily(TaskFamily):
             need = math.hypot(n, up)
             direction = [n * p + (up if k == 2 else 0.0) for k, p in enumerate(press)]
             avail = capacity_along(self._robot(facts), direction if need > 0 else press)
-        ok = need <= avail["available_n"]
-        details = {"normal_n": n, "up_n": up, "osc_n": avail["osc_n"], "torque_n": avail["torque_n"],
+        ok = need <= avail.available_n
+        details = {"normal_n": n, "up_n": up, "osc_n": avail.osc_n, "torque_n": avail.torque_n,
                    "how": req["how"]}
         if facts.object_mass is not None and facts.friction:
             details["paper_rule_n"] = facts.object_mass * GRAVITY / facts.friction
         msg = (f"{facts.task_family} ({req['mode']}): {req['how']}; needs {need:.2f} N, the robot "
-               f"can exert {avail['available_n']:.2f} N in that direction at the contact pose "
-               f"(offset limit {avail['osc_n']:.2f} N, torque limit {avail['torque_n']:.2f} N): "
+               f"can exert {avail.available_n:.2f} N in that direction at the contact pose "
+               f"(offset limit {avail.osc_n:.2f} N, torque limit {avail.torque_n:.2f} N): "
                + ("feasible" if ok else "infeasible"))
-        return Feasibility(feasible=ok, required_N=need, budget_N=avail["available_n"],
+        return Feasibility(feasible=ok, required_N=need, budget_N=avail.available_n,
                            message=msg, mode=req["mode"], details=details)
 
     # ---- the plan
