@@ -206,12 +206,10 @@ def k_label(k: float) -> str:
 
 def robot_facts(scene: str, params: Mapping[str, Any]) -> Any:
     """The facts an episode's planner and validator see: the scene's declared facts with the
-    robot's (its controller, hand support) added."""
-    from forte_torch.sim.config import PlantConfig
-    from forte_torch.sim.scenes import scene_facts
-    from forte_torch.tasks import family_of_scene
+    robot's (its controller, hand support) added, under the default plant."""
+    from forte_torch.tasks import planner_facts
 
-    return family_of_scene(scene).robot_facts(scene_facts(scene, **params), PlantConfig().osc)
+    return planner_facts(scene, params)
 
 
 def cached_entries(scene: str, params: Mapping[str, Any], plans_dir: Path = PLANS_DIR) -> list[Any]:

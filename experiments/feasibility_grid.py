@@ -34,9 +34,7 @@ def run_name(mass: float, mu: float) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from forte_torch.sim.config import PlantConfig
-    from forte_torch.sim.scenes import scene_facts
-    from forte_torch.tasks import family_of_scene
+    from forte_torch.tasks import family_of_scene, planner_facts
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     C.add_common_args(p, "feasibility_grid")
@@ -49,7 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cells, runs = [], []
     for mass in masses:
         for mu in mus:
-            facts = family.robot_facts(scene_facts("wall_lift", box_mass=mass, mu=mu), PlantConfig().osc)
+            facts = planner_facts("wall_lift", {"box_mass": mass, "mu": mu})
             feas = family.feasibility(facts, None)
             cells.append((mass, mu, feas))
             runs.append(C.episode(run_name(mass, mu), tiny=args.tiny, scene="wall_lift",

@@ -75,6 +75,9 @@ class SceneFacts:
         object_mass: mass of the manipulated object [kg], if any.
         friction: friction coefficient of the object-wall pair, if any.
         description: one-paragraph text description for prompts (no stiffness numbers).
+
+    Construction checks the numbers; whether ``task_family`` is registered is checked by
+    :meth:`check_family` where facts enter from elsewhere (see there).
     """
 
     scene: str
@@ -92,13 +95,6 @@ class SceneFacts:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from forte_torch import _registry
-
-        families = _registry.family_names()
-        if self.task_family not in families:
-            raise ConfigError(
-                f"unknown task_family {self.task_family!r}; registered: {', '.join(families)}"
-            )
         norm = sum(c * c for c in self.press_axis) ** 0.5
         if abs(norm - 1.0) > 1e-6:
             raise ConfigError(f"press_axis must be a unit vector, got norm {norm:.6g}")
@@ -106,6 +102,29 @@ class SceneFacts:
             raise ConfigError(f"declared_stiffness must be > 0 N/m, got {self.declared_stiffness}")
         if self.force_budget <= 0:
             raise ConfigError(f"force_budget must be > 0 N, got {self.force_budget}")
+
+    def check_family(self) -> SceneFacts:
+        """``self``, once ``task_family`` is found to name a registered task family.
+
+        Not part of construction: the registry's first lookup imports every built-in family
+        (:mod:`forte_torch.tasks`, with the planning and simulation modules they use), and a
+        core type should not pull those in each time facts are made or copied (every
+        ``dataclasses.replace`` constructs again). It runs where facts come in:
+        :func:`~forte_torch.sim.scenes.scene_facts` and ``make_scene`` (what a family's facts
+        function returned), the plan cache's stored records and
+        :class:`~forte_torch.planning.prompts.PlanContext` (facts built by hand).
+
+        Raises:
+            ConfigError: the family is not registered (the message lists the registered ones).
+        """
+        from forte_torch import _registry
+
+        families = _registry.family_names()
+        if self.task_family not in families:
+            raise ConfigError(
+                f"unknown task_family {self.task_family!r}; registered: {', '.join(families)}"
+            )
+        return self
 
     @property
     def target_force(self) -> float | None:

@@ -137,12 +137,9 @@ def arm_report(arm: str, seeds: list[int], threads: int, cache_dir: str, scene: 
 
     torch.set_num_threads(threads)
     style, decoder, draft = ARMS[arm]
-    facts = scene_facts(scene, k=200.0) if scene in ("spring_button", "tilted_spring") \
-        else scene_facts(scene)
-    from forte_torch.sim.config import PlantConfig
-    from forte_torch.tasks import family_of_scene
+    from forte_torch.tasks import planner_facts
 
-    facts = family_of_scene(scene).robot_facts(facts, PlantConfig().osc)
+    facts = planner_facts(scene, {"k": 200.0} if scene in ("spring_button", "tilted_spring") else {})
     cfg = TransformersPlannerConfig(model=model, cache_dir=cache_dir, seed=seeds[0],
                                     num_threads=threads, prompt_style=style, decoder=decoder,
                                     draft_tokens=draft)

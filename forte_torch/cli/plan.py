@@ -83,17 +83,14 @@ def run(args: argparse.Namespace) -> int:
     from forte_torch.planning.cache import CacheEntryExistsError, entry_name, write_cache_entry
     from forte_torch.planning.prompts import PlanContext
     from forte_torch.planning.results import propose
-    from forte_torch.sim.scenes import scene_facts
+    from forte_torch.tasks import planner_facts
 
     params = dict(args.param)
     if args.k is not None:
         params["k"] = args.k
-    from forte_torch.sim.config import PlantConfig
-    from forte_torch.tasks import family_of_scene
-
     # the facts an episode with the default plant plans from (the robot's force capacity
     # at the contact pose included, for the families that compute it)
-    facts = family_of_scene(args.task).robot_facts(scene_facts(args.task, **params), PlantConfig().osc)
+    facts = planner_facts(args.task, params)
     out = Path(args.out)
     if args.planner != "cache":  # a file, a link or a read-only folder fails before any model loads
         from forte_torch._safe_io import check_output_dir

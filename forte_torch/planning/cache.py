@@ -74,12 +74,13 @@ _TUPLE_FIELDS = ("objects", "press_axis", "contact_point", "force_band")
 
 
 def facts_from_dict(data: Mapping[str, Any]) -> SceneFacts:
-    """The :class:`SceneFacts` an entry's ``facts`` record was written from."""
+    """The :class:`SceneFacts` an entry's ``facts`` record was written from (its family
+    registered on this machine: :meth:`SceneFacts.check_family`)."""
     kw = dict(data)
     for key in _TUPLE_FIELDS:
         if kw.get(key) is not None:
             kw[key] = tuple(kw[key])
-    return SceneFacts(**kw)
+    return SceneFacts(**kw).check_family()
 
 
 def cache_root() -> Path:

@@ -103,6 +103,7 @@ class PlanContext:
     def __post_init__(self) -> None:
         if not isinstance(self.facts, SceneFacts):
             raise ConfigError(f"PlanContext.facts must be a SceneFacts, got {type(self.facts)}")
+        self.facts.check_family()  # facts built by hand reach the planner here
         if self.current_plan is not None and self.phase_index is not None:
             if not 0 <= self.phase_index < len(self.current_plan.phases):
                 raise ConfigError(

@@ -46,7 +46,7 @@ from forte_torch.runner.summary import EpisodeStats, EpisodeSummary, finish_epis
 from forte_torch.runner.video import VideoRecorder
 from forte_torch.sim.plant import Observation, Plant
 from forte_torch.sim.scenes import make_scene
-from forte_torch.tasks import family_of_scene
+from forte_torch.tasks import episode_facts, family_of_scene
 from forte_torch.tasks.base import StepReading
 from forte_torch.tasks.geometry import phase_cost_params
 
@@ -83,7 +83,7 @@ class Episode:
         self.family = family_of_scene(cfg.scene)
         self.plant = Plant(scene, dataclasses.replace(cfg.plant, seed=cfg.seed))
         # the declared facts, completed by the robot model (e.g. the force it can exert)
-        self.facts = self.family.robot_facts(scene.facts, self.plant.config.osc)
+        self.facts = episode_facts(cfg)
         monitor = cfg.monitor
         if monitor.watchers is None:
             monitor = dataclasses.replace(monitor, watchers=self.family.watchers)

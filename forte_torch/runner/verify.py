@@ -110,14 +110,14 @@ def surrogate_start(config: Any) -> SurrogateStart:
     from forte_torch.runner.config import EpisodeConfig
     from forte_torch.sim.plant import Plant
     from forte_torch.sim.scenes import make_scene
-    from forte_torch.tasks import family_of_scene
+    from forte_torch.tasks import episode_facts, family_of_scene
 
     cfg = EpisodeConfig.model_validate(config)
     scene = make_scene(cfg.scene, **cfg.scene_params)
     family = family_of_scene(cfg.scene)
     plant = Plant(scene, dataclasses.replace(cfg.plant, seed=cfg.seed))
     try:
-        facts = family.robot_facts(scene.facts, plant.config.osc)
+        facts = episode_facts(cfg)
         obs = plant.observe()
         tool = (plant.hand_support(facts.press_axis)
                 if family.uses_hand_support or family.plans_contact_set(facts) else 0.0)

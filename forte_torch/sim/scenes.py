@@ -240,7 +240,7 @@ def scene_facts(name: str, **params: Any) -> SceneFacts:
     """
     _, spec = _registry.scene_entry(name)
     p = spec.validate(name, spec.defaults, params)
-    return spec.facts(name, p)
+    return spec.facts(name, p).check_family()
 
 
 def make_scene(name: str, **params: Any) -> Scene:
@@ -250,7 +250,7 @@ def make_scene(name: str, **params: Any) -> Scene:
     return Scene(
         name=name,
         params=p,
-        facts=spec.facts(name, p),
+        facts=spec.facts(name, p).check_family(),
         xml=spec.xml(name, p),
         object_bodies=dict(spec.object_bodies),
         contact_groups=dict(spec.contact_groups),

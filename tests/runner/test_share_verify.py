@@ -109,11 +109,9 @@ def test_select_plan_prefers_the_plan_that_reaches_its_band(start):
 
 
 def _box_template():
-    from forte_torch.sim.plant import PlantConfig
-    from forte_torch.sim.scenes import scene_facts
-    from forte_torch.tasks import family_of_scene
+    from forte_torch.tasks import planner_facts
 
-    facts = family_of_scene("foam_wall").robot_facts(scene_facts("foam_wall"), PlantConfig().osc)
+    facts = planner_facts("foam_wall")
     return process_raw_text(ScriptedPlanner().generate(PlanContext(facts=facts)).raw_text, facts).plan
 
 
