@@ -219,10 +219,14 @@ class _Lockstep:
 
     def _act(self, reqs: dict[int, ActRequest]) -> dict[int, tuple[torch.Tensor, dict[str, Any]]]:
         """One batched MPPI step per compatible MPPI configuration, then each episode's
-        safety layer; mirrors :meth:`ForceController.act` row by row."""
+        safety layer; mirrors :meth:`ForceController.act` row by row. A group of one (a lone
+        episode) is the controller's own step: the same operations, without the stacking."""
         answers: dict[int, tuple[torch.Tensor, dict[str, Any]]] = {}
         for group in _groups(list(reqs), lambda i: (*_mppi_key(self.eps[i]), reqs[i].push,
                                                     _set_key(reqs[i].params))):
+            if len(group) == 1:
+                answers[group[0]] = self.eps[group[0]].serve(reqs[group[0]])  # times itself
+                continue
             t0 = time.perf_counter()
             answers.update(self._act_group(group, reqs))
             share = (time.perf_counter() - t0) / len(group)

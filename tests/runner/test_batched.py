@@ -70,9 +70,10 @@ def test_batched_summaries_equal_running_alone(runs):
 
 def test_one_batched_mppi_call_per_control_step_with_a_done_mask(runs):
     alone, _, calls = runs
-    # one call per step while any episode acts, over all the episodes still running
+    # one call per step while two or more episodes act, over all the episodes still running
+    # (a lone episode's step is its controller's own, not a batch of one)
     assert len(calls) <= max(s.steps for s in alone) + 1 < sum(s.steps for s in alone)
-    assert calls[0] == 4 and calls[-1] == 1, calls
+    assert calls[0] == 4 and min(calls) >= 2 and 2 in calls, calls
     assert sorted(calls, reverse=True) == calls, "episodes leave the batch, never rejoin"
 
 
