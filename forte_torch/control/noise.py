@@ -7,19 +7,28 @@ with it, importing it only then, since the configuration module loads no torch) 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol
 
 import torch
 
 from forte_torch.exceptions import ConfigError
 
-if TYPE_CHECKING:
-    from forte_torch.control.config import MPPIConfig
-
 __all__ = ["noise_factor"]
 
 
-def noise_factor(config: MPPIConfig) -> torch.Tensor:
+class NoiseSpec(Protocol):
+    """What the noise factor reads of a configuration (an :class:`~forte_torch.control.MPPIConfig`
+    has both): a full covariance, or else per-axis standard deviations."""
+
+    @property
+    def noise_covariance(self) -> Sequence[Sequence[float]] | None: ...
+
+    @property
+    def noise_std(self) -> float | Sequence[float]: ...
+
+
+def noise_factor(config: NoiseSpec) -> torch.Tensor:
     """``L`` (3, 3) float64 with ``L L^T = Sigma_u``; raises ConfigError if Sigma_u is not PSD."""
     if config.noise_covariance is not None:
         cov = torch.as_tensor(config.noise_covariance, dtype=torch.float64)
