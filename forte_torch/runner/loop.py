@@ -124,27 +124,18 @@ class _Lockstep:
 
     def __init__(self, episodes: list[Episode]) -> None:
         self.eps = episodes
-        self._observations: list[Any] = [None] * len(episodes)
-
-    @property
-    def plant(self) -> MujocoPlant:
-        """The episodes' plants behind the plant protocol (built once every episode started)."""
-        if self._plant is None:
-            self._plant = MujocoPlant([ep.plant for ep in self.eps], self._observations)
-        return self._plant
-
-    _plant: MujocoPlant | None = None
 
     def run(self) -> list[EpisodeSummary]:
         out: list[EpisodeSummary | None] = [None] * len(self.eps)
         active = []
         for i, ep in enumerate(self.eps):
             early = ep.start()
-            self._observations[i] = ep.obs
             if early is not None:
                 out[i] = early
             else:
                 active.append(i)
+        # the episodes' plants behind the plant protocol, from where each start left them
+        self.plant = MujocoPlant([ep.plant for ep in self.eps], [ep.obs for ep in self.eps])
         t = 0
         while active:
             done = self._step(t, active)
