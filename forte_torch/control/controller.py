@@ -1,21 +1,33 @@
-"""The force controller: the estimator, the MPPI and its temperature policy, as one stage.
+"""The force controller: the estimator, the MPPI and its temperature policy, and the force
+safety layer, as one stage, over B rows (episodes, or plan candidates) at once.
 
-One control step of the loop calls, in order:
+One control step of the loop, per row ``r`` then for the rows together:
 
-    reading = controller.sense(normal, delta, force)     # depth, F_n, contact, update gate
-    controller.estimate(force, delta, reading)           # eq. (2) only in contact
-    action, log = controller.act(x_ee, x_contact, params, prior, robot)
+    reading = controller.sense(normal, delta, force, row=r)   # depth, F_n, contact, update gate
+    controller.estimate(force, delta, reading, row=r)          # eq. (2) only in contact
+    engaged = controller.guard(rows, f_n, depth, bands)        # the safety layer, (R,) masks
+    actions, logs = controller.act(rows, x_ee, x_contact, params, priors, push=..., robot=...)
+
+Row state is held as tensors with a leading B dim: Sigma_hat ``(B, 3, 3)``, the controller
+stiffness K_c ``(B, 3, 3)`` (refreshed, for the rows due, every ``kc_every`` steps from the
+Jacobian and mass matrix the caller provides), the safety layer's counters and latches
+``(B,)``, and in :class:`~forte_torch.control.mppi.MPPIRows` each row's plan, adaptive
+temperature and seeded noise stream. :meth:`act` works on any subset of rows (finished rows
+leave the batch), and a row's numbers do not depend on which rows share the call: every
+per-row quantity is computed elementwise or with one matrix per row (no BLAS reductions
+whose order could depend on the batch).
+
+The estimator update is the one per-row call (:meth:`estimate`): it takes a Python-float
+path for a single reading, bit-identical to what one episode computes alone.
 
 The controller predicts force from its own estimate Sigma_hat, never from the true k. It
-knows the robot only through the controller stiffness Lambda*Kp
-(:func:`~forte_torch.control.task_stiffness`), recomputed every ``kc_every`` steps from the
-Jacobian and mass matrix the caller provides.
+knows the robot only through K_c = Lambda*Kp (:func:`~forte_torch.control.task_stiffness`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,13 +36,18 @@ import torch
 from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
 from forte_torch.control.cost import CostParams
 from forte_torch.control.models import make_rollout
-from forte_torch.control.mppi import EnergyAwareMPPI
+from forte_torch.control.mppi import MPPIRows
 from forte_torch.control.osc import task_stiffness
 from forte_torch.control.rollout import ContactState, osc_settling_fraction
 from forte_torch.estimation.config import EstimatorConfig
 from forte_torch.estimation.estimator import update_function
+from forte_torch.exceptions import ConfigError, ShapeError
 
-__all__ = ["ContactReading", "ForceController"]
+__all__ = ["ContactReading", "ControllerRow", "ForceController"]
+
+#: ``robot(row) -> (J (6, 7), M (7, 7))``: the arm model of one controller row, read only
+#: when that row's K_c is due.
+RobotModel = Callable[[int], tuple[torch.Tensor, torch.Tensor]]
 
 
 @dataclass(frozen=True)
@@ -51,44 +68,77 @@ class ContactReading:
     gate: bool
 
 
-def _scalar(x: torch.Tensor) -> float:
-    return float(x.detach())
+def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Row-wise ``a . b`` of (R, 3) tensors, in a fixed order (elementwise ops only)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _quad(n: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Row-wise ``n^T K n`` of (R, 3) and (R, 3, 3), in a fixed order."""
+    kn = k[:, :, 0] * n[:, 0:1] + k[:, :, 1] * n[:, 1:2] + k[:, :, 2] * n[:, 2:3]   # (R, 3)
+    return _dot(n, kn)
 
 
 class ForceController:
-    """Owns Sigma_hat, the estimator update, the MPPI (with its temperature policy) and K_c.
+    """Sigma_hat, the estimator update, the MPPI (with its temperature policy), K_c and the
+    safety layer of B rows sharing one configuration.
 
     Args:
-        estimator, mppi, control, osc: the component configurations.
-        sigma0: (3, 3) initial Sigma_hat [N/m] (float64).
+        estimator, mppi, control, osc: the component configurations (shared by the rows).
+        sigma0: (3, 3) or (B, 3, 3) initial Sigma_hat [N/m].
+        seeds: one MPPI noise seed per row (default: ``mppi.seed`` for every row).
     """
 
     def __init__(self, *, estimator: EstimatorConfig, mppi: MPPIConfig, control: ControllerConfig,
-                 osc: OSCConfig, sigma0: torch.Tensor) -> None:
+                 osc: OSCConfig, sigma0: torch.Tensor, seeds: Sequence[int] | None = None) -> None:
+        sigma = torch.as_tensor(sigma0, dtype=torch.float64)
+        if sigma.ndim == 2:
+            sigma = sigma.unsqueeze(0)
+        if sigma.ndim != 3 or sigma.shape[1:] != (3, 3):
+            raise ShapeError(f"sigma0 must be (3, 3) or (B, 3, 3) [N/m], got {tuple(sigma.shape)}")
+        b = sigma.shape[0]
+        seeds = [mppi.seed] * b if seeds is None else [int(s) for s in seeds]
+        if len(seeds) != b:
+            raise ConfigError(f"ForceController: {len(seeds)} seeds for {b} rows (one per row, or none)")
         self.estimator_config = estimator
         self.config = control
-        self._update = update_function(estimator)
-        self.mppi = EnergyAwareMPPI(mppi, rollout=make_rollout(mppi))
-        self.dtype = torch.float64 if mppi.dtype == "float64" else torch.float32
         self.osc = osc
+        self._update = update_function(estimator)
+        self.mppi = MPPIRows(mppi, seeds, rollout=make_rollout(mppi))
+        self.dtype = self.mppi.dtype
         self.alpha = control.alpha if control.alpha is not None else osc_settling_fraction(
             mppi.dt, kp=osc.kp, damping_ratio=osc.damping_ratio)
-        self.sigma = sigma0.to(torch.float64)
-        self._kc: torch.Tensor | None = None
-        self._step = 0
-        self._over = 0
-        self.backing_off = False
-        self.backoffs = 0
-        self._band = (0.0, 0.0)
-        self._past_surface = False
-        self._latched = False
-        self._last_f = 0.0
-        self._pushing = False
-        self._backoff_steps = 0
-        self._backoff_target = 0.0
+        f64, i64, bb = torch.float64, torch.long, torch.bool
+        self.sigma = sigma.clone()                      # (B, 3, 3) Sigma_hat [N/m]
+        self._kc = torch.zeros(b, 3, 3, dtype=f64)      # (B, 3, 3) K_c [N/m]
+        self._has_kc = torch.zeros(b, dtype=bb)
+        self._held_kc = False                           # K_c given, never refreshed
+        self._steps = torch.zeros(b, dtype=i64)         # act calls per row
+        self._pushing = torch.zeros(b, dtype=bb)
+        # the safety layer
+        self._over = torch.zeros(b, dtype=i64)          # consecutive over-force readings
+        self.backing_off = torch.zeros(b, dtype=bb)
+        self.backoffs = torch.zeros(b, dtype=i64)
+        self._latched = torch.zeros(b, dtype=bb)        # an over-force happened: cap every push
+        self._band = torch.zeros(b, 2, dtype=f64)       # the phase band (lo, hi) [N]
+        self._past_surface = torch.zeros(b, dtype=bb)
+        self._last_f = torch.zeros(b, dtype=f64)
+        self._backoff_steps = torch.zeros(b, dtype=i64)
+        self._backoff_target = torch.zeros(b, dtype=f64)
 
-    # ---- sense and estimate
-    def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor) -> ContactReading:
+    @property
+    def batch_size(self) -> int:
+        return self.sigma.shape[0]
+
+    def row(self, r: int) -> ControllerRow:
+        """The per-row view of row ``r`` (what one episode holds)."""
+        if not 0 <= r < self.batch_size:
+            raise ShapeError(f"row {r} is outside this controller's {self.batch_size} rows")
+        return ControllerRow(self, r)
+
+    # ---- sense and estimate (one row, one reading)
+    def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor, *,
+              row: int = 0) -> ContactReading:
         """Read depth and F_n along ``normal`` and decide contact and the update gate."""
         c = self.config
         depth = float(normal @ delta)
@@ -96,84 +146,60 @@ class ForceController:
         in_contact = depth > c.contact_depth_m and f_n > c.contact_force_N
         gate = in_contact
         if not gate and c.update_on_prediction and depth > c.contact_depth_m:
-            gate = float(normal @ (self.sigma @ delta)) > c.contact_force_N
+            gate = float(normal @ (self.sigma[row] @ delta)) > c.contact_force_N
         return ContactReading(depth=depth, f_n=f_n, in_contact=in_contact, gate=gate)
 
-    def estimate(self, force: torch.Tensor, delta: torch.Tensor, reading: ContactReading) -> bool:
-        """One estimator update when the gate is open; returns whether Sigma_hat moved."""
+    def estimate(self, force: torch.Tensor, delta: torch.Tensor, reading: ContactReading, *,
+                 row: int = 0) -> bool:
+        """One estimator update of ``row`` when the gate is open; whether Sigma_hat moved."""
         if not reading.gate:
             return False
-        res = self._update(self.sigma, force, delta)
-        self.sigma = res.stiffness
+        res = self._update(self.sigma[row].clone(), force, delta)
+        self.sigma[row] = res.stiffness
         return bool(res.updated)
 
-    def reset_estimate(self, sigma: torch.Tensor) -> None:
-        """Replace Sigma_hat (a revision that re-initialises it to the new prior)."""
-        self.sigma = sigma.to(torch.float64)
+    def reset_estimate(self, sigma: torch.Tensor, *, row: int = 0) -> None:
+        """Replace a row's Sigma_hat (a revision that re-initialises it to the new prior)."""
+        self.sigma[row] = sigma.to(torch.float64)
 
-    def press_stiffness(self, normal: torch.Tensor) -> float:
-        """``n^T Sigma_hat n`` [N/m]."""
-        return float(normal @ self.sigma @ normal)
+    def press_stiffness(self, normal: torch.Tensor, *, row: int = 0) -> float:
+        """``n^T Sigma_hat n`` [N/m] of one row."""
+        return float(normal @ self.sigma[row] @ normal)
 
-    # ---- the force safety layer
-    def guard(self, reading: ContactReading, band: tuple[float, float]) -> bool:
-        """Update the safety layer with this step's reading and the phase band [N]; returns
-        True on the step it engages (a new back-off). A NaN reading changes nothing."""
-        if not self.config.safety or reading.f_n != reading.f_n:
-            return False
-        lo, hi = sorted(band)
-        over = hi > 0 and reading.f_n > self.config.safety_factor * hi
-        self._over = self._over + 1 if over else 0
-        if self.backing_off and reading.f_n <= hi:
-            self.backing_off = False
-        engaged = not self.backing_off and self._over >= self.config.safety_steps
-        self._last_f = reading.f_n
-        if not self.backing_off:
-            self._backoff_steps = 0
-        if engaged:
-            self.backing_off = True
-            self.backoffs += 1
-            self._latched = True  # after an over-force, every later push is capped
-        self._band = (lo, hi)
-        self._past_surface = reading.depth > self.config.contact_depth_m
-        return engaged
+    # ---- the controller stiffness
+    def hold_stiffness(self, k_c: torch.Tensor) -> None:
+        """Fix K_c (B, 3, 3) [N/m] for every row (a surrogate with no arm model: plan
+        verification); :meth:`act` then takes no ``robot``."""
+        kc = torch.as_tensor(k_c, dtype=torch.float64)
+        self._kc = kc.expand(self.batch_size, 3, 3).clone()
+        self._has_kc[:] = True
+        self._held_kc = True
 
-    def _cap(self, action: torch.Tensor, normal: torch.Tensor) -> tuple[torch.Tensor, bool]:
-        """Past the surface, limit the push along n so that the quasi-static force it asks
-        for, K_c u, stays at or below ``safety_factor`` x F_max."""
-        capping = self.config.safety and (self.config.safety_cap or self._latched)
-        if not (capping and self._past_surface) or self._kc is None:
-            return action, False
-        hi = self._band[1]
-        k_n = float(normal @ self._kc @ normal)
-        if hi <= 0 or k_n <= 0:
-            return action, False
-        cap = self.config.safety_factor * hi / k_n
-        u_n = float(normal @ action)
-        if u_n <= cap:
-            return action, False
-        return action - (u_n - cap) * normal, True
+    @property
+    def controller_stiffness(self) -> torch.Tensor:
+        """(B, 3, 3) K_c [N/m] (zeros for a row before its first :meth:`act`)."""
+        return self._kc
 
-    def _backoff_action(self, normal: torch.Tensor) -> torch.Tensor:
-        """Command the middle of the phase band along n through K_c (a retreat from an
-        over-force): u = n F_mid / (n^T K_c n). While the force stays above F_max after the
-        first back-off step (the contact does not give: friction, a stuck body), the
-        commanded force is lowered by the excess each step, down to zero."""
-        assert self._kc is not None
-        lo, hi = self._band
-        k_n = float(normal @ self._kc @ normal)
-        mid = 0.5 * (lo + hi)
-        if self._backoff_steps > 0 and self._last_f == self._last_f and self._last_f > hi:
-            self._backoff_target = max(0.0, self._backoff_target - (self._last_f - hi))
-        else:
-            self._backoff_target = mid
-        self._backoff_steps += 1
-        return normal * (self._backoff_target / max(k_n, 1e-6))
+    def _refresh_stiffness(self, rows: Sequence[int], robot: RobotModel | None) -> None:
+        """K_c of the rows that are due (never computed, or every ``kc_every`` steps)."""
+        if self._held_kc:
+            return
+        every = self.config.kc_every
+        due = [r for r in rows if not bool(self._has_kc[r]) or int(self._steps[r]) % every == 0]
+        if not due:
+            return
+        if robot is None:
+            raise ConfigError("ForceController.act needs robot= (J and M of each row) to refresh K_c, "
+                              "or hold_stiffness() first")
+        for r in due:  # each row's J and M come from its own arm; one task_stiffness each
+            jac, mass = robot(r)
+            self._kc[r] = task_stiffness(jac, mass, self.osc.kp)
+            self._has_kc[r] = True
 
-    # ---- act
-    def push_map(self, normal: torch.Tensor) -> torch.Tensor:
-        """``M = k_n K_c^-1`` (3, 3), ``k_n = n^T K_c n``: the offset ``u = M v`` commands the
-        quasi-static force ``K_c u = k_n v``, along the push ``v``.
+    def push_map(self, normal: torch.Tensor, rows: Sequence[int] | None = None) -> torch.Tensor:
+        """``M = k_n K_c^-1`` (R, 3, 3), ``k_n = n^T K_c n``, for ``rows`` (default: all) and
+        their normals (R, 3): the offset ``u = M v`` commands the quasi-static force
+        ``K_c u = k_n v``, along the push ``v``.
 
         The OSC's force at rest is ``K_c u`` with ``K_c = Lambda Kp``; where the arm's
         task-space inertia is coupled, an offset along n commands a force that leans off n
@@ -181,41 +207,71 @@ class ForceController:
         upward offset pulls the hand off the face). Sampling pushes instead of offsets
         decouples the normal force from the push along the face.
         """
-        assert self._kc is not None
-        kc = self._kc.to(torch.float64)
-        n = normal.to(torch.float64)
-        return float(n @ kc @ n) * torch.linalg.inv(kc)
+        idx = torch.arange(self.batch_size) if rows is None else torch.as_tensor(list(rows), dtype=torch.long)
+        kc = self._kc[idx]
+        n = normal.to(torch.float64).reshape(-1, 3).expand(len(idx), 3)
+        return _quad(n, kc).reshape(-1, 1, 1) * torch.linalg.inv(kc)
 
-    def act(self, x_ee: torch.Tensor, x_contact: torch.Tensor, params: CostParams,
-            prior: torch.Tensor, *, jacobian: Callable[[], torch.Tensor],
-            mass_matrix: Callable[[], torch.Tensor], push: bool = False,
-            ) -> tuple[torch.Tensor, dict[str, Any]]:
-        """One MPPI step with Sigma_hat; returns the action (3,) [m] and its log record.
+    # ---- the force safety layer
+    def guard(self, rows: Sequence[int], f_n: torch.Tensor, depth: torch.Tensor,
+              band: torch.Tensor) -> torch.Tensor:
+        """Update the safety layer of ``rows`` with this step's readings ``f_n`` (R,) [N],
+        ``depth`` (R,) [m] and phase bands ``band`` (R, 2) [N] (either order); the (R,)
+        mask of rows on which a back-off engages. A NaN reading changes nothing."""
+        r = len(rows)
+        if not self.config.safety:
+            return torch.zeros(r, dtype=torch.bool)
+        idx = torch.as_tensor(list(rows), dtype=torch.long)
+        f = f_n.to(torch.float64).reshape(r)
+        ok = f == f
+        lo = band.to(torch.float64).amin(-1)
+        hi = band.to(torch.float64).amax(-1)
+        over = (hi > 0) & (f > self.config.safety_factor * hi)
+        count = torch.where(ok, torch.where(over, self._over[idx] + 1, 0), self._over[idx])
+        backing = self.backing_off[idx] & ~(ok & (f <= hi))
+        engaged = ok & ~backing & (count >= self.config.safety_steps)
+        self._over[idx] = count
+        self._last_f[idx] = torch.where(ok, f, self._last_f[idx])
+        self._backoff_steps[idx] = torch.where(ok & ~backing, 0, self._backoff_steps[idx])
+        self.backing_off[idx] = backing | engaged
+        self.backoffs[idx] += engaged.to(torch.long)
+        self._latched[idx] |= engaged
+        self._band[idx] = torch.where(ok.unsqueeze(-1), torch.stack([lo, hi], -1), self._band[idx])
+        self._past_surface[idx] = torch.where(ok, depth.to(torch.float64).reshape(r) > self.config.contact_depth_m,
+                                              self._past_surface[idx])
+        return engaged
 
-        With ``push`` the plan, the prior and the samples are pushes (:meth:`push_map`),
-        for a hand the contact holds in place. While the safety layer backs off, the MPPI
-        still runs (its warm start is set to the back-off, so it resumes from there) but
-        the back-off is the action. ``jacobian`` and ``mass_matrix`` are called only when
-        K_c is due (every ``kc_every`` calls).
-        """
-        params = self.apply_weights(params)
-        amap = self.begin_act(params, prior, push=push, jacobian=jacobian, mass_matrix=mass_matrix)
-        state = ContactState.create(x_ee=x_ee, x_contact=x_contact, sigma_hat=self.sigma,
-                                    k_c=self._kc, alpha=self.alpha, dtype=self.dtype)
-        result = self.mppi.step(state, params, prior.to(self.dtype),
-                                action_map=None if amap is None else amap.to(self.dtype).unsqueeze(0))
-        w = result.weights[0]
-        log = {
-            "cost_terms": {name: _scalar((w * term[0]).sum())
-                           for name, term in result.cost_terms.named().items()},
-            "expected_cost": _scalar(result.expected_cost[0]),
-            "ess": _scalar(result.ess[0]), "valid": bool(result.valid[0]),
-            "temperature": float(result.temperature[0]) if result.temperature is not None
-            else self.mppi.config.temperature,
-            **({"push": True} if push else {}),
-        }
-        return self.finish_act(result.action[0], params, log, amap)
+    def _backoff(self, idx: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+        """The back-off of rows ``idx`` (R,): command the middle of the phase band along n
+        through K_c, ``u = n F_mid / (n^T K_c n)``. While the force stays above F_max after
+        the first back-off step (the contact does not give: friction, a stuck body), the
+        commanded force is lowered by the excess each step, down to zero."""
+        lo, hi = self._band[idx, 0], self._band[idx, 1]
+        k_n = _quad(normal, self._kc[idx])
+        last = self._last_f[idx]
+        lower = (self._backoff_steps[idx] > 0) & (last == last) & (last > hi)
+        target = torch.where(lower, torch.clamp_min(self._backoff_target[idx] - (last - hi), 0.0),
+                             0.5 * (lo + hi))
+        self._backoff_target[idx] = target
+        self._backoff_steps[idx] += 1
+        return normal * (target / torch.clamp_min(k_n, 1e-6)).unsqueeze(-1)
 
+    def _cap(self, idx: torch.Tensor, action: torch.Tensor, normal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Past the surface, limit the push along n so that the quasi-static force it asks
+        for, K_c u, stays at or below ``safety_factor`` x F_max; (actions, capped mask)."""
+        c = self.config
+        if not c.safety:
+            return action, torch.zeros(len(idx), dtype=torch.bool)
+        capping = (self._latched[idx] | c.safety_cap) & self._past_surface[idx]
+        hi = self._band[idx, 1]
+        k_n = _quad(normal, self._kc[idx])
+        cap = c.safety_factor * hi / torch.where(k_n > 0, k_n, 1.0)
+        u_n = _dot(normal, action)
+        capped = capping & (hi > 0) & (k_n > 0) & (u_n > cap)
+        out = torch.where(capped.unsqueeze(-1), action - (u_n - cap).unsqueeze(-1) * normal, action)
+        return out, capped
+
+    # ---- act
     def apply_weights(self, params: CostParams) -> CostParams:
         """``params`` with ``control.cost_weights`` (lambda_E, rho, gamma) in place of the
         plan's, where the plan regulates force (rho > 0 or gamma > 0); unchanged without."""
@@ -232,42 +288,131 @@ class ForceController:
             rho=torch.where(regulates, torch.tensor(w[1], dtype=dt), params.rho),
             gamma=torch.where(regulates, torch.tensor(w[2], dtype=dt), params.gamma))
 
+    def act(self, rows: Sequence[int], x_ee: torch.Tensor, x_contact: torch.Tensor,
+            params: Sequence[CostParams], prior: torch.Tensor, *, push: Sequence[bool] | torch.Tensor,
+            robot: RobotModel | None = None) -> tuple[torch.Tensor, list[dict[str, Any]]]:
+        """One MPPI step with Sigma_hat for ``rows`` (R of them); their actions (R, 3) [m]
+        and log records.
+
+        Args:
+            rows: the controller rows that act this step (call :meth:`guard` first).
+            x_ee, x_contact: (R, 3) [m]. params: one batch-1 :class:`CostParams` per row.
+            prior: (R, 3) the phases' action priors [m per step].
+            push: (R,) plan in pushes (:meth:`push_map`), for a hand the contact holds in
+                place; a row that switches restarts its stored plan from the prior.
+            robot: each row's J and M, read when its K_c is due (None after
+                :meth:`hold_stiffness`).
+
+        Rows are stepped in groups of one MPPI call each: those that push and those that do
+        not, and by which optional cost fields are present. While the safety layer backs a
+        row off, its MPPI still runs (its warm start is set to the back-off, so it resumes
+        from there) but the back-off is its action; otherwise the action is capped when
+        latched.
+        """
+        r = len(rows)
+        push_t = torch.as_tensor(push, dtype=torch.bool).reshape(r)
+        if x_ee.shape != (r, 3) or x_contact.shape != (r, 3) or prior.shape != (r, 3) or len(params) != r:
+            raise ShapeError(f"act: {r} rows need x_ee, x_contact and prior of shape ({r}, 3) and {r} params")
+        self._refresh_stiffness(rows, robot)
+        idx = torch.as_tensor(list(rows), dtype=torch.long)
+        self._steps[idx] += 1
+        switch = push_t != self._pushing[idx]  # the stored plan changes meaning: restart from the prior
+        if bool(switch.any()):
+            sw = [rows[j] for j in range(r) if bool(switch[j])]
+            self.mppi.warm_start(sw, prior[switch].to(self.dtype).unsqueeze(1).expand(
+                len(sw), self.mppi.config.horizon, 3))
+        self._pushing[idx] = push_t
+        actions = torch.zeros(r, 3, dtype=torch.float64)
+        logs: list[dict[str, Any]] = [{} for _ in range(r)]
+        groups: dict[tuple, list[int]] = {}
+        for j in range(r):
+            key = (bool(push_t[j]), tuple(getattr(params[j], f.name) is None for f in dataclasses.fields(params[j])))
+            groups.setdefault(key, []).append(j)
+        for (pushing, _), js in groups.items():
+            a, lg = self._act_group([rows[j] for j in js], x_ee[js], x_contact[js],
+                                    [params[j] for j in js], prior[js], pushing)
+            actions[js] = a
+            for j, rec in zip(js, lg, strict=True):
+                logs[j] = rec
+        return actions, logs
+
+    def _act_group(self, rows: list[int], x_ee: torch.Tensor, x_contact: torch.Tensor,
+                   params: list[CostParams], prior: torch.Tensor,
+                   pushing: bool) -> tuple[torch.Tensor, list[dict[str, Any]]]:
+        """One MPPI call for rows that agree on pushing and on the cost fields present."""
+        dt = self.dtype
+        idx = torch.as_tensor(rows, dtype=torch.long)
+        p = CostParams.stack(params) if len(params) > 1 else params[0]
+        normal = p.normal.to(torch.float64).reshape(-1, 3)
+        amap = self.push_map(normal, rows) if pushing else None
+        state = ContactState.create(x_ee=x_ee, x_contact=x_contact, sigma_hat=self.sigma[idx],
+                                    k_c=self._kc[idx], alpha=torch.full((len(rows),), float(self.alpha),
+                                                                        dtype=torch.float64), dtype=dt)
+        result = self.mppi.step(rows, state, self.apply_weights(p), prior.to(dt),
+                                action_map=None if amap is None else amap.to(dt))
+        weighted = {name: (result.weights * term).sum(-1).tolist()
+                    for name, term in result.cost_terms.named().items()}
+        expected, ess = result.expected_cost.tolist(), result.ess.tolist()
+        valid, lam = result.valid.tolist(), result.temperature.tolist()
+        logs = [{"cost_terms": {name: v[j] for name, v in weighted.items()},
+                 "expected_cost": expected[j], "ess": ess[j], "valid": bool(valid[j]),
+                 "temperature": float(lam[j]), **({"push": True} if pushing else {})}
+                for j in range(len(rows))]
+        # the safety layer after the MPPI step
+        action, capped = self._cap(idx, result.action.to(torch.float64), normal)
+        back = self.backing_off[idx]
+        if bool(back.any()):
+            b_rows = back.nonzero().reshape(-1)
+            b_act = self._backoff(idx[b_rows], normal[b_rows])
+            plan0 = b_act if amap is None else torch.linalg.solve(amap[b_rows], b_act)
+            self.mppi.warm_start([rows[int(j)] for j in b_rows], plan0.to(dt).unsqueeze(1).expand(
+                len(b_rows), self.mppi.config.horizon, 3))
+            action[b_rows] = b_act
+        for j in range(len(rows)):
+            if bool(back[j]):
+                logs[j]["safety_backoff"] = True
+            elif bool(capped[j]):
+                logs[j]["safety_cap"] = True
+        return action, logs
+
+
+class ControllerRow:
+    """One row of a :class:`ForceController`: what one episode senses, estimates and reads
+    (the acting, for all rows at once, is the controller's)."""
+
+    def __init__(self, controller: ForceController, row: int) -> None:
+        self.controller, self.index = controller, row
+
     @property
-    def controller_stiffness(self) -> torch.Tensor | None:
-        """K_c (3, 3) [N/m] in force (None before the first :meth:`act`)."""
-        return self._kc
+    def dtype(self) -> torch.dtype:
+        return self.controller.dtype
 
-    def begin_act(self, params: CostParams, prior: torch.Tensor, *, push: bool,
-                  jacobian: Callable[[], torch.Tensor],
-                  mass_matrix: Callable[[], torch.Tensor]) -> torch.Tensor | None:
-        """The bookkeeping before one MPPI step (also what a batched runner calls per row):
-        refresh K_c when due, count the step, and return the push map (None without
-        ``push``); a switch between offsets and pushes restarts the stored plan from the
-        prior."""
-        if self._kc is None or self._step % self.config.kc_every == 0:
-            self._kc = task_stiffness(jacobian(), mass_matrix(), self.osc.kp)
-        self._step += 1
-        normal0 = params.normal.reshape(-1, 3)[0].to(torch.float64)
-        amap = self.push_map(normal0) if push else None
-        if push != self._pushing:  # the stored plan changes meaning: restart from the prior
-            self.mppi.warm_start(prior.to(self.dtype).reshape(1, 1, 3).expand(
-                1, self.mppi.config.horizon, 3))
-            self._pushing = push
-        return amap
+    @property
+    def sigma(self) -> torch.Tensor:
+        """(3, 3) this row's Sigma_hat [N/m] (a copy)."""
+        return self.controller.sigma[self.index].clone()
 
-    def finish_act(self, mppi_action: torch.Tensor, params: CostParams, log: dict[str, Any],
-                   amap: torch.Tensor | None) -> tuple[torch.Tensor, dict[str, Any]]:
-        """The safety layer after the MPPI step: the back-off while it backs off (the
-        MPPI's warm start set to it), else the MPPI's action (3,), capped when latched."""
-        normal = params.normal.reshape(-1, 3)[0].to(torch.float64)
-        if self.backing_off:
-            action = self._backoff_action(normal)
-            h = self.mppi.config.horizon
-            plan0 = action if amap is None else torch.linalg.solve(amap, action)
-            self.mppi.warm_start(plan0.to(self.dtype).reshape(1, 1, 3).expand(1, h, 3))
-            log["safety_backoff"] = True
-            return action, log
-        action, capped = self._cap(mppi_action.to(torch.float64), normal)
-        if capped:
-            log["safety_cap"] = True
-        return action, log
+    @property
+    def backing_off(self) -> bool:
+        return bool(self.controller.backing_off[self.index])
+
+    @property
+    def backoffs(self) -> int:
+        return int(self.controller.backoffs[self.index])
+
+    @property
+    def controller_stiffness(self) -> torch.Tensor:
+        """(3, 3) this row's K_c [N/m]."""
+        return self.controller.controller_stiffness[self.index].clone()
+
+    def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor) -> ContactReading:
+        return self.controller.sense(normal, delta, force, row=self.index)
+
+    def estimate(self, force: torch.Tensor, delta: torch.Tensor, reading: ContactReading) -> bool:
+        return self.controller.estimate(force, delta, reading, row=self.index)
+
+    def reset_estimate(self, sigma: torch.Tensor) -> None:
+        self.controller.reset_estimate(sigma, row=self.index)
+
+    def press_stiffness(self, normal: torch.Tensor) -> float:
+        return self.controller.press_stiffness(normal, row=self.index)

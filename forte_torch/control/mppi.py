@@ -49,6 +49,7 @@ __all__ = [
     "MPPIConfig",
     "MPPIInputs",
     "MPPIResult",
+    "MPPIRows",
     "adaptive_temperature",
     "adaptive_temperatures",
     "mppi_step",
@@ -534,3 +535,113 @@ def _replace_seed(config: MPPIConfig, seed: int) -> MPPIConfig:
     from dataclasses import replace
 
     return replace(config, seed=seed)
+
+
+class MPPIRows:
+    """B independent MPPI problems of one configuration, stepped together or in any subset.
+
+    Each row keeps its own plan, its own adaptive temperature and its own noise stream
+    (a generator seeded with the row's seed), so a row's step is what it would be alone:
+    which rows share a call, and how many, does not change its numbers. This is the MPPI of
+    :class:`~forte_torch.control.ForceController`; :class:`EnergyAwareMPPI` is the shell
+    for one problem batch sharing one generator.
+
+    Args:
+        config: the :class:`MPPIConfig` every row shares (its ``seed`` is unused).
+        seeds: one noise seed per row (B = ``len(seeds)``).
+        rollout, terms, eq3: the cost, as in :class:`EnergyAwareMPPI`.
+    """
+
+    def __init__(self, config: MPPIConfig, seeds: Sequence[int], *, rollout: RolloutModel | None = None,
+                 terms: Mapping[str, CostTerm] | None = None, eq3: bool = True) -> None:
+        if len(seeds) < 1:
+            raise ShapeError("MPPIRows needs at least one row (one seed per row)")
+        self._shell = EnergyAwareMPPI(config, rollout=rollout, terms=terms, eq3=eq3)
+        self.config = config
+        self.dtype = torch.float64 if config.dtype == "float64" else torch.float32
+        self._generators = []
+        for s in seeds:
+            g = torch.Generator()
+            g.manual_seed(int(s))
+            self._generators.append(g)
+        b = len(seeds)
+        self._plan = torch.zeros(b, config.horizon, 3, dtype=self.dtype)
+        self._has_plan = torch.zeros(b, dtype=torch.bool)
+        self._temperature: list[float | None] = [None] * b
+
+    @property
+    def batch_size(self) -> int:
+        return len(self._generators)
+
+    @property
+    def noise_factor(self) -> torch.Tensor:
+        """``L`` (3, 3) float64 with ``L L^T = Sigma_u``."""
+        return self._shell.noise_factor
+
+    @property
+    def max_offset(self) -> torch.Tensor:
+        """(3,) the action bound [m]."""
+        return self._shell._max_offset
+
+    @property
+    def plan(self) -> torch.Tensor:
+        """(B, H, 3) every row's stored plan (rows with none yet hold zeros)."""
+        return self._plan
+
+    def temperature(self, rows: Sequence[int]) -> torch.Tensor:
+        """(R,) this step's lambda of ``rows``: the configured one, or in adaptive mode the
+        one the row's previous costs gave."""
+        fixed = self.config.temperature_mode is TemperatureMode.FIXED
+        t0 = self.config.temperature
+        return torch.tensor([t0 if fixed or self._temperature[r] is None else self._temperature[r]
+                             for r in rows], dtype=self.dtype)
+
+    def warm_start(self, rows: Sequence[int], plan: torch.Tensor) -> None:
+        """Replace the stored plans of ``rows`` with ``plan`` (R, H, 3); the next step shifts
+        them. The generators and temperatures are kept."""
+        if plan.shape != (len(rows), self.config.horizon, 3):
+            raise ShapeError(f"plan must be ({len(rows)}, {self.config.horizon}, 3), got {tuple(plan.shape)}")
+        idx = torch.as_tensor(list(rows), dtype=torch.long)
+        self._plan[idx] = plan.detach().to(self.dtype)
+        self._has_plan[idx] = True
+
+    def step(self, rows: Sequence[int], state: ContactState, params: CostParams, prior: torch.Tensor, *,
+             action_map: torch.Tensor | None = None) -> MPPIResult:
+        """One MPPI step of ``rows`` (R of them): ``state`` and ``params`` of batch R,
+        ``prior`` (R, 3) [m per step], ``action_map`` (R, 3, 3) or None (see
+        :func:`mppi_step`). Returns the batched result (R rows) and keeps each row's plan
+        and next temperature."""
+        cfg = self.config
+        r = len(rows)
+        if state.batch_size != r or params.batch_size != r or prior.shape != (r, 3):
+            raise ShapeError(f"MPPIRows.step: {r} rows need state and params of batch {r} and a ({r}, 3) "
+                             f"prior; got {state.batch_size}, {params.batch_size}, {tuple(prior.shape)}")
+        dt = self.dtype
+        idx = torch.as_tensor(list(rows), dtype=torch.long)
+        bound = self.max_offset.to(dt)
+        prior = torch.clamp(prior.to(dt), -bound, bound)
+        fresh = prior.unsqueeze(1).expand(r, cfg.horizon, 3)
+        plan = torch.where(self._has_plan[idx].reshape(r, 1, 1), shift_plan(self._plan[idx], prior), fresh)
+        temperature = self.temperature(rows)
+        shape = (1, cfg.num_samples, cfg.horizon, 3)
+        result = None
+        for _ in range(cfg.iterations):
+            noise = torch.cat([torch.randn(shape, generator=self._generators[i], dtype=dt) for i in rows])
+            result = mppi_step(plan, prior, state, params, noise_l=self.noise_factor, max_offset=bound,
+                               num_samples=cfg.num_samples, num_warm=cfg.num_warm, temperature=temperature,
+                               include_nominal=cfg.include_nominal, cost_fn=self._shell._cost_fn,
+                               noise=noise, action_map=action_map)
+            plan = result.plan
+        assert result is not None
+        if cfg.refine_steps > 0 and action_map is None:
+            refined = refine_plan(result.plan, state, params, steps=cfg.refine_steps,
+                                  step_size=cfg.refine_step_size, max_offset=bound,
+                                  cost_fn=self._shell._cost_fn)
+            result = result._replace(plan=refined, action=refined[:, 0])
+        self._plan[idx] = result.plan.detach()
+        self._has_plan[idx] = True
+        if cfg.temperature_mode is TemperatureMode.ADAPTIVE:
+            nxt = adaptive_temperatures(result.costs, [cfg.target_ess] * r, [cfg.temperature] * r)
+            for i, t in zip(rows, nxt, strict=True):
+                self._temperature[i] = t
+        return result

@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 import torch
 
 from forte_torch._safe_io import check_output_dir, make_output_dir, refuse_symlink
-from forte_torch.control.controller import ForceController
+from forte_torch.control.controller import ControllerRow
 from forte_torch.estimation.priors import prior_matrix
 from forte_torch.exceptions import ConfigError, PlantError
 from forte_torch.planning.manager import PlanManager
@@ -62,12 +62,16 @@ class EstimateRequest(NamedTuple):
 
 
 class ActRequest(NamedTuple):
-    """:meth:`Episode.stages` asks for one MPPI action (answer: ``(action (3,) [m], log)``)."""
+    """:meth:`Episode.stages` asks the controller for this step's safety update and, unless
+    the episode ends (``params`` None), one MPPI action (answer: ``(action (3,) [m], log,
+    engaged)``, ``engaged``: a back-off started on this reading)."""
 
+    reading: Any  # the controller's ContactReading (the safety layer reads f_n and depth)
+    band: tuple[float, float]  # the phase's (f_min, f_max) [N]
     x_ee: torch.Tensor  # (3,) [m]
     x_contact: torch.Tensor  # (3,) [m]
-    params: Any  # CostParams of batch 1
-    prior: torch.Tensor  # (3,) action prior [m per step]
+    params: Any = None  # CostParams of batch 1 (None: no action, the episode ends)
+    prior: torch.Tensor | None = None  # (3,) action prior [m per step]
     push: bool = False  # plan in pushes (ForceController.push_map)
 
 
@@ -123,12 +127,13 @@ class Episode:
         return prior_matrix(topology, self.cfg.estimator.levels, dtype=torch.float64)
 
     def start(self) -> EpisodeSummary | None:
-        """Ask for the first plan and build the controller; the summary if it failed."""
+        """Ask for the first plan and set the controller's start (:attr:`sigma0`); the
+        summary if it failed. The loop then attaches a :class:`ControllerRow`."""
         first = self.plans.start()
         self.obs = self.plant.observe()
         sigma0 = self._prior(self.cfg.estimator.topology)
+        self.controller: ControllerRow | None = None
         if not first.ok:
-            self.controller = None
             if first.feasibility is not None:  # the plan's contact mode needs more than the robot has
                 self.feasibility = first.feasibility
                 start = self.family.ground_truth_metrics(self.plant.ground_truth(), self.facts)
@@ -143,9 +148,7 @@ class Episode:
         if self.cfg.estimator.prior is None:
             sigma0 = self._prior(first.plan.stiffness_prior)
         self.topology = tuple(lvl.value for lvl in first.plan.stiffness_prior)
-        self.controller = ForceController(
-            estimator=self.cfg.estimator, mppi=self.mppi_config, control=self.cfg.control,
-            osc=self.plant.config.osc, sigma0=sigma0)
+        self.sigma0 = sigma0  # the loop builds the controller rows (controller_key) and attaches one
         # the hand's leading point along the press axis: for the box families and wherever
         # the plans carry contact sets (the tilted cap meets a finger's corner, not the site)
         tool = (self.plant.hand_support(self.facts.press_axis)
@@ -189,27 +192,32 @@ class Episode:
             last_step = self.stats.success_step
         return self._finish(self.status, self.error, last_step, self.controller.sigma)
 
-    def serve(self, request: EstimateRequest | ActRequest) -> Any:
-        """Answer one of :meth:`stages`' requests with this episode's own controller (what
-        :func:`~forte_torch.runner.loop.run_episodes` does for B episodes at once)."""
+    def controller_key(self) -> tuple:
+        """Episodes whose controllers can be rows of one :class:`ForceController`: the same
+        estimator, MPPI (but for its seed), control and OSC configurations. Seeds, priors,
+        plans and temperatures may differ."""
+        return (repr(self.cfg.estimator), repr(dataclasses.replace(self.mppi_config, seed=0)),
+                repr(self.cfg.control), repr(self.plant.config.osc), type(self.family).__name__)
+
+    def robot(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The arm model the controller reads for K_c: ``(J (6, 7), M (7, 7))``."""
+        return self.plant.ee_jacobian(), self.plant.mass_matrix()
+
+    def estimate(self, request: EstimateRequest) -> bool:
+        """Answer :meth:`stages`' estimate request with this episode's controller row."""
         ctl = self.controller
         assert ctl is not None
         t0 = time.perf_counter()
-        if isinstance(request, EstimateRequest):
-            out = ctl.estimate(request.force, request.delta, request.reading)
-            if request.reading.gate:
-                self.timing["estimator_s"] += time.perf_counter() - t0
-            return out
-        out = ctl.act(request.x_ee, request.x_contact, request.params, request.prior,
-                      jacobian=self.plant.ee_jacobian, mass_matrix=self.plant.mass_matrix,
-                      push=request.push)
-        self.timing["mppi_s"] += time.perf_counter() - t0
+        out = ctl.estimate(request.force, request.delta, request.reading)
+        if request.reading.gate:
+            self.timing["estimator_s"] += time.perf_counter() - t0
         return out
 
     def stages(self, t: int) -> Generator[EstimateRequest | ActRequest, Any, bool]:
         """One control step as a generator: it yields an :class:`EstimateRequest` (answer:
-        whether Sigma_hat moved) and, unless the episode ends, an :class:`ActRequest`
-        (answer: ``(action (3,), log record)``), and returns True when the episode ends."""
+        whether Sigma_hat moved), then an :class:`ActRequest` (answer: ``(action (3,), log
+        record, engaged)``; no MPPI step on the step that ends the episode), and returns
+        True when the episode ends."""
         ts = time.perf_counter()
         ctl, plans, obs = self.controller, self.plans, self.obs
         assert ctl is not None
@@ -258,16 +266,19 @@ class Episode:
         f_true_n = self.family.true_normal_force(gt.contact_forces, face.normal)
         self.stats.max_force_true = max(self.stats.max_force_true, f_true_n)
         done = (self.stats.success_step is not None and self.cfg.stop_on_success) or t == self.cfg.steps
-        # ---- MPPI with Sigma_hat
-        self.action, mppi_log = torch.zeros(3, dtype=torch.float64), {}
-        if ctl.guard(reading, (phase.f_min, phase.f_max)):
-            self.counts["safety_backoff"] += 1
-        if not done:
+        # ---- safety layer, then the MPPI with Sigma_hat (for all rows at once, by the loop)
+        band_phase = (phase.f_min, phase.f_max)
+        if done:
+            request = ActRequest(reading, band_phase, x_ee, x_c)
+        else:
             params, prior = self._cost_params(phase, face, ctl.dtype)
             # held by the contact (or carrying the body): plan in pushes (ForceController.push_map)
             push = bool(self.family.push_prior and face.is_set
                         and (reading.in_contact or face.mode != "press"))
-            self.action, mppi_log = yield ActRequest(x_ee, x_c, params, prior, push)
+            request = ActRequest(reading, band_phase, x_ee, x_c, params, prior, push)
+        self.action, mppi_log, engaged = yield request
+        if engaged:
+            self.counts["safety_backoff"] += 1
         self._record(t, mres, revision, reading, delta, est_updated, in_band, x_c, face, gt,
                      f_true_n, mppi_log, task.extra, task_gt)
         self.timing["loop_s"] += time.perf_counter() - ts

@@ -31,17 +31,13 @@ matrix products of one shape per row); the batched OSC likewise
 
 from __future__ import annotations
 
-import dataclasses
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
 
-from forte_torch.control.config import TemperatureMode
-from forte_torch.control.cost import CostParams
-from forte_torch.control.mppi import MPPIResult, adaptive_temperatures, mppi_step
-from forte_torch.control.rollout import ContactState
+from forte_torch.control.controller import ForceController
 from forte_torch.exceptions import ConfigError
 from forte_torch.planning.results import Planner
 from forte_torch.runner.config import EpisodeConfig
@@ -134,6 +130,7 @@ class _Lockstep:
                 out[i] = early
             else:
                 active.append(i)
+        self._attach(active)
         # the episodes' plants behind the plant protocol, from where each start left them
         self.plant = MujocoPlant([ep.plant for ep in self.eps], [ep.obs for ep in self.eps])
         t = 0
@@ -191,141 +188,71 @@ class _Lockstep:
                 advance(i, answers[i])
         return done
 
+    # ---------------------------------------------------------------- controllers
+
+    def _attach(self, rows: list[int]) -> None:
+        """One :class:`ForceController` per group of episodes with one controller
+        configuration (:meth:`Episode.controller_key`), a row for each episode."""
+        self.ctl: dict[int, tuple[ForceController, int]] = {}
+        groups: dict[tuple, list[int]] = {}
+        for i in rows:
+            groups.setdefault(self.eps[i].controller_key(), []).append(i)
+        for members in groups.values():
+            e0 = self.eps[members[0]]
+            ctl = ForceController(estimator=e0.cfg.estimator, mppi=e0.mppi_config, control=e0.cfg.control,
+                                  osc=e0.plant.config.osc,
+                                  sigma0=torch.stack([self.eps[i].sigma0 for i in members]),
+                                  seeds=[self.eps[i].mppi_config.seed for i in members])
+            for r, i in enumerate(members):
+                self.eps[i].controller = ctl.row(r)
+                self.ctl[i] = (ctl, r)
+
     # ---------------------------------------------------------------- estimate
 
     def _estimate(self, reqs: dict[int, EstimateRequest]) -> dict[int, bool]:
-        """Each episode's estimator update, by the episode itself (:meth:`Episode.serve`).
+        """Each episode's estimator update, on its own controller row
+        (:meth:`Episode.estimate`).
 
         Not one batched call: the update takes a Python-float path for up to
         :data:`~forte_torch.estimation._small.SMALL_BATCH` elements and the tensor path
         beyond (or for a whole call when one element needs the eigenvalue floor), and the
         two differ in the last bits (the tensor path's vectorised exp/log are not the
         scalar libm's). A batched call would make a row's Σ̂ depend on how many and which
-        episodes share its batch; served by the episode it is what the episode computes
-        alone. The update is a few hundred flops: microseconds per episode-step.
+        episodes share its batch; served per row it is what the episode computes alone.
+        The update is a few hundred flops: microseconds per episode-step.
         """
-        return {i: self.eps[i].serve(r) for i, r in reqs.items()}
+        return {i: self.eps[i].estimate(r) for i, r in reqs.items()}
 
     # ---------------------------------------------------------------- act
 
-    def _act(self, reqs: dict[int, ActRequest]) -> dict[int, tuple[torch.Tensor, dict[str, Any]]]:
-        """One batched MPPI step per compatible MPPI configuration, then each episode's
-        safety layer; mirrors :meth:`ForceController.act` row by row. A group of one (a lone
-        episode) is the controller's own step: the same operations, without the stacking."""
-        answers: dict[int, tuple[torch.Tensor, dict[str, Any]]] = {}
-        for group in _groups(list(reqs), lambda i: (*_mppi_key(self.eps[i]), reqs[i].push,
-                                                    _set_key(reqs[i].params))):
-            if len(group) == 1:
-                answers[group[0]] = self.eps[group[0]].serve(reqs[group[0]])  # times itself
-                continue
+    def _act(self, reqs: dict[int, ActRequest]) -> dict[int, tuple[torch.Tensor, dict[str, Any], bool]]:
+        """Each controller's safety layer for its rows, then one batched MPPI step
+        (:meth:`ForceController.act`) for the rows that act."""
+        answers: dict[int, tuple[torch.Tensor, dict[str, Any], bool]] = {}
+        by_ctl: dict[int, list[int]] = {}
+        for i in reqs:
+            by_ctl.setdefault(id(self.ctl[i][0]), []).append(i)
+        for members in by_ctl.values():
             t0 = time.perf_counter()
-            answers.update(self._act_group(group, reqs))
-            share = (time.perf_counter() - t0) / len(group)
-            for i in group:
+            ctl = self.ctl[members[0]][0]
+            rows = [self.ctl[i][1] for i in members]
+            rq = [reqs[i] for i in members]
+            engaged = ctl.guard(rows, torch.tensor([q.reading.f_n for q in rq], dtype=torch.float64),
+                                torch.tensor([q.reading.depth for q in rq], dtype=torch.float64),
+                                torch.tensor([q.band for q in rq], dtype=torch.float64)).tolist()
+            acting = [j for j, q in enumerate(rq) if q.params is not None]
+            for j, i in enumerate(members):
+                answers[i] = (torch.zeros(3, dtype=torch.float64), {}, bool(engaged[j]))
+            if acting:
+                eps = {r: self.eps[members[j]] for j, r in zip(acting, [rows[j] for j in acting], strict=True)}
+                actions, logs = ctl.act(
+                    [rows[j] for j in acting], torch.stack([rq[j].x_ee for j in acting]),
+                    torch.stack([rq[j].x_contact for j in acting]), [rq[j].params for j in acting],
+                    torch.stack([rq[j].prior for j in acting]), push=[rq[j].push for j in acting],
+                    robot=lambda r, eps=eps: eps[r].robot())
+                for k, j in enumerate(acting):
+                    answers[members[j]] = (actions[k], logs[k], bool(engaged[j]))
+            share = (time.perf_counter() - t0) / len(members)
+            for i in members:
                 self.eps[i].timing["mppi_s"] += share
         return answers
-
-    def _act_group(self, group: list[int], reqs: dict[int, ActRequest]) -> dict[int, Any]:
-        eps = [self.eps[i] for i in group]
-        ctls = [ep.controller for ep in eps]
-        c0 = ctls[0]
-        dt = c0.dtype
-        amaps: list[torch.Tensor | None] = []
-        for ep, ctl, i in zip(eps, ctls, group, strict=True):  # as ForceController.act, row by row
-            r = reqs[i]
-            amaps.append(ctl.begin_act(r.params, r.prior, push=r.push, jacobian=ep.plant.ee_jacobian,
-                                       mass_matrix=ep.plant.mass_matrix))
-        state = ContactState.create(
-            x_ee=torch.stack([reqs[i].x_ee for i in group]),
-            x_contact=torch.stack([reqs[i].x_contact for i in group]),
-            sigma_hat=torch.stack([c.sigma for c in ctls]),
-            k_c=torch.stack([c.controller_stiffness for c in ctls]),
-            alpha=torch.tensor([c.alpha for c in ctls], dtype=torch.float64), dtype=dt)
-        params = _cat_params([c.apply_weights(reqs[i].params) for i, c in zip(group, ctls, strict=True)])
-        amap = None if amaps[0] is None else torch.stack([m.to(dt) for m in amaps])  # (B, 3, 3)
-        inputs = [c.mppi.prepare(state.index(j), reqs[i].params, reqs[i].prior.to(dt))
-                  for j, (i, c) in enumerate(zip(group, ctls, strict=True))]
-        cfg = c0.mppi.config
-        plan = torch.cat([x.plan for x in inputs])                                   # (B, H, 3)
-        prior = torch.cat([x.prior for x in inputs])                                 # (B, 3)
-        temperature = torch.tensor([float(x.temperature) if not isinstance(x.temperature, torch.Tensor)
-                                    else float(x.temperature.reshape(-1)[0]) for x in inputs],
-                                   dtype=dt)
-        shape = (1, cfg.num_samples, cfg.horizon, 3)
-        result = None
-        for _ in range(cfg.iterations):
-            noise = torch.cat([torch.randn(shape, generator=x.generator, dtype=dt) for x in inputs])
-            result = mppi_step(plan, prior, state, params, noise_l=c0.mppi.noise_factor,
-                               max_offset=inputs[0].bound, num_samples=cfg.num_samples,
-                               num_warm=cfg.num_warm, temperature=temperature,
-                               include_nominal=cfg.include_nominal, cost_fn=c0.mppi._cost_fn,
-                               noise=noise, action_map=amap)
-            plan = result.plan
-        assert result is not None
-        temps: list[float | None] = [None] * len(group)
-        if cfg.temperature_mode is TemperatureMode.ADAPTIVE:
-            temps = list(adaptive_temperatures(
-                result.costs, [c.mppi.config.target_ess for c in ctls],
-                [c.mppi.config.temperature for c in ctls]))
-        weighted = {name: (result.weights * term).sum(-1).tolist()
-                    for name, term in result.cost_terms.named().items()}
-        expected, ess = result.expected_cost.tolist(), result.ess.tolist()
-        valid, lam = result.valid.tolist(), result.temperature.tolist()
-        out = {}
-        for j, (i, c) in enumerate(zip(group, ctls, strict=True)):
-            row_map = None if amap is None else amap[j:j + 1]
-            row = c.mppi.commit(_row(result, j), state.index(j), reqs[i].params, inputs[j].bound,
-                                next_temperature=None if temps[j] is None else [temps[j]],
-                                action_map=row_map)
-            log = {"cost_terms": {name: v[j] for name, v in weighted.items()},
-                   "expected_cost": expected[j], "ess": ess[j], "valid": bool(valid[j]),
-                   "temperature": float(lam[j]), **({"push": True} if reqs[i].push else {})}
-            out[i] = c.finish_act(row.action[0], reqs[i].params, log, amaps[j])
-        return out
-
-
-def _row(result: MPPIResult, j: int) -> MPPIResult:
-    """Row ``j`` of a batched result, as a batch of one."""
-    sl = slice(j, j + 1)
-    return MPPIResult(
-        action=result.action[sl], plan=result.plan[sl], weights=result.weights[sl],
-        costs=result.costs[sl],
-        cost_terms=type(result.cost_terms)(*(None if t is None else t[sl] for t in result.cost_terms)),
-        samples=result.samples[sl], expected_cost=result.expected_cost[sl], valid=result.valid[sl],
-        ess=result.ess[sl], temperature=None if result.temperature is None else result.temperature[sl])
-
-
-def _cat_params(ps: Sequence[CostParams]) -> CostParams:
-    """Concatenate batch-1 cost parameters along the batch dim (every field, whatever the
-    family's cost adds)."""
-    if len(ps) == 1:
-        return ps[0]
-    out = {}
-    for f in dataclasses.fields(ps[0]):
-        vals = [getattr(p, f.name) for p in ps]
-        out[f.name] = None if vals[0] is None else torch.cat(vals)
-    return type(ps[0])(**out)
-
-
-def _mppi_key(ep: Episode) -> tuple:
-    """Episodes whose MPPI steps can share one batched call: the same sampling shape,
-    noise, bounds, dtype and cost function. Seeds, temperatures and plans may differ."""
-    ctl = ep.controller
-    assert ctl is not None
-    c = ctl.mppi.config
-    return (c.num_samples, c.horizon, c.num_warm, c.include_nominal, c.iterations, c.dtype,
-            c.refine_steps, c.refine_step_size, c.temperature_mode, c.compile, c.rollout, c.sim_timestep,
-            tuple(ctl.mppi.noise_factor.reshape(-1).tolist()),
-            tuple(ctl.mppi._max_offset.tolist()), type(ep.family).__name__)
-
-
-def _set_key(params: CostParams) -> tuple:
-    """Which optional cost fields are present (rows of one call must agree)."""
-    return tuple(getattr(params, f.name) is None for f in dataclasses.fields(params))
-
-
-def _groups(items: list[int], key: Callable[[int], Any]) -> list[list[int]]:
-    out: dict[Any, list[int]] = {}
-    for i in items:
-        out.setdefault(key(i), []).append(i)
-    return list(out.values())

@@ -173,11 +173,17 @@ class PlanScore:
 
 def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
                 config: VerifyConfig | None = None) -> list[PlanScore]:
-    """Run one surrogate episode per plan, batched; their scores, in order."""
-    from forte_torch.control.config import MPPIConfig
-    from forte_torch.control.mppi import EnergyAwareMPPI
+    """Run one surrogate episode per plan, batched; their scores, in order.
+
+    The candidates are the rows of one :class:`~forte_torch.control.ForceController` (the
+    loop's controller: its MPPI, push map and warm start), with the safety layer off and
+    K_c held at the start pose's; each row draws its noise from its own generator (seeded
+    ``config.seed``), so a candidate's score does not depend on which others it is batched
+    with."""
+    from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
+    from forte_torch.control.controller import ForceController
     from forte_torch.control.plants import ContactSurrogatePlant
-    from forte_torch.control.rollout import ContactState
+    from forte_torch.estimation.config import EstimatorConfig
     from forte_torch.estimation.priors import prior_matrix
     from forte_torch.tasks.geometry import phase_cost_params
 
@@ -188,23 +194,21 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
     dt_ = torch.float64
     mcfg = MPPIConfig(num_samples=cfg.num_samples, horizon=cfg.horizon, dt=start.dt, seed=cfg.seed,
                       dtype="float64")
-    # one controller per candidate, each with its own seeded noise stream, stepped in one
-    # batched MPPI call: a candidate's score does not depend on which others it is batched with
-    mppis = [EnergyAwareMPPI(mcfg) for _ in plans]
     sigma = torch.stack([prior_matrix([lvl.value for lvl in p.stiffness_prior], start.levels,
                                       dtype=dt_) for p in plans])                      # (B, 3, 3)
-    kc0 = start.k_c.to(dt_)
+    ctl = ForceController(estimator=EstimatorConfig(), mppi=mcfg, osc=OSCConfig(), sigma0=sigma,
+                          control=ControllerConfig(alpha=start.alpha, safety=False))
+    ctl.hold_stiffness(start.k_c.to(dt_))  # K_c is fixed in the surrogate
+    rows = list(range(b))
     # the surrogate plant: the contact model under each candidate's own prior Sigma_hat
     plant = ContactSurrogatePlant(start.x_ee.to(dt_).reshape(1, 3).repeat(b, 1), sigma,
-                                  kc0.expand(b, 3, 3), torch.full((b,), start.alpha, dtype=dt_), start.dt)
+                                  ctl.controller_stiffness.clone(), torch.full((b,), start.alpha, dtype=dt_),
+                                  start.dt)
     monitors = [SemanticMonitor(p, MonitorConfig()) for p in plans]  # its revisions are not made
     streak = [0] * b
     stats = [dict(success_step=None, in_band=0, over=0, first_contact=None, max_f=0.0) for _ in range(b)]
     # each candidate moves its own copy of the object (a contact set follows the pushed body)
     geometries = [copy.deepcopy(start.geometry) for _ in plans]
-    pushing = [False] * b
-    eye = torch.eye(3, dtype=dt_)
-    kc_inv = torch.linalg.inv(kc0)  # the push map k_n K_c^-1 (K_c is fixed in the surrogate)
     for t in range(cfg.steps):
         x = plant.observe().ee_pos
         # the face each candidate's phase names (after pushing the body), where the force is read
@@ -212,7 +216,7 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
         points = [geometries[i].contact_point(face, x[i]) for i, face in enumerate(faces)]
         plant.set_contact(torch.stack([p.to(dt_).reshape(3) for p in points]),
                           torch.stack([f.normal.to(dt_).reshape(3) for f in faces]))
-        pts, params, priors, normals, maps = [], [], [], [], []
+        pts, params, priors, normals, push = [], [], [], [], []
         for i, mon in enumerate(monitors):
             phase, face, x_c, in_contact = _observe(mon, geometries[i], x[i], faces[i], points[i],
                                                     plant.normal_force(i), t, stats[i], streak, i, cfg)
@@ -220,19 +224,10 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
             normals.append(face.normal.to(dt_).reshape(3))
             params.append(phase_cost_params(phase, face, cfg.band_margin, dt_))
             priors.append(torch.tensor([float(v) for v in phase.action_prior], dtype=dt_))
-            push = start.push and face.is_set and (in_contact or face.mode != "press")
-            if push != pushing[i]:  # the stored plan changes meaning: restart from the prior
-                mppis[i].warm_start(priors[-1].reshape(1, 1, 3).expand(1, mcfg.horizon, 3))
-                pushing[i] = push
-            if push:
-                n_f = face.normal.to(dt_).reshape(3)
-                maps.append(float(n_f @ kc0 @ n_f) * kc_inv)
-            else:
-                maps.append(eye)
+            push.append(start.push and face.is_set and (in_contact or face.mode != "press"))
         plant.set_contact(torch.stack(pts), torch.stack(normals))  # the face after the switch
-        state = ContactState.create(x_ee=x, x_contact=plant.x_contact, sigma_hat=sigma, k_c=plant.k_c,
-                                    alpha=plant.alpha, dtype=dt_)
-        plant.apply(_batched_mppi_step(mppis, mcfg, state, params, priors, maps, pushing))
+        actions, _ = ctl.act(rows, x, plant.x_contact, params, torch.stack(priors), push=push)
+        plant.apply(actions)
     return [PlanScore(success=st["success_step"] is not None, success_step=st["success_step"],
                       steps_in_band=st["in_band"], over_force_steps=st["over"],
                       first_contact_step=st["first_contact"], max_force_n=round(st["max_f"], 6),
@@ -275,36 +270,6 @@ def _observe(mon: SemanticMonitor, geometry: Any, x_i: torch.Tensor, face: Any, 
     else:
         streak[i] = 0
     return phase, face, x_c, in_contact
-
-
-def _batched_mppi_step(mppis: list[Any], mcfg: Any, state: Any, params: list[Any],
-                       priors: list[torch.Tensor], maps: list[torch.Tensor],
-                       pushing: list[bool]) -> torch.Tensor:
-    """One MPPI step of every candidate in one batched :func:`mppi_step` call, each drawing
-    its noise from its own controller's generator and keeping its own plan; the actions (B, 3)."""
-    from forte_torch.control.config import TemperatureMode
-    from forte_torch.control.mppi import adaptive_temperatures, mppi_step
-    from forte_torch.runner.loop import _cat_params, _row
-
-    b = len(mppis)
-    dt_ = torch.float64
-    inputs = [m.prepare(state.index(j), params[j], priors[j]) for j, m in enumerate(mppis)]
-    noise = torch.cat([torch.randn((1, mcfg.num_samples, mcfg.horizon, 3), generator=x.generator,
-                                   dtype=dt_) for x in inputs])
-    temperature = torch.tensor([float(x.temperature) for x in inputs], dtype=dt_)
-    amap = torch.stack(maps) if any(pushing) else None  # None: the offsets path, exactly
-    result = mppi_step(torch.cat([x.plan for x in inputs]), torch.cat([x.prior for x in inputs]),
-                       state, _cat_params(params), noise_l=mppis[0].noise_factor,
-                       max_offset=inputs[0].bound, num_samples=mcfg.num_samples,
-                       num_warm=mcfg.num_warm, temperature=temperature,
-                       include_nominal=mcfg.include_nominal, noise=noise, action_map=amap)
-    temps = adaptive_temperatures(result.costs, [mcfg.target_ess] * b, [mcfg.temperature] * b) \
-        if mcfg.temperature_mode is TemperatureMode.ADAPTIVE else [None] * b
-    for j, m in enumerate(mppis):
-        m.commit(_row(result, j), state.index(j), params[j], inputs[j].bound,
-                 next_temperature=None if temps[j] is None else [temps[j]],
-                 action_map=None if amap is None else amap[j:j + 1])
-    return result.action.reshape(b, 3)
 
 
 def push_body(geometry: Any, phase: Phase, x_ee: torch.Tensor) -> Any:

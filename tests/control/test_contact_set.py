@@ -156,7 +156,8 @@ def test_push_map_commands_the_named_force():
 
     ctl = ForceController(estimator=EstimatorConfig(), mppi=MPPIConfig(), control=ControllerConfig(),
                           osc=OSCConfig(), sigma0=200 * torch.eye(3, dtype=D))
-    ctl._kc = _state().k_c[0]
-    m = ctl.push_map(N)
+    kc = _state().k_c[0]
+    ctl.hold_stiffness(kc)
+    m = ctl.push_map(N)[0]
     v = torch.tensor([0.006, 0.0, 0.0054], dtype=D)
-    assert_close(ctl._kc @ (m @ v), 826.0 * v)
+    assert_close(kc @ (m @ v), 826.0 * v)

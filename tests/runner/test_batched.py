@@ -10,8 +10,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from forte_torch.control import mppi as mppi_mod
 from forte_torch.exceptions import ConfigError
-from forte_torch.runner import loop as batched_mod
 from forte_torch.runner import run_episode
 from forte_torch.runner.loop import run_episodes
 
@@ -34,17 +34,17 @@ def runs(tmp_path_factory):
     cfgs = [{**c, "plots": False, "threads": 1} for c in CONFIGS]
     alone = [run_episode({**c, "out_dir": str(base / f"alone{i}")}) for i, c in enumerate(cfgs)]
     calls = []
-    real = batched_mod.mppi_step
+    real = mppi_mod.mppi_step
 
     def counting(plan, *a, **kw):
         calls.append(plan.shape[0])
         return real(plan, *a, **kw)
 
-    batched_mod.mppi_step = counting
+    mppi_mod.mppi_step = counting
     try:
         together = run_episodes([{**c, "out_dir": str(base / f"batch{i}")} for i, c in enumerate(cfgs)])
     finally:
-        batched_mod.mppi_step = real
+        mppi_mod.mppi_step = real
     return alone, together, calls
 
 
@@ -70,10 +70,9 @@ def test_batched_summaries_equal_running_alone(runs):
 
 def test_one_batched_mppi_call_per_control_step_with_a_done_mask(runs):
     alone, _, calls = runs
-    # one call per step while two or more episodes act, over all the episodes still running
-    # (a lone episode's step is its controller's own, not a batch of one)
+    # one call per step over all the episodes still running (the last one alone: a batch of one)
     assert len(calls) <= max(s.steps for s in alone) + 1 < sum(s.steps for s in alone)
-    assert calls[0] == 4 and min(calls) >= 2 and 2 in calls, calls
+    assert calls[0] == 4 and 2 in calls and calls[-1] == 1, calls
     assert sorted(calls, reverse=True) == calls, "episodes leave the batch, never rejoin"
 
 
