@@ -4,6 +4,9 @@ A loop sees a plant only through two calls, for all B rows at once:
 
 * :meth:`BatchPlant.observe` -> :class:`PlantReading`: what the controller may sense (the
   end-effector position and the force it exerts on the environment, (B, 3) tensors);
+* :meth:`BatchPlant.observation` ``(row)``: one row's reading as its episode senses it
+  (at least ``ee_pos`` (3,), ``force`` (3,) and ``time``, equal to that row of
+  :meth:`observe`; the MuJoCo plant's is the full :class:`~forte_torch.sim.Observation`);
 * :meth:`BatchPlant.apply` ``(actions (B, 3), active (B,) | None)``: one control step of
   the active rows (the others hold); returns the rows that failed, with their errors.
 
@@ -24,7 +27,7 @@ pressing along the inward face normal ``n`` gives ``n . force > 0``.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import torch
 
@@ -57,6 +60,8 @@ class BatchPlant(Protocol):
     def batch_size(self) -> int: ...
 
     def observe(self) -> PlantReading: ...
+
+    def observation(self, row: int) -> Any: ...
 
     def apply(self, actions: torch.Tensor, active: torch.Tensor | None = None) -> dict[int, Exception]: ...
 
@@ -111,7 +116,21 @@ class ContactSurrogatePlant:
         if x_contact.shape != (b, 3) or normal.shape != (b, 3):
             raise ShapeError(f"set_contact needs x_contact and normal of shape ({b}, 3), got "
                              f"{tuple(x_contact.shape)} and {tuple(normal.shape)}")
-        self.x_contact, self.normal = x_contact, normal
+        self.x_contact, self.normal = x_contact.clone(), normal.clone()  # rows are written in place
+
+    def set_contact_row(self, row: int, x_contact: torch.Tensor, normal: torch.Tensor) -> None:
+        """:meth:`set_contact` for one row: its contact point (3,) [m] and inward normal (3,)."""
+        if x_contact.shape != (3,) or normal.shape != (3,):
+            raise ShapeError(f"set_contact_row needs x_contact and normal of shape (3,), got "
+                             f"{tuple(x_contact.shape)} and {tuple(normal.shape)}")
+        self.x_contact[row] = x_contact.to(self.x_contact.dtype)
+        self.normal[row] = normal.to(self.normal.dtype)
+
+    def observation(self, row: int) -> PlantReading:
+        """Row ``row``'s reading (its (3,) ee_pos and force, and its time)."""
+        delta = penetration(self.x[row:row + 1], self.x_contact[row:row + 1], self.normal[row:row + 1])
+        force = (self.sigma[row:row + 1] @ delta.unsqueeze(-1)).squeeze(-1)
+        return PlantReading(ee_pos=self.x[row], force=force[0], time=self.steps[row].to(self.x.dtype) * self.dt)
 
     def observe(self) -> PlantReading:
         delta = penetration(self.x, self.x_contact, self.normal)
@@ -174,6 +193,13 @@ class DifferentiablePlant:
         force = torch.einsum("bij,bj->bi", self.sigma_true, delta)
         return PlantReading(ee_pos=self.x_contact + self.e, force=force,
                             time=self.steps.to(self.e.dtype) * self.dt)
+
+    def observation(self, row: int) -> PlantReading:
+        """Row ``row``'s reading (its (3,) ee_pos and force, and its time)."""
+        e, n = self.e[row], self.normal[row]
+        delta = e * ((e * n).sum() > 0).to(e.dtype)
+        return PlantReading(ee_pos=self.x_contact[row] + e, force=self.sigma_true[row] @ delta,
+                            time=self.steps[row].to(e.dtype) * self.dt)
 
     def apply(self, actions: torch.Tensor, active: torch.Tensor | None = None) -> dict[int, Exception]:
         b = self.batch_size

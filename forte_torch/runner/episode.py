@@ -50,7 +50,7 @@ from forte_torch.tasks import episode_facts, family_of_scene
 from forte_torch.tasks.base import StepReading
 from forte_torch.tasks.geometry import phase_cost_params
 
-__all__ = ["ActRequest", "Episode", "EstimateRequest"]
+__all__ = ["ActRequest", "ControllerSpec", "Episode", "EstimateRequest"]
 
 
 class EstimateRequest(NamedTuple):
@@ -73,6 +73,31 @@ class ActRequest(NamedTuple):
     params: Any = None  # CostParams of batch 1 (None: no action, the episode ends)
     prior: torch.Tensor | None = None  # (3,) action prior [m per step]
     push: bool = False  # plan in pushes (ForceController.push_map)
+
+
+class ControllerSpec(NamedTuple):
+    """What an episode asks of the loop's controller: its configurations (rows with equal
+    ones share one :class:`~forte_torch.control.ForceController`), its start and its seed.
+
+    Attributes:
+        estimator, mppi, control, osc: the configurations (``mppi.seed`` aside).
+        sigma0: (3, 3) the initial Sigma_hat [N/m].
+        seed: the row's MPPI noise seed.
+        k_c: (3, 3) a fixed controller stiffness [N/m] (a surrogate with no arm model);
+            None: read from the episode's ``robot()`` every ``control.kc_every`` steps.
+    """
+
+    estimator: Any
+    mppi: Any
+    control: Any
+    osc: Any
+    sigma0: torch.Tensor
+    seed: int
+    k_c: torch.Tensor | None = None
+
+    def key(self) -> tuple:
+        return (repr(self.estimator), repr(dataclasses.replace(self.mppi, seed=0)), repr(self.control),
+                repr(self.osc), self.k_c is None)
 
 
 class Episode:
@@ -192,12 +217,10 @@ class Episode:
             last_step = self.stats.success_step
         return self._finish(self.status, self.error, last_step, self.controller.sigma)
 
-    def controller_key(self) -> tuple:
-        """Episodes whose controllers can be rows of one :class:`ForceController`: the same
-        estimator, MPPI (but for its seed), control and OSC configurations. Seeds, priors,
-        plans and temperatures may differ."""
-        return (repr(self.cfg.estimator), repr(dataclasses.replace(self.mppi_config, seed=0)),
-                repr(self.cfg.control), repr(self.plant.config.osc), type(self.family).__name__)
+    def controller_spec(self) -> Any:
+        """The controller row this episode needs."""
+        return ControllerSpec(estimator=self.cfg.estimator, mppi=self.mppi_config, control=self.cfg.control,
+                              osc=self.plant.config.osc, sigma0=self.sigma0, seed=self.mppi_config.seed)
 
     def robot(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The arm model the controller reads for K_c: ``(J (6, 7), M (7, 7))``."""

@@ -33,19 +33,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import torch
 
 from forte_torch.control.controller import ForceController
+from forte_torch.control.plants import BatchPlant
 from forte_torch.exceptions import ConfigError
 from forte_torch.planning.results import Planner
 from forte_torch.runner.config import EpisodeConfig
-from forte_torch.runner.episode import ActRequest, Episode, EstimateRequest
+from forte_torch.runner.episode import ActRequest, ControllerSpec, Episode, EstimateRequest
 from forte_torch.runner.summary import EpisodeSummary
 from forte_torch.sim.batch import MujocoPlant
 
-__all__ = ["run_episode", "run_episodes"]
+__all__ = ["ControllerSpec", "LoopEpisode", "run_episode", "run_episodes", "run_loop"]
 
 
 def run_episode(config: EpisodeConfig | Mapping[str, Any], *,
@@ -108,21 +109,56 @@ def run_episodes(configs: Sequence[EpisodeConfig | Mapping[str, Any]], *,
         with torch.no_grad():
             for c, planner in zip(cfgs, planners, strict=True):
                 episodes.append(Episode(c, planner=planner))
-            return _Lockstep(episodes).run()
+            return run_loop(episodes)
     finally:
         for ep in episodes:  # a batch that raised leaves no planner worker behind
             ep.plans.close()
         torch.set_num_threads(threads)
 
 
+class LoopEpisode(Protocol):
+    """What the loop steps (an :class:`Episode`, or plan verification's surrogate
+    episode): :meth:`start`, then per control step :meth:`stages` (a generator of
+    :class:`EstimateRequest` and :class:`ActRequest`), :meth:`moves` and :meth:`land`,
+    and :meth:`finish` for its result."""
+
+    timing: Any
+    action: torch.Tensor
+    controller: Any
+
+    def start(self) -> Any: ...
+
+    def controller_spec(self) -> ControllerSpec: ...
+
+    def robot(self) -> tuple[torch.Tensor, torch.Tensor]: ...
+
+    def stages(self, t: int) -> Any: ...
+
+    def estimate(self, request: EstimateRequest) -> bool: ...
+
+    def moves(self, t: int, done: bool) -> bool: ...
+
+    def land(self, t: int, result: Any) -> bool: ...
+
+    def finish(self) -> Any: ...
+
+
+def run_loop(episodes: Sequence[LoopEpisode], plant: BatchPlant | None = None) -> list[Any]:
+    """The closed loop over B episodes in lockstep, against ``plant`` (row i is episode i;
+    None: a :class:`~forte_torch.sim.batch.MujocoPlant` of the episodes' own plants, from
+    where each start left them); each episode's :meth:`finish` result, in order."""
+    return _Lockstep(list(episodes), plant).run()
+
+
 class _Lockstep:
     """Steps a list of episodes together; see the module docstring."""
 
-    def __init__(self, episodes: list[Episode]) -> None:
+    def __init__(self, episodes: list[LoopEpisode], plant: BatchPlant | None) -> None:
         self.eps = episodes
+        self.plant = plant
 
-    def run(self) -> list[EpisodeSummary]:
-        out: list[EpisodeSummary | None] = [None] * len(self.eps)
+    def run(self) -> list[Any]:
+        out: list[Any] = [None] * len(self.eps)
         active = []
         for i, ep in enumerate(self.eps):
             early = ep.start()
@@ -131,8 +167,8 @@ class _Lockstep:
             else:
                 active.append(i)
         self._attach(active)
-        # the episodes' plants behind the plant protocol, from where each start left them
-        self.plant = MujocoPlant([ep.plant for ep in self.eps], [ep.obs for ep in self.eps])
+        if self.plant is None:
+            self.plant = MujocoPlant([ep.plant for ep in self.eps], [ep.obs for ep in self.eps])  # type: ignore[attr-defined]
         t = 0
         while active:
             done = self._step(t, active)
@@ -145,7 +181,7 @@ class _Lockstep:
             active = self._move(t, moving, out)
             t += 1
         assert all(s is not None for s in out)
-        return out  # type: ignore[return-value]
+        return out
 
     def _move(self, t: int, moving: list[int], out: list[EpisodeSummary | None]) -> list[int]:
         """One control step of the moving episodes' plants together; the episodes still
@@ -153,13 +189,20 @@ class _Lockstep:
         if not moving:
             return []
         t0 = time.perf_counter()
-        failed = self.plant.step_rows(moving, [self.eps[i].action for i in moving])
+        plant = self.plant
+        assert plant is not None
+        actions = torch.zeros(len(self.eps), 3, dtype=torch.float64)
+        active = torch.zeros(len(self.eps), dtype=torch.bool)
+        for i in moving:
+            actions[i] = self.eps[i].action
+            active[i] = True
+        failed = plant.apply(actions, active)
         share = (time.perf_counter() - t0) / len(moving)
         still = []
         for i in moving:
             ep = self.eps[i]
             ep.timing["plant_s"] += share
-            if ep.land(t, failed[i] if i in failed else self.plant.observation(i)):
+            if ep.land(t, failed[i] if i in failed else plant.observation(i)):
                 out[i] = ep.finish()
             else:
                 still.append(i)
@@ -192,17 +235,19 @@ class _Lockstep:
 
     def _attach(self, rows: list[int]) -> None:
         """One :class:`ForceController` per group of episodes with one controller
-        configuration (:meth:`Episode.controller_key`), a row for each episode."""
+        configuration (:meth:`ControllerSpec.key`), a row for each episode."""
         self.ctl: dict[int, tuple[ForceController, int]] = {}
+        specs = {i: self.eps[i].controller_spec() for i in rows}
         groups: dict[tuple, list[int]] = {}
         for i in rows:
-            groups.setdefault(self.eps[i].controller_key(), []).append(i)
+            groups.setdefault(specs[i].key(), []).append(i)
         for members in groups.values():
-            e0 = self.eps[members[0]]
-            ctl = ForceController(estimator=e0.cfg.estimator, mppi=e0.mppi_config, control=e0.cfg.control,
-                                  osc=e0.plant.config.osc,
-                                  sigma0=torch.stack([self.eps[i].sigma0 for i in members]),
-                                  seeds=[self.eps[i].mppi_config.seed for i in members])
+            s0 = specs[members[0]]
+            ctl = ForceController(estimator=s0.estimator, mppi=s0.mppi, control=s0.control, osc=s0.osc,
+                                  sigma0=torch.stack([specs[i].sigma0 for i in members]),
+                                  seeds=[specs[i].seed for i in members])
+            if s0.k_c is not None:
+                ctl.hold_stiffness(torch.stack([specs[i].k_c for i in members]))  # type: ignore[misc]
             for r, i in enumerate(members):
                 self.eps[i].controller = ctl.row(r)
                 self.ctl[i] = (ctl, r)

@@ -175,64 +175,112 @@ def score_plans(plans: Sequence[PhasePlan], start: SurrogateStart,
                 config: VerifyConfig | None = None) -> list[PlanScore]:
     """Run one surrogate episode per plan, batched; their scores, in order.
 
-    The candidates are the rows of one :class:`~forte_torch.control.ForceController` (the
-    loop's controller: its MPPI, push map and warm start), with the safety layer off and
-    K_c held at the start pose's; each row draws its noise from its own generator (seeded
-    ``config.seed``), so a candidate's score does not depend on which others it is batched
-    with."""
-    from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
-    from forte_torch.control.controller import ForceController
+    This is the closed loop (:func:`~forte_torch.runner.loop.run_loop`) over the surrogate
+    plant (:class:`~forte_torch.control.plants.ContactSurrogatePlant`): each candidate is a
+    row of the loop's :class:`~forte_torch.control.ForceController` (its MPPI, push map and
+    warm start), with the safety layer off, K_c held at the start pose's and no estimator
+    updates; each row draws its noise from its own generator (seeded ``config.seed``), so a
+    candidate's score does not depend on which others it is batched with."""
     from forte_torch.control.plants import ContactSurrogatePlant
-    from forte_torch.estimation.config import EstimatorConfig
     from forte_torch.estimation.priors import prior_matrix
-    from forte_torch.tasks.geometry import phase_cost_params
+    from forte_torch.runner.loop import run_loop
 
     cfg = config or VerifyConfig()
     if not plans:
         return []
     b = len(plans)
     dt_ = torch.float64
-    mcfg = MPPIConfig(num_samples=cfg.num_samples, horizon=cfg.horizon, dt=start.dt, seed=cfg.seed,
-                      dtype="float64")
     sigma = torch.stack([prior_matrix([lvl.value for lvl in p.stiffness_prior], start.levels,
                                       dtype=dt_) for p in plans])                      # (B, 3, 3)
-    ctl = ForceController(estimator=EstimatorConfig(), mppi=mcfg, osc=OSCConfig(), sigma0=sigma,
-                          control=ControllerConfig(alpha=start.alpha, safety=False))
-    ctl.hold_stiffness(start.k_c.to(dt_))  # K_c is fixed in the surrogate
-    rows = list(range(b))
     # the surrogate plant: the contact model under each candidate's own prior Sigma_hat
     plant = ContactSurrogatePlant(start.x_ee.to(dt_).reshape(1, 3).repeat(b, 1), sigma,
-                                  ctl.controller_stiffness.clone(), torch.full((b,), start.alpha, dtype=dt_),
-                                  start.dt)
-    monitors = [SemanticMonitor(p, MonitorConfig()) for p in plans]  # its revisions are not made
-    streak = [0] * b
-    stats = [dict(success_step=None, in_band=0, over=0, first_contact=None, max_f=0.0) for _ in range(b)]
-    # each candidate moves its own copy of the object (a contact set follows the pushed body)
-    geometries = [copy.deepcopy(start.geometry) for _ in plans]
-    for t in range(cfg.steps):
-        x = plant.observe().ee_pos
-        # the face each candidate's phase names (after pushing the body), where the force is read
-        faces = [push_body(geometries[i], mon.phase, x[i]) for i, mon in enumerate(monitors)]
-        points = [geometries[i].contact_point(face, x[i]) for i, face in enumerate(faces)]
-        plant.set_contact(torch.stack([p.to(dt_).reshape(3) for p in points]),
-                          torch.stack([f.normal.to(dt_).reshape(3) for f in faces]))
-        pts, params, priors, normals, push = [], [], [], [], []
-        for i, mon in enumerate(monitors):
-            phase, face, x_c, in_contact = _observe(mon, geometries[i], x[i], faces[i], points[i],
-                                                    plant.normal_force(i), t, stats[i], streak, i, cfg)
-            pts.append(x_c.to(dt_).reshape(3))
-            normals.append(face.normal.to(dt_).reshape(3))
-            params.append(phase_cost_params(phase, face, cfg.band_margin, dt_))
-            priors.append(torch.tensor([float(v) for v in phase.action_prior], dtype=dt_))
-            push.append(start.push and face.is_set and (in_contact or face.mode != "press"))
-        plant.set_contact(torch.stack(pts), torch.stack(normals))  # the face after the switch
-        actions, _ = ctl.act(rows, x, plant.x_contact, params, torch.stack(priors), push=push)
-        plant.apply(actions)
-    return [PlanScore(success=st["success_step"] is not None, success_step=st["success_step"],
-                      steps_in_band=st["in_band"], over_force_steps=st["over"],
-                      first_contact_step=st["first_contact"], max_force_n=round(st["max_f"], 6),
-                      final_phase=monitors[i].state.phase_index)
-            for i, st in enumerate(stats)]
+                                  start.k_c.to(dt_).expand(b, 3, 3).clone(),
+                                  torch.full((b,), start.alpha, dtype=dt_), start.dt)
+    return run_loop([_Candidate(i, p, sigma[i], start, cfg, plant) for i, p in enumerate(plans)], plant)
+
+
+class _Candidate:
+    """One plan's surrogate episode, as the loop steps it: read the force on the face its
+    phase names (after pushing the body), let the monitor switch phases (its revisions are
+    not made), tally the step, and ask for an action; no estimator updates (the plant's
+    environment is the plan's own prior)."""
+
+    def __init__(self, row: int, plan: PhasePlan, sigma0: torch.Tensor, start: SurrogateStart,
+                 cfg: VerifyConfig, plant: Any) -> None:
+        from collections import Counter
+
+        self.row, self.plan, self.sigma0, self.surrogate, self.cfg, self.plant = row, plan, sigma0, start, cfg, plant
+        self.monitor = SemanticMonitor(plan, MonitorConfig())
+        self.geometry = copy.deepcopy(start.geometry)  # its own copy of the object
+        self.stats: dict[str, Any] = dict(success_step=None, in_band=0, over=0, first_contact=None, max_f=0.0)
+        self.streak = [0]
+        self.timing: Counter[str] = Counter()
+        self.action = torch.zeros(3, dtype=torch.float64)
+        self.controller: Any = None
+        self.obs = plant.observation(row)
+
+    def start(self) -> None:
+        return None
+
+    def controller_spec(self) -> Any:
+        from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
+        from forte_torch.estimation.config import EstimatorConfig
+        from forte_torch.runner.episode import ControllerSpec
+
+        st, cfg = self.surrogate, self.cfg
+        return ControllerSpec(
+            estimator=EstimatorConfig(), osc=OSCConfig(), sigma0=self.sigma0, seed=cfg.seed, k_c=st.k_c.to(torch.float64),
+            mppi=MPPIConfig(num_samples=cfg.num_samples, horizon=cfg.horizon, dt=st.dt, seed=cfg.seed, dtype="float64"),
+            control=ControllerConfig(alpha=st.alpha, safety=False))
+
+    def robot(self) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError("the surrogate has no arm model: its K_c is held")
+
+    def estimate(self, request: Any) -> bool:
+        return False
+
+    def stages(self, t: int) -> Any:
+        from forte_torch.control.controller import ContactReading
+        from forte_torch.runner.episode import ActRequest
+        from forte_torch.tasks.geometry import phase_cost_params
+
+        dt_, i, mon, geometry = torch.float64, self.row, self.monitor, self.geometry
+        x = self.obs.ee_pos
+        face = push_body(geometry, mon.phase, x)
+        point = geometry.contact_point(face, x)
+        self.plant.set_contact_row(i, point.to(dt_).reshape(3), face.normal.to(dt_).reshape(3))
+        f = self.plant.normal_force(i)
+        phase, face, x_c, in_contact = _observe(mon, geometry, x, face, point, f, t, self.stats, self.streak, 0,
+                                                self.cfg)
+        x_c = x_c.to(dt_).reshape(3)
+        self.plant.set_contact_row(i, x_c, face.normal.to(dt_).reshape(3))  # the face after the switch
+        depth = float((x - x_c) @ face.normal.to(dt_).reshape(3))
+        reading = ContactReading(depth=depth, f_n=f, in_contact=in_contact, gate=False)
+        band = (phase.f_min, phase.f_max)
+        if t == self.cfg.steps - 1:  # the last step is scored; its action would not be
+            yield ActRequest(reading, band, x, x_c)
+            return True
+        params = phase_cost_params(phase, face, self.cfg.band_margin, dt_)
+        prior = torch.tensor([float(v) for v in phase.action_prior], dtype=dt_)
+        push = self.surrogate.push and face.is_set and (in_contact or face.mode != "press")
+        self.action, _, _ = yield ActRequest(reading, band, x, x_c, params, prior, bool(push))
+        return False
+
+    def moves(self, t: int, done: bool) -> bool:
+        return not done
+
+    def land(self, t: int, result: Any) -> bool:
+        if isinstance(result, Exception):
+            raise result
+        self.obs = result
+        return False
+
+    def finish(self) -> PlanScore:
+        st = self.stats
+        return PlanScore(success=st["success_step"] is not None, success_step=st["success_step"],
+                         steps_in_band=st["in_band"], over_force_steps=st["over"],
+                         first_contact_step=st["first_contact"], max_force_n=round(st["max_f"], 6),
+                         final_phase=self.monitor.state.phase_index)
 
 
 def _observe(mon: SemanticMonitor, geometry: Any, x_i: torch.Tensor, face: Any, x_c: torch.Tensor,

@@ -107,6 +107,17 @@ def test_pressing_along_the_normal_makes_the_force_grow(name: str) -> None:
     assert float(z[2]) > float(z[1]) > float(z[0]), z.tolist()
 
 
+def test_one_rows_observation_is_that_row_of_observe(name: str) -> None:
+    plant = PLANTS[name]((0, 1, 2))
+    _press(plant, 4)
+    whole = plant.observe()
+    for row in range(3):
+        one = plant.observation(row)
+        torch.testing.assert_close(torch.as_tensor(one.ee_pos), whole.ee_pos[row], rtol=0, atol=1e-15)
+        torch.testing.assert_close(torch.as_tensor(one.force), whole.force[row], rtol=0, atol=1e-12)
+        assert float(one.time) == float(whole.time[row])
+
+
 def test_inactive_rows_hold(name: str) -> None:
     plant = PLANTS[name]((0, 1, 2))
     r0 = plant.observe()
