@@ -70,3 +70,15 @@ def test_forte_tune_tiny(tmp_path, capsys):
     assert "tuned: eta0=" in text and "ESS" in text
     assert (tmp_path / "tuned.json").is_file()
     assert main(["tune", "--lr", "-1"]) == 1
+
+
+def test_the_surrogate_band_is_the_spring_validators_rule() -> None:
+    from forte_torch.control.surrogate import spring_band as band_t
+    from forte_torch.planning.validators import ValidatorConfig
+    from forte_torch.tasks.spring import spring_band
+
+    for cfg in (ValidatorConfig(), ValidatorConfig(band_lo_frac=0.6, band_hi_frac=1.5, band_floor_N=1.0)):
+        f_star = torch.tensor([0.1, 0.5, 1.0, 2.0, 5.0, 40.0, 75.0], dtype=torch.float64)
+        lo, hi = band_t(f_star, cfg)
+        ref = torch.tensor([spring_band(float(f), cfg) for f in f_star], dtype=torch.float64)
+        torch.testing.assert_close(torch.stack([lo, hi], -1), ref, rtol=0, atol=1e-6)

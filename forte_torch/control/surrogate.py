@@ -41,6 +41,7 @@ from forte_torch.control.plants import DifferentiablePlant
 from forte_torch.control.rollout import ContactState
 from forte_torch.estimation.riemannian import normalized_eta, riemannian_update
 from forte_torch.exceptions import ConfigError, ShapeError
+from forte_torch.planning.validators import ValidatorConfig
 
 __all__ = [
     "PARAM_NAMES",
@@ -56,10 +57,14 @@ __all__ = [
 PARAM_NAMES = ("eta0", "lambda_e", "rho", "gamma", "band_margin", "temperature")
 
 
-def spring_band(f_star: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The spring validator's band ``[max(0.5, 0.7 F*), max(lo + 0.5, 1.3 F*)]`` [N]."""
-    lo = torch.clamp(0.7 * f_star, min=0.5)
-    hi = torch.maximum(lo + 0.5, 1.3 * f_star)
+def spring_band(f_star: torch.Tensor, cfg: ValidatorConfig | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The spring validator's band rule (:func:`forte_torch.tasks.spring.spring_band`) on
+    tensors, differentiable in F*: ``[max(floor, lo_frac F*), max(lo + min_width,
+    hi_frac F*)]`` [N], with the numbers of ``cfg`` (default :class:`ValidatorConfig`:
+    0.5 N, 0.7, 0.5 N, 1.3)."""
+    cfg = cfg or ValidatorConfig()
+    lo = torch.clamp(cfg.band_lo_frac * f_star, min=cfg.band_floor_N)
+    hi = torch.maximum(lo + cfg.min_band_width_N, cfg.band_hi_frac * f_star)
     return lo, hi
 
 

@@ -1,32 +1,34 @@
-"""The closed loop, written once: B episodes of one task family stepped in lockstep.
+"""The closed loop, written once: B episodes stepped in lockstep against one plant.
 
-:func:`run_episodes` builds one :class:`~forte_torch.runner.Episode` per config and steps
-them together; :func:`run_episode` is ``run_episodes([config])[0]`` (with an optional
-explicit planner). Every control step runs each episode's :meth:`Episode.stages
-<forte_torch.runner.Episode.stages>` (sense, monitor, plan/revise, evaluate, record) up to
-its two requests, and answers them:
+:func:`run_loop` steps any episodes that follow the stage protocol (:class:`LoopEpisode`)
+against any :class:`~forte_torch.control.plants.BatchPlant`: :func:`run_episodes` runs
+:class:`~forte_torch.runner.Episode` objects of one task family against a
+:class:`~forte_torch.sim.batch.MujocoPlant`, and plan verification
+(:func:`forte_torch.runner.verify.score_plans`) its surrogate episodes against the
+:class:`~forte_torch.control.plants.ContactSurrogatePlant`. :func:`run_episode` is
+``run_episodes([config])[0]``.
 
-* **estimate**: each episode's own update (a batch of one; see :meth:`_Lockstep._estimate`);
-* **act**: one batched MPPI step over ``(B, N, H, 3)`` (one per compatible MPPI
-  configuration), each episode's noise drawn from its own seeded generator, its own warm
-  start and adaptive temperature, then its own safety layer;
+Every control step runs each episode's ``stages(t)`` (sense, monitor, plan/revise,
+evaluate, record) up to its two requests, and answers them:
 
-then the plants of all B episodes take one control step together
-(:func:`~forte_torch.sim.plant.control_steps`: MuJoCo per environment, the 500 Hz OSC
-once for all B rows per physics step).
+* **estimate**: each episode's own update on its controller row (see
+  :meth:`_Lockstep._estimate`);
+* **act**: per :class:`~forte_torch.control.ForceController` (one per group of episodes
+  with one controller configuration, a row each): the safety layer for all its rows, then
+  one batched MPPI step over ``(R, N, H, 3)`` for the rows that act, each drawing its noise
+  from its own seeded generator, with its own warm start and adaptive temperature;
 
-Episodes that are done (success, budget, plant error) drop out of the batch: the done
-mask.
+then the plant steps the moving rows together (MuJoCo per environment, the 500 Hz OSC
+once for all rows per physics step). Episodes that are done (success, budget, plant
+error) drop out of the batch.
 
 Equivalence: an episode's row does not depend on its neighbours. Its summary and step log
 equal running it alone: status, step and in-band counts exactly, Sigma_hat and the step
 log bitwise in our tests, alone, in a pair and among 48 mixed configs, under the machine's
-native vector width and under AVX2 (``tests/runner/test_batch_rows.py``). The one
-batch-dependent path there was, the estimator's (a Python-float path up to 8 elements,
-tensors beyond), is served per episode. The batched MPPI call shares one (B, N, H, 3)
-tensor, and its kernels treat each row alone (per-row reductions over N and H, batched
-matrix products of one shape per row); the batched OSC likewise
-(:func:`~forte_torch.control.osc.osc_torques_numpy`).
+native vector width and under AVX2 (``tests/runner/test_batch_rows.py``). The estimator
+update is served per row (its Python-float path for one reading); the controller computes
+every per-row quantity elementwise or one matrix per row; the MPPI kernels reduce each row
+alone; the batched OSC likewise (:func:`~forte_torch.control.osc.osc_torques_numpy`).
 """
 
 from __future__ import annotations
