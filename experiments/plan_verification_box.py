@@ -83,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             continue
         facts = C.robot_facts(scene, params)
         tmpl = process_raw_text(ScriptedPlanner().generate(PlanContext(facts=facts)).raw_text, facts).plan
-        outs = [process_raw_text(e["raw_text"], facts, validate="full") for e in pool]
+        outs = [process_raw_text(e["raw_text"], facts, checks="full") for e in pool]
         ok = [j for j, o in enumerate(outs) if o.ok]
         ts = time.perf_counter()
         start = surrogate_start({"scene": scene, "scene_params": params,

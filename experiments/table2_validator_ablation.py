@@ -211,7 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for k in entries:
         facts = scene_facts("spring_button", k=k)
         tmpl[k] = process_raw_text(ScriptedPlanner().generate(PlanContext(facts=facts)).raw_text, facts).plan
-        outs = {j: process_raw_text(e["raw_text"], facts, validate="full") for j, e in enumerate(pool)}
+        outs = {j: process_raw_text(e["raw_text"], facts, checks="full") for j, e in enumerate(pool)}
         validated.update({(k, j): o for j, o in outs.items()})
         if args.verify_k > 1 or args.k_sweep:
             ok = [j for j, o in outs.items() if o.ok]
@@ -271,7 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if used is None:
             raw, plan, proposal = None, tmpl[k], None
         else:
-            out = process_raw_text(used["raw_text"], facts, validate=ARMS.get(arm, "full") or False)
+            out = process_raw_text(used["raw_text"], facts, checks=ARMS.get(arm, "full") or False)
             raw, plan, proposal = used["raw_text"], out.plan, out.schema_plan
         share = model_share(proposal, plan, template=tmpl[k]).to_dict() if plan is not None else None
         for lab in (f"{k:g}", "all"):

@@ -69,8 +69,8 @@ def cache_report(cache: Path, replays: int) -> dict:
     for e in entries:
         facts = _facts_of(e)
         k = f"{facts.declared_stiffness:g}"
-        schema = process_raw_text(e.raw_text or "", facts, validate=False)
-        full = process_raw_text(e.raw_text or "", facts, validate=True)
+        schema = process_raw_text(e.raw_text or "", facts, checks=False)
+        full = process_raw_text(e.raw_text or "", facts, checks=True)
         valid += schema.ok
         kinds = sorted({_kind(r) for r in full.repairs})
         kinds_all.update(kinds)
@@ -153,7 +153,7 @@ def arm_report(arm: str, seeds: list[int], threads: int, cache_dir: str, scene: 
         prop = propose(planner.with_config(seed=seed), PlanContext(facts=facts))
         wall = time.perf_counter() - t1
         m = prop.output.meta
-        out = prop.outcome
+
         plans.append({
             "seed": seed, "wall_s": wall, "generate_s": prop.output.elapsed_s,
             "new_tokens": m.get("new_tokens"), "tokens_per_s": m.get("tokens_per_s"),
@@ -161,7 +161,7 @@ def arm_report(arm: str, seeds: list[int], threads: int, cache_dir: str, scene: 
             "forced_tokens": m.get("forced_tokens"), "forward_passes": m.get("forward_passes"),
             "prefill_s": m.get("prefill_s"), "grammar_s": m.get("grammar_s"),
             "draft_accepted": m.get("draft_accepted"),
-            "schema_valid": out is not None and out.schema_plan is not None,
+            "schema_valid": prop.schema_plan is not None,
             "validated_ok": prop.ok, "repairs": len(prop.repairs),
             "failure": prop.failure,
         })

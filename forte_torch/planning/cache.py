@@ -204,8 +204,8 @@ def _slug(text: str) -> str:
 
 def _derived(raw_text: str | None, facts: SceneFacts, rules: str) -> dict[str, Any]:
     """The parts of an entry that the current schema and validator derive from its raw text."""
-    schema_only = process_raw_text(raw_text, facts, validate=False) if raw_text is not None else None
-    validated = process_raw_text(raw_text, facts, validate=rules) if raw_text is not None else None
+    schema_only = process_raw_text(raw_text, facts, checks=False) if raw_text is not None else None
+    validated = process_raw_text(raw_text, facts, checks=rules) if raw_text is not None else None
     return {
         "validator_version": VALIDATOR_VERSION,
         "validator_rules": rules,

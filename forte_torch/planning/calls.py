@@ -2,7 +2,8 @@
 outlives its deadline.
 
 An exception inside the planner, a call that ran past ``timeout_s``, garbage text or a
-schema violation all become a :class:`PlanCall` with ``ok = False`` and a reason, and the
+schema violation all become a :class:`~forte_torch.planning.outcome.PlanAttempt` with
+``ok = False`` and a reason, and the
 caller keeps its plan. Only a missing optional dependency (a broken install) propagates.
 
 Every call runs in a worker, a thread or a process:
@@ -22,99 +23,67 @@ Every call runs in a worker, a thread or a process:
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any
 
 from forte_torch.exceptions import MissingDependencyError
+from forte_torch.planning.outcome import PlanAttempt
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.results import Planner, propose
-from forte_torch.planning.schema import PhasePlan
-from forte_torch.planning.validators import Feasibility, InfeasibleTaskError, Repair
+from forte_torch.planning.validators import PlanChecks
 
-__all__ = ["DEFAULT_TIMEOUT_S", "PendingCall", "PlanCall", "call_planner", "start_call"]
+__all__ = ["DEFAULT_TIMEOUT_S", "PendingCall", "call_planner", "start_call"]
 
 #: Wall-clock limit of one planner call [s] (SmolLM2 took 65-105 s a plan on 2 CPU cores).
 DEFAULT_TIMEOUT_S = 180.0
 
 
-@dataclass(frozen=True)
-class PlanCall:
-    """One guarded planner call.
-
-    Attributes:
-        ok: the plan may replace the current one.
-        plan: the (validated, unless the validator is off) plan; None unless ok.
-        repairs: the validator's repairs.
-        failure: why the call failed (None if ok).
-        elapsed_s: wall time of the call [s].
-        model_id: who wrote the plan.
-        feasibility: the verdict when the validator rejected the plan as infeasible.
-        proposed: the plan as the planner wrote it (schema-checked, before any repair);
-            revision prompts show this one, never the validated plan (whose bands derive
-            from the declared stiffness).
-    """
-
-    ok: bool
-    plan: PhasePlan | None
-    repairs: tuple[Repair, ...]
-    failure: str | None
-    elapsed_s: float
-    model_id: str
-    feasibility: Feasibility | None = None
-    proposed: PhasePlan | None = None
-
-
-def _call_now(planner: Planner, context: PlanContext, *, validate: bool | str,
-              timeout_s: float, check_feasibility: bool = True) -> PlanCall:
-    """The call itself, in the calling thread."""
+def _call_now(planner: Planner, context: PlanContext, *, checks: PlanChecks, timeout_s: float) -> PlanAttempt:
+    """The call itself, in the calling thread: a portable :class:`PlanAttempt` (its reason
+    in words, its verdict kept; no exception object or raw output, so it crosses a process
+    boundary)."""
     t0 = time.perf_counter()
+    name = str(getattr(planner, "name", "unknown"))
     try:
-        proposal = propose(planner, context, validate=validate, check_feasibility=check_feasibility)
+        attempt = propose(planner, context, checks=checks)
     except MissingDependencyError:
         raise
     except Exception as exc:  # a planner that raises is a recorded failure, never a crash
-        return PlanCall(False, None, (), f"planner raised {type(exc).__name__}: {exc}",
-                        time.perf_counter() - t0, getattr(planner, "name", "unknown"))
+        return PlanAttempt.failed(f"planner raised {type(exc).__name__}: {exc}",
+                                  elapsed_s=time.perf_counter() - t0, model_id=name)
     elapsed = time.perf_counter() - t0
-    model_id = proposal.output.model_id
+    model_id = attempt.model_id or name
     if elapsed > timeout_s:
-        return PlanCall(False, None, (), f"PlannerTimeoutError: the call took {elapsed:.2f} s > "
-                        f"timeout {timeout_s:g} s; its plan is discarded", elapsed, model_id)
-    proposed = proposal.outcome.schema_plan if proposal.outcome is not None else None
-    if not proposal.ok:
-        err = proposal.outcome.error if proposal.outcome is not None else None
-        feas = err.feasibility if isinstance(err, InfeasibleTaskError) else None
-        return PlanCall(False, None, (), proposal.failure or "no plan", elapsed, model_id, feas,
-                        proposed)
-    return PlanCall(True, proposal.plan, proposal.repairs, None, elapsed, model_id, None, proposed)
+        return PlanAttempt.failed(f"PlannerTimeoutError: the call took {elapsed:.2f} s > timeout {timeout_s:g} s; "
+                                  "its plan is discarded", elapsed_s=elapsed, model_id=model_id)
+    return dataclasses.replace(attempt.portable(), elapsed_s=elapsed, model_id=model_id)
 
 
 class PendingCall:
     """One planner call running in a daemon worker thread, with a wall-clock deadline.
 
     ``done()`` polls; ``result(wait=True)`` waits for the answer, at most until the deadline
-    (``timeout_s`` after the call started), and returns a failed :class:`PlanCall` when the
+    (``timeout_s`` after the call started), and returns a failed :class:`PlanAttempt` when the
     deadline passed first: the worker is abandoned and whatever it returns later is dropped.
     A :class:`MissingDependencyError` raised in the worker is re-raised by ``result``.
     """
 
-    def __init__(self, planner: Planner, context: PlanContext, *, validate: bool | str,
-                 timeout_s: float, check_feasibility: bool = True) -> None:
+    def __init__(self, planner: Planner, context: PlanContext, *, checks: PlanChecks,
+                 timeout_s: float) -> None:
         self.context = context
         self.timeout_s = float(timeout_s)
         self.started = time.perf_counter()
         self._model_id = str(getattr(planner, "name", "unknown"))
-        self._answer: PlanCall | None = None
+        self._answer: PlanAttempt | None = None
         self._raised: BaseException | None = None
         self._finished = threading.Event()
-        self._abandoned: PlanCall | None = None
+        self._abandoned: PlanAttempt | None = None
 
         def work() -> None:
             try:
-                self._answer = _call_now(planner, context, validate=validate, timeout_s=timeout_s,
-                                         check_feasibility=check_feasibility)
+                self._answer = _call_now(planner, context, checks=checks, timeout_s=timeout_s)
             except BaseException as exc:  # MissingDependencyError: re-raised in the caller
                 self._raised = exc
             finally:
@@ -128,7 +97,7 @@ class PendingCall:
         return self._finished.is_set() or self._abandoned is not None or \
             time.perf_counter() - self.started >= self.timeout_s
 
-    def result(self, *, wait: bool = True) -> PlanCall | None:
+    def result(self, *, wait: bool = True) -> PlanAttempt | None:
         """The call's outcome; None when ``wait=False`` and it is still running in time."""
         if self._abandoned is not None:
             return self._abandoned
@@ -143,33 +112,32 @@ class PendingCall:
         if time.perf_counter() - self.started < self.timeout_s:
             return None
         elapsed = time.perf_counter() - self.started
-        self._abandoned = PlanCall(
-            False, None, (), f"PlannerTimeoutError: no answer within the {self.timeout_s:g} s "
-            f"deadline ({elapsed:.2f} s); the call was abandoned", elapsed, self._model_id)
+        self._abandoned = PlanAttempt.failed(
+            f"PlannerTimeoutError: no answer within the {self.timeout_s:g} s deadline ({elapsed:.2f} s); "
+            "the call was abandoned", elapsed_s=elapsed, model_id=self._model_id)
         return self._abandoned
 
 
-def start_call(planner: Any, context: PlanContext, *, validate: bool | str,
-               timeout_s: float, check_feasibility: bool = True) -> Any:
+def start_call(planner: Any, context: PlanContext, *, checks: PlanChecks | bool | str = True,
+               timeout_s: float) -> Any:
     """Start one guarded call in a worker; poll or wait on the returned :class:`PendingCall`
     (a thread; a :class:`~forte_torch.planning.worker.ProcessCall` when ``planner`` is a
     :class:`~forte_torch.planning.worker.PlannerWorker`, whose process holds the planner:
-    any planner object that starts its own calls, through a ``start_call`` method)."""
+    any planner object that starts its own calls, through a ``start_call`` method).
+    ``checks``: :class:`~forte_torch.planning.validators.PlanChecks` or its shorthands."""
+    ch = PlanChecks.of(checks)
     own = getattr(planner, "start_call", None)
     if callable(own):
-        return own(context, validate=validate, timeout_s=timeout_s,
-                                  check_feasibility=check_feasibility)
-    return PendingCall(planner, context, validate=validate, timeout_s=timeout_s,
-                       check_feasibility=check_feasibility)
+        return own(context, checks=ch, timeout_s=timeout_s)
+    return PendingCall(planner, context, checks=ch, timeout_s=timeout_s)
 
 
-def call_planner(planner: Any, context: PlanContext, *, validate: bool | str,
-                 timeout_s: float, check_feasibility: bool = True) -> PlanCall:
+def call_planner(planner: Any, context: PlanContext, *, checks: PlanChecks | bool | str = True,
+                 timeout_s: float) -> PlanAttempt:
     """Call ``planner`` once through parse -> schema -> validator and wait for the answer,
     at most ``timeout_s`` of wall time; never raises for a failed or hung call (see the
     module docstring)."""
-    pending = start_call(planner, context, validate=validate, timeout_s=timeout_s,
-                         check_feasibility=check_feasibility)
+    pending = start_call(planner, context, checks=checks, timeout_s=timeout_s)
     out = pending.result(wait=True)
     assert out is not None
     return out

@@ -1,8 +1,8 @@
 """The plan manager: the planner, the validator, the semantic monitor and the revision policy,
 as one stage of the loop.
 
-    manager = PlanManager(planner, facts, validate="full", monitor=MonitorConfig())
-    first = manager.start()                       # PlanCall: the first plan (or why not)
+    manager = PlanManager(planner, facts, checks=PlanChecks("full"), monitor=MonitorConfig())
+    first = manager.start()                       # PlanAttempt: the first plan (or why not)
     result = manager.observe(metrics)             # phase switching and monitor events
     record, new_plan = manager.revise(result, metrics, eigenvalues=eig, recent=recent)
 
@@ -39,7 +39,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from forte_torch.exceptions import ConfigError, ForteError
-from forte_torch.planning.calls import DEFAULT_TIMEOUT_S, PendingCall, PlanCall, start_call
+from forte_torch.planning.calls import DEFAULT_TIMEOUT_S, PendingCall, start_call
 from forte_torch.planning.factory import PlannerConfig, make_planner
 from forte_torch.planning.monitor import (
     Metrics,
@@ -49,10 +49,11 @@ from forte_torch.planning.monitor import (
     RevisionMode,
     SemanticMonitor,
 )
+from forte_torch.planning.outcome import PlanAttempt
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.results import Planner
 from forte_torch.planning.schema import Phase, PhasePlan
-from forte_torch.planning.validators import validate_plan
+from forte_torch.planning.validators import PlanChecks, validate_plan
 from forte_torch.planning.worker import PlannerWorker, ProcessCall, resolve_isolation
 from forte_torch.types import SceneFacts
 
@@ -68,14 +69,15 @@ class PlanManager:
             :class:`~forte_torch.planning.PlannerConfig` (built where its calls run) or a
             :class:`~forte_torch.planning.worker.PlannerWorker` (shared: the caller closes it).
         facts: the scene's facts (the validator reads them; the prompt reads what it may).
-        validate: ``"full"`` or ``"paper"`` (the validator's rule set) or False (no validator).
+        checks: what a plan is checked against after the schema (a
+            :class:`~forte_torch.planning.validators.PlanChecks`: the validator's rule set,
+            ``full``, ``paper`` or none, and whether an infeasible contact mode is rejected;
+            or the shorthands True, False or a rule-set name).
         timeout_s: a planner call that takes longer is discarded and counted as a failure
             (None: the config's ``timeout_s``, else :data:`~forte_torch.planning.calls.DEFAULT_TIMEOUT_S`).
         n_phases: phases asked of the model.
         revision_mode: ``monitor`` (model, then rule edits), ``rule_only`` or ``off``.
         monitor: the monitor's thresholds, watchers and revision budget.
-        check_feasibility: reject plans whose contact mode the robot cannot supply (False:
-            forced runs).
         latency_s: simulated seconds between asking for a model revision and its arrival
             (0: within the same step); needs ``now_s`` in :meth:`revise`.
         reveal_validated_plan: revision prompts show the validated plan (whose bands derive
@@ -93,9 +95,9 @@ class PlanManager:
     """
 
     def __init__(self, planner: Planner | PlannerConfig | PlannerWorker, facts: SceneFacts, *,
-                 validate: bool | str = "full", timeout_s: float | None = None, n_phases: int = 3,
+                 checks: PlanChecks | bool | str = True, timeout_s: float | None = None, n_phases: int = 3,
                  revision_mode: str = "monitor", monitor: MonitorConfig | None = None,
-                 check_feasibility: bool = True, latency_s: float = 0.0,
+                 latency_s: float = 0.0,
                  reveal_validated_plan: bool = False,
                  image_fn: Callable[[], Any] | None = None, isolation: str = "auto") -> None:
         if revision_mode not in ("monitor", "rule_only", "off"):
@@ -117,8 +119,7 @@ class PlanManager:
         self._callee: Any = (self.worker if self.worker is not None else
                              make_planner(planner) if isinstance(planner, PlannerConfig) else planner)
         self.facts = facts
-        self.validate = validate
-        self.check_feasibility = check_feasibility
+        self.checks = PlanChecks.of(checks)
         self.timeout_s = float(timeout_s)
         self.n_phases = n_phases
         self.revision_mode = revision_mode
@@ -170,10 +171,9 @@ class PlanManager:
 
     def _start(self, context: PlanContext) -> PendingCall | ProcessCall:
         self.planner_calls += 1
-        return start_call(self._callee, context, validate=self.validate, timeout_s=self.timeout_s,
-                          check_feasibility=self.check_feasibility)
+        return start_call(self._callee, context, checks=self.checks, timeout_s=self.timeout_s)
 
-    def _finish(self, pending: PendingCall | ProcessCall) -> PlanCall:
+    def _finish(self, pending: PendingCall | ProcessCall) -> PlanAttempt:
         t0 = time.perf_counter()
         call = pending.result(wait=True)
         assert call is not None
@@ -185,7 +185,7 @@ class PlanManager:
         return call
 
     # ---- the first plan
-    def start(self) -> PlanCall:
+    def start(self) -> PlanAttempt:
         """Ask for the first plan (waited for, within the deadline); on success the monitor
         starts on it."""
         call = self._finish(self._start(self._context()))
@@ -276,10 +276,8 @@ class PlanManager:
             before = (mon.plan, mon.state)
             try:
                 repairs = mon.apply_rule_edit(result, metrics.force_n)
-                if repairs and self.validate:
-                    rules = "full" if self.validate is True else str(self.validate)
-                    mon.plan = validate_plan(mon.plan, self.facts, rules,
-                                             check_feasibility=self.check_feasibility).plan
+                if repairs and self.checks.validates:
+                    mon.plan = validate_plan(mon.plan, self.facts, self.checks).plan
             except (ForteError, ValueError) as exc:  # a rule edit never ends the episode
                 mon.plan, mon.state = before
                 record.update(outcome="rule_edit_failed", failure=f"{type(exc).__name__}: {exc}")

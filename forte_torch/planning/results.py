@@ -2,24 +2,25 @@
 
 Model output is never trusted. Every planner produces raw text; :func:`propose` sends it
 through :func:`~forte_torch.planning.outcome.process_raw_text` (parse -> schema ->
-validator) and returns a typed :class:`Proposal`. A failure (garbage text, a schema
+validator) and returns a typed :class:`~forte_torch.planning.outcome.PlanAttempt`. A failure (garbage text, a schema
 violation, a model that raised or ran past its timeout) is a recorded failure, never an
 exception in the loop; the caller keeps its previous plan.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 from forte_torch.exceptions import ConfigError, PlannerError
-from forte_torch.planning.outcome import PlanOutcome, process_raw_text
+from forte_torch.planning.outcome import OutcomeStage, PlanAttempt, process_raw_text
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.schema import PhasePlan
-from forte_torch.planning.validators import Repair
+from forte_torch.planning.validators import PlanChecks
 
-__all__ = ["Planner", "PlannerOutput", "Proposal", "TextPlanner", "propose"]
+__all__ = ["Planner", "PlannerOutput", "TextPlanner", "propose"]
 
 
 @dataclass(frozen=True)
@@ -45,38 +46,6 @@ class PlannerOutput:
     elapsed_s: float
     error: PlannerError | None = None
     meta: Mapping[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Proposal:
-    """A planner call after parse -> schema -> (validator).
-
-    ``ok`` means ``plan`` may replace the current plan; otherwise ``failure`` says why and
-    the caller keeps its previous plan and counts one failure.
-    """
-
-    output: PlannerOutput
-    outcome: PlanOutcome | None
-
-    @property
-    def ok(self) -> bool:
-        return self.outcome is not None and self.outcome.ok
-
-    @property
-    def plan(self) -> PhasePlan | None:
-        return self.outcome.plan if self.outcome is not None else None
-
-    @property
-    def repairs(self) -> tuple[Repair, ...]:
-        return self.outcome.repairs if self.outcome is not None else ()
-
-    @property
-    def failure(self) -> str | None:
-        if self.output.error is not None:
-            return f"{type(self.output.error).__name__}: {self.output.error}"
-        if self.outcome is not None and self.outcome.error is not None:
-            return f"{self.outcome.stage.value}: {self.outcome.error}"
-        return None
 
 
 @runtime_checkable
@@ -108,7 +77,7 @@ class TextPlanner:
         out = self.generate(context)
         if out.error is not None:
             raise out.error
-        outcome = process_raw_text(out.raw_text or "", context.facts, validate=False)
+        outcome = process_raw_text(out.raw_text or "", context.facts, checks=False)
         if outcome.error is not None:
             raise outcome.error
         assert outcome.plan is not None
@@ -123,13 +92,15 @@ class TextPlanner:
         return self._checked(context)
 
 
-def propose(planner: Planner, context: PlanContext, *, validate: bool | str = True,
-            check_feasibility: bool = True) -> Proposal:
-    """One planner call, parsed, schema-checked and (unless ``validate=False``) validated;
-    ``validate="paper"`` applies the paper's rule set only."""
+def propose(planner: Planner, context: PlanContext, *, checks: PlanChecks | bool | str = True) -> PlanAttempt:
+    """One planner call, parsed, schema-checked and validated as ``checks`` says
+    (:class:`~forte_torch.planning.validators.PlanChecks`: True the full validator,
+    ``"paper"`` the paper's rules, False the schema alone); the :class:`PlanAttempt` carries
+    the planner's raw output."""
     out = planner.generate(context)
     if out.error is not None or out.raw_text is None:
-        return Proposal(output=out, outcome=None)
-    return Proposal(output=out, outcome=process_raw_text(out.raw_text, context.facts,
-                                                          validate=validate,
-                                                          check_feasibility=check_feasibility))
+        return PlanAttempt(OutcomeStage.CALL, None, error=out.error, output=out, elapsed_s=out.elapsed_s,
+                           model_id=out.model_id,
+                           failure_text=None if out.error is not None else "the planner wrote no text")
+    attempt = process_raw_text(out.raw_text, context.facts, checks=checks)
+    return dataclasses.replace(attempt, output=out, model_id=out.model_id)

@@ -31,16 +31,17 @@ __all__ = [
     "VALIDATOR_VERSION",
     "Feasibility",
     "InfeasibleTaskError",
+    "PlanChecks",
     "PlanEditor",
     "PlanValidator",
     "Repair",
     "ValidationResult",
     "ValidatorConfig",
-    "check_feasibility",
     "clip_band",
     "common_rules",
     "face_for",
     "get_validator",
+    "judge_feasibility",
     "round6",
     "validate_plan",
 ]
@@ -77,8 +78,12 @@ class Repair:
 
 @dataclass(frozen=True)
 class ValidationResult:
+    """A validated plan, the repairs that made it, and the family's force-budget verdict on
+    it (:class:`Feasibility`; None where the family cannot judge one)."""
+
     plan: PhasePlan
     repairs: tuple[Repair, ...]
+    feasibility: Feasibility | None = None
 
     @property
     def repaired(self) -> bool:
@@ -268,25 +273,74 @@ VALIDATOR_RULES: Mapping[str, ValidatorConfig] = {
 }
 
 
-def get_validator(family: str, rules: str = "full", *, check_feasibility: bool = True,
+@dataclass(frozen=True)
+class PlanChecks:
+    """What a plan attempt checks after the schema, as one value (what every planning call
+    takes as ``checks``).
+
+    Attributes:
+        rules: the validator's rule set, ``"full"`` or ``"paper"``; None: no validator (the
+            schema alone: the "no validator" ablation).
+        reject_infeasible: reject a plan whose contact mode the robot cannot supply (False:
+            forced runs; the verdict is still carried on the attempt).
+    """
+
+    rules: str | None = "full"
+    reject_infeasible: bool = True
+
+    def __post_init__(self) -> None:
+        if self.rules is not None and self.rules not in VALIDATOR_RULES:
+            raise ConfigError(f"unknown validator rules {self.rules!r}; available: "
+                              f"{', '.join(VALIDATOR_RULES)} (or None: no validator)")
+
+    @classmethod
+    def of(cls, value: PlanChecks | bool | str | None) -> PlanChecks:
+        """The one reading of the shorthands: True the full validator, False or None the
+        schema alone, a rule-set name that rule set; a :class:`PlanChecks` as it is."""
+        if isinstance(value, PlanChecks):
+            return value
+        if value is True:
+            return cls()
+        if value is False or value is None:
+            return cls(rules=None)
+        if isinstance(value, str):
+            return cls(rules=value)
+        raise ConfigError(f"checks must be a PlanChecks, True, False or a rule-set name "
+                          f"({', '.join(VALIDATOR_RULES)}); got {value!r}")
+
+    @property
+    def validates(self) -> bool:
+        return self.rules is not None
+
+
+def get_validator(family: str, checks: PlanChecks | str = "full",
                   ) -> Callable[[PhasePlan, SceneFacts], ValidationResult]:
-    """The validator of a registered task family, with the rule set ``full`` or ``paper``
-    (``check_feasibility=False``: an infeasible contact mode is not rejected)."""
-    if rules not in VALIDATOR_RULES:
-        raise ConfigError(f"unknown validator rules {rules!r}; available: {', '.join(VALIDATOR_RULES)}")
-    config = VALIDATOR_RULES[rules]
-    if not check_feasibility:
+    """The validator of a registered task family with the rule set of ``checks`` (a
+    :class:`PlanChecks` or a rule-set name, ``full`` or ``paper``); under
+    ``reject_infeasible=False`` an infeasible contact mode is not rejected."""
+    ch = PlanChecks.of(checks)
+    if ch.rules is None:
+        raise ConfigError("get_validator needs a rule set (full or paper), got checks without one")
+    config = VALIDATOR_RULES[ch.rules]
+    if not ch.reject_infeasible:
         config = dataclasses.replace(config, check_feasibility=False)
     return _registry.get_family(family).validator(config)
 
 
-def check_feasibility(facts: SceneFacts, plan: PhasePlan | None = None) -> Feasibility:
-    """The scene family's force-budget feasibility check (of ``plan``'s contact mode where
-    the family reads one)."""
+def judge_feasibility(facts: SceneFacts, plan: PhasePlan | None = None) -> Feasibility:
+    """The scene family's force-budget verdict (on ``plan``'s contact mode where the family
+    reads one)."""
     return _registry.get_family(facts.task_family).feasibility(facts, plan)
 
 
-def validate_plan(plan: PhasePlan, facts: SceneFacts, rules: str = "full", *,
-                  check_feasibility: bool = True) -> ValidationResult:
-    """Run the scene family's validator (the scene decides, not the plan)."""
-    return get_validator(facts.task_family, rules, check_feasibility=check_feasibility)(plan, facts)
+def validate_plan(plan: PhasePlan, facts: SceneFacts, checks: PlanChecks | str = "full") -> ValidationResult:
+    """Run the scene family's validator (the scene decides, not the plan); the result
+    carries the family's verdict on the validated plan (:func:`judge_feasibility`, where
+    the validator did not give one; None where the family cannot judge these facts)."""
+    result = get_validator(facts.task_family, checks)(plan, facts)
+    if result.feasibility is None:
+        try:
+            result = dataclasses.replace(result, feasibility=judge_feasibility(facts, result.plan))
+        except (ConfigError, ValueError):
+            pass
+    return result

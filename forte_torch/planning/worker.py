@@ -58,9 +58,11 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from forte_torch.exceptions import ConfigError, ForteError, PlannerError
-from forte_torch.planning.calls import PlanCall, _call_now
+from forte_torch.planning.calls import _call_now
 from forte_torch.planning.factory import PlannerConfig
+from forte_torch.planning.outcome import PlanAttempt
 from forte_torch.planning.prompts import PlanContext
+from forte_torch.planning.validators import PlanChecks
 
 __all__ = ["KILL_GRACE_S", "START_TIMEOUT_S", "PlannerWorker", "ProcessCall", "resolve_isolation"]
 
@@ -288,8 +290,7 @@ class PlannerWorker:
         return bool(info and info.get("needs_image"))
 
     # ---- calls
-    def start_call(self, context: PlanContext, *, validate: bool | str, timeout_s: float,
-                   check_feasibility: bool = True) -> ProcessCall:
+    def start_call(self, context: PlanContext, *, checks: PlanChecks, timeout_s: float) -> ProcessCall:
         """Send one call to the worker (starting one if needed) and return at once; the
         :class:`ProcessCall` resolves by the deadline ``timeout_s`` after the worker got it."""
         if not timeout_s > 0:
@@ -298,8 +299,7 @@ class PlannerWorker:
             if self._call is not None and not self._call.done():
                 raise PlannerError(f"planner worker {self.name!r} runs one call at a time and one "
                                    "is in flight; wait for its result() or cancel() it first")
-            call = ProcessCall(self, context, validate=validate, timeout_s=timeout_s,
-                               check_feasibility=check_feasibility)
+            call = ProcessCall(self, context, checks=checks, timeout_s=timeout_s)
             self._call = call
             try:
                 self.start()
@@ -403,14 +403,14 @@ class ProcessCall:
     ``result``. ``cancel()`` stops the call (and its worker) early.
     """
 
-    def __init__(self, worker: PlannerWorker, context: PlanContext, *, validate: bool | str,
-                 timeout_s: float, check_feasibility: bool = True) -> None:
+    def __init__(self, worker: PlannerWorker, context: PlanContext, *, checks: PlanChecks,
+                 timeout_s: float) -> None:
         self.context = context
         self.timeout_s = float(timeout_s)
         self.started = time.perf_counter()
         self._worker = worker
-        self._request = ("call", context, validate, float(timeout_s), check_feasibility)
-        self._answer: PlanCall | None = None
+        self._request = ("call", context, checks, float(timeout_s))
+        self._answer: PlanAttempt | None = None
         self._raised: BaseException | None = None
         self._finished = threading.Event()
         self._cancelled = False
@@ -426,7 +426,7 @@ class ProcessCall:
         if not self.done():
             self._worker.close()
 
-    def result(self, *, wait: bool = True) -> PlanCall | None:
+    def result(self, *, wait: bool = True) -> PlanAttempt | None:
         """The call's outcome; None when ``wait=False`` and it is still running in time."""
         if wait and not self._finished.is_set():
             bound = self._worker.start_timeout_s + self.timeout_s + 30.0
@@ -444,7 +444,7 @@ class ProcessCall:
     def _fail(self, failure: str, elapsed: float) -> None:
         if self._cancelled:
             failure = "PlannerError: the call was cancelled (its worker was shut down)"
-        self._answer = PlanCall(False, None, (), failure, elapsed, self._worker.name)
+        self._answer = PlanAttempt.failed(failure, elapsed_s=elapsed, model_id=self._worker.name)
 
     def _watch(self) -> None:
         worker = self._worker
@@ -542,16 +542,15 @@ def _serve(conn: Connection) -> None:
             return  # the caller closed the connection
         if request is None:
             return
-        _kind, context, validate, timeout_s, check = request
+        _kind, context, checks, timeout_s = request
         try:
-            reply: tuple[str, Any] = ("answer", _call_now(planner, context, validate=validate,
-                                                          timeout_s=timeout_s,
-                                                          check_feasibility=check))
+            reply: tuple[str, Any] = ("answer", _call_now(planner, context, checks=checks,
+                                                          timeout_s=timeout_s))
         except BaseException as exc:  # MissingDependencyError: re-raised by the caller
             reply = ("raised", _portable(exc))
         try:
             _send(conn, reply)
         except (pickle.PicklingError, TypeError, AttributeError) as exc:
-            _send(conn, ("answer", PlanCall(False, None, (), f"PlannerError: the planner's answer "
-                                            f"cannot be sent back ({type(exc).__name__}: {exc})",
-                                            0.0, info["name"])))
+            _send(conn, ("answer", PlanAttempt.failed(f"PlannerError: the planner's answer cannot be sent "
+                                                      f"back ({type(exc).__name__}: {exc})",
+                                                      model_id=info["name"])))

@@ -31,6 +31,7 @@ from forte_torch.estimation.priors import prior_matrix
 from forte_torch.exceptions import ConfigError, PlantError
 from forte_torch.planning.manager import PlanManager
 from forte_torch.planning.results import Planner
+from forte_torch.planning.validators import PlanChecks
 from forte_torch.runner.config import EpisodeConfig
 from forte_torch.runner.records import (
     CONFIG_FILE,
@@ -120,10 +121,10 @@ class Episode:
         # model planners, which the manager shuts down when the episode ends)
         self.plans = PlanManager(
             planner if planner is not None else cfg.planner, self.facts,
-            validate=cfg.validator_rules if cfg.use_validator else False,
+            checks=PlanChecks(rules=cfg.validator_rules if cfg.use_validator else None,
+                              reject_infeasible=cfg.check_feasibility),
             timeout_s=cfg.planner.timeout_s, n_phases=cfg.planner.n_phases,
-            revision_mode=cfg.planner.revision_mode, monitor=monitor,
-            check_feasibility=cfg.check_feasibility, latency_s=cfg.planner.sim_latency_s,
+            revision_mode=cfg.planner.revision_mode, monitor=monitor, latency_s=cfg.planner.sim_latency_s,
             reveal_validated_plan=cfg.planner.reveal_validated_plan,
             isolation=cfg.planner.isolation)
         try:
@@ -169,7 +170,10 @@ class Episode:
             self.log.write({"step": 0, "kind": "plan_error", "error": first.failure})
             return self._finish("plan_error", first.failure, 0, sigma0)
         assert first.plan is not None
-        self.feasibility = _feasibility(self.family, self.facts, first.plan)
+        # the validator's verdict on the plan, carried by the attempt; judged here only for
+        # a plan no validator saw
+        self.feasibility = (first.feasibility if first.feasibility is not None
+                            else _feasibility(self.family, self.facts, first.plan))
         if self.cfg.estimator.prior is None:
             sigma0 = self._prior(first.plan.stiffness_prior)
         self.topology = tuple(lvl.value for lvl in first.plan.stiffness_prior)

@@ -413,7 +413,9 @@ class BoxWallValidator:
                 ed.set(f"phases.{i}.contact.standoff_m", round6(0.5 * nxt["distance_m"]),
                        f"standoff {standoff:g} m never lets the next phase's proximity trigger "
                        f"({nxt['distance_m']:g} m) fire")
-        return ed.result()
+        res = ed.result()
+        # the verdict the attempt carries is on the plan that will run
+        return dataclasses.replace(res, feasibility=feas if res.plan == plan else self.feasibility(facts, res.plan))
 
 
 def _lifts(phase: Mapping[str, Any]) -> bool:

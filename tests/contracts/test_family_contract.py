@@ -79,7 +79,7 @@ def test_template_validates_and_validation_is_idempotent(name, scene, rules, lev
     family = FAMILIES[name]
     facts = scene_facts(scene, **_feasible_params(family, scene))
     raw = json.dumps(family.template(facts, level))
-    parsed = process_raw_text(raw, facts, validate=False)
+    parsed = process_raw_text(raw, facts, checks=False)
     assert parsed.ok and parsed.plan is not None and parsed.plan.task_family == name
     validator = family.validator(VALIDATOR_RULES[rules])
     once = validator(parsed.plan, facts)

@@ -48,17 +48,17 @@ class Counting(ScriptedPlanner):
 
 
 def test_a_hung_call_is_abandoned_at_its_deadline():
-    call = call_planner(HangsAfter(n_ok=0), PlanContext(facts=spring_facts()), validate="full",
+    call = call_planner(HangsAfter(n_ok=0), PlanContext(facts=spring_facts()), checks="full",
                         timeout_s=0.2)
     assert not call.ok and call.plan is None
     assert "abandoned" in call.failure and "0.2 s deadline" in call.failure
 
 
 def test_pending_call_polls_without_blocking():
-    pending = start_call(HangsAfter(n_ok=0), PlanContext(facts=spring_facts()), validate="full",
+    pending = start_call(HangsAfter(n_ok=0), PlanContext(facts=spring_facts()), checks="full",
                          timeout_s=30.0)
     assert pending.result(wait=False) is None and not pending.done()
-    ok = start_call(ScriptedPlanner(), PlanContext(facts=spring_facts()), validate="full", timeout_s=30.0)
+    ok = start_call(ScriptedPlanner(), PlanContext(facts=spring_facts()), checks="full", timeout_s=30.0)
     call = ok.result(wait=True)
     assert call.ok and call.proposed is not None and ok.done()
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from planning_helpers import scripted_plan_dict, spring_facts, wall_facts
 
 from forte_torch.exceptions import PlanError
-from forte_torch.planning.outcome import OutcomeStage, PlanOutcome, process_raw_text
+from forte_torch.planning.outcome import OutcomeStage, PlanAttempt, process_raw_text
 from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import validate_plan
 
@@ -27,10 +27,10 @@ _facts = st.sampled_from(FACTS)
 _SETTINGS = dict(deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 
 
-def _check(text: str, facts) -> PlanOutcome:
+def _check(text: str, facts) -> PlanAttempt:
     for validate in (True, False):
-        out = process_raw_text(text, facts, validate=validate)
-        assert isinstance(out, PlanOutcome)
+        out = process_raw_text(text, facts, checks=validate)
+        assert isinstance(out, PlanAttempt)
         if out.ok:
             assert isinstance(out.plan, PhasePlan) and out.error is None
             if validate:

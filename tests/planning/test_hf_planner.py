@@ -81,7 +81,7 @@ def test_model_ids_resolve_from_the_local_hub_cache_only(tiny_llama_dir, tmp_pat
     planner = make_planner("hf:tiny-org/tiny-llama", max_new_tokens=1500, n_phases=1,
                            decoder="jump_forward")
     assert planner.model_id == "tiny-org/tiny-llama" and not planner.needs_image
-    prop = propose(planner, PlanContext(facts=spring200, n_phases=1), validate=False)
+    prop = propose(planner, PlanContext(facts=spring200, n_phases=1), checks=False)
     assert prop.ok, prop.failure
     assert prop.output.model_id == "tiny-org/tiny-llama"
     assert planner.loaded.source == "safetensors"

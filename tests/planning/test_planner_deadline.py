@@ -99,7 +99,7 @@ def test_two_killed_calls_leave_the_next_episode_unslowed():
     threads, children = _threads(), _children()
     with PlannerWorker(PlannerConfig(name=_py("spinning"))) as worker:
         for _ in range(2):
-            call = call_planner(worker, PlanContext(facts=spring_facts()), validate="full",
+            call = call_planner(worker, PlanContext(facts=spring_facts()), checks="full",
                                 timeout_s=0.5)
             assert not call.ok and "killed" in call.failure
         assert worker.kills == 2 and not worker.alive  # killed at once, not replaced in advance
@@ -201,9 +201,9 @@ def test_a_worker_that_dies_is_a_failure_and_the_next_call_starts_a_fresh_one():
     threads, children = _threads(), _children()
     with PlannerWorker(PlannerConfig(name=_py("exits"))) as worker:
         first_pid = worker.pid
-        call = call_planner(worker, PlanContext(facts=spring_facts()), validate="full", timeout_s=30)
+        call = call_planner(worker, PlanContext(facts=spring_facts()), checks="full", timeout_s=30)
         assert not call.ok and "died during the call (exit code 3)" in call.failure
-        again = call_planner(worker, PlanContext(facts=spring_facts()), validate="full", timeout_s=30)
+        again = call_planner(worker, PlanContext(facts=spring_facts()), checks="full", timeout_s=30)
         assert not again.ok and worker.starts == 2 and worker.pid != first_pid
     _assert_nothing_left(threads, children)
 
@@ -232,7 +232,7 @@ def test_a_model_planner_stays_warm_in_its_worker(tiny_llama_dir):
         first = mgr.start()
         assert first.ok, first.failure
         again = call_planner(mgr.worker, PlanContext(facts=spring_facts(), n_phases=1),
-                             validate="full", timeout_s=300.0)
+                             checks="full", timeout_s=300.0)
         assert again.ok, again.failure
         assert mgr.worker.starts == 1 and mgr.worker.kills == 0  # one process, one model load
     _assert_nothing_left(threads, children)

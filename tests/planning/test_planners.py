@@ -67,7 +67,7 @@ def test_cache_round_trip_and_replay(tmp_path, spring200):
     assert prop.ok and prop.output.raw_text == out.raw_text
     assert prop.repairs == propose(ScriptedPlanner(), ctx).repairs
     # No validator: the same cached text, schema only.
-    raw = propose(replay, ctx, validate=False)
+    raw = propose(replay, ctx, checks=False)
     assert raw.repairs == () and raw.plan == PhasePlan.model_validate_json(out.raw_text)
     # Another scene's facts miss the cache with a message that says how to fill it.
     miss = propose(replay, PlanContext(facts=spring_facts(50.0)))

@@ -64,7 +64,7 @@ def _model_raw_text() -> str:
 
 
 def _validated(k: float):
-    out = process_raw_text(_model_raw_text(), spring_facts(k), validate="full")
+    out = process_raw_text(_model_raw_text(), spring_facts(k), checks="full")
     assert out.ok, out.error
     return out
 
@@ -154,7 +154,7 @@ def test_plan_manager_revision_prompts_identical_across_k():
     seen = {}
     for k in _KS:
         rec = Recorder()
-        mgr = PlanManager(rec, spring_facts(k), validate="full")
+        mgr = PlanManager(rec, spring_facts(k), checks="full")
         assert mgr.start().ok
         due = MonitorStepResult(step=20, phase_index=0, phase_name=mgr.phase.name, advanced=False,
                                 events=(), in_band=False,

@@ -39,7 +39,7 @@ def test_load_is_offline_and_restores_env(tiny_llama_dir, monkeypatch):
 def test_constrained_decoding_gives_schema_valid_plan(tiny_llama_dir, spring200):
     planner = TransformersPlanner(_cfg(tiny_llama_dir))
     ctx = PlanContext(facts=spring200, n_phases=1)
-    prop = propose(planner, ctx, validate=False)
+    prop = propose(planner, ctx, checks=False)
     assert prop.output.error is None, prop.failure
     # A random model under the grammar still writes a schema-valid plan.
     assert prop.ok, (prop.failure, prop.output.raw_text)
@@ -47,7 +47,7 @@ def test_constrained_decoding_gives_schema_valid_plan(tiny_llama_dir, spring200)
     assert len(prop.plan.phases) == 1
     assert prop.output.meta["new_tokens"] > 0
     # Same seed, same text.
-    again = propose(planner.with_config(seed=0), ctx, validate=False)
+    again = propose(planner.with_config(seed=0), ctx, checks=False)
     assert again.output.raw_text == prop.output.raw_text
 
 
@@ -55,7 +55,7 @@ def test_unconstrained_random_model_output_is_a_typed_failure(tiny_llama_dir, sp
     planner = TransformersPlanner(_cfg(tiny_llama_dir, constrained=False, max_new_tokens=40))
     prop = propose(planner, PlanContext(facts=spring200, n_phases=1))
     assert not prop.ok
-    assert prop.outcome is not None and prop.outcome.error is not None
+    assert prop.stage.value in ("parse", "schema", "validate") and prop.error is not None
     assert prop.plan is None
     with pytest.raises((PlannerError, ValueError)):
         planner.plan(PlanContext(facts=spring200, n_phases=1))
@@ -82,7 +82,7 @@ def test_vision_path_feeds_the_rendered_image(tiny_vlm_dir, spring200):
     image = np.zeros((48, 64, 3), dtype=np.uint8)
     image[10:30, 20:40] = 200
     prop = propose(planner, PlanContext(facts=spring200, n_phases=1, image=image),
-                   validate=False)
+                   checks=False)
     assert prop.ok, (prop.failure, prop.output.raw_text)
     # Without an image a vision planner refuses, as a recorded failure.
     missing = propose(planner, PlanContext(facts=spring200, n_phases=1))
@@ -139,7 +139,7 @@ def test_decode_loop_without_jump_forward_matches_generate(tiny_llama_dir, sprin
 def test_jump_forward_decoding_gives_schema_valid_plans(tiny_llama_dir, spring200, style):
     planner = TransformersPlanner(_cfg(tiny_llama_dir, prompt_style=style, decoder="jump_forward"))
     ctx = PlanContext(facts=spring200, n_phases=1)
-    prop = propose(planner, ctx, validate=False)
+    prop = propose(planner, ctx, checks=False)
     assert prop.ok, (prop.failure, prop.output.raw_text)
     assert isinstance(prop.plan, PhasePlan)
     meta = prop.output.meta
@@ -151,7 +151,7 @@ def test_jump_forward_decoding_gives_schema_valid_plans(tiny_llama_dir, spring20
         # the stored raw text is the expanded full JSON; the model's own text is kept too
         assert PhasePlan.model_validate_json(prop.output.raw_text) == prop.plan
         assert '"ph":[' in meta["compact_text"] and '"phases"' not in meta["compact_text"]
-    again = propose(planner.with_config(seed=0), ctx, validate=False)
+    again = propose(planner.with_config(seed=0), ctx, checks=False)
     assert again.output.raw_text == prop.output.raw_text
 
 

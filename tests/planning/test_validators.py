@@ -15,8 +15,9 @@ from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import (
     InfeasibleTaskError,
-    check_feasibility,
+    PlanChecks,
     get_validator,
+    judge_feasibility,
     validate_plan,
 )
 from forte_torch.sim.scenes import scene_facts
@@ -96,7 +97,7 @@ def test_wall_lift_infeasible_reports_the_numbers():
     with an upward push m g + 0.5 N = 11.24 N, 15.9 N in all, against the robot's capacity
     along that direction at the contact pose."""
     facts = wall_facts("wall_lift", mass=0.573)
-    feas = check_feasibility(facts)
+    feas = judge_feasibility(facts)
     assert not feas.feasible and feas.mode == "squeeze"
     w = 0.573 * 9.81
     assert feas.details["normal_n"] == pytest.approx(w / 0.5)
@@ -111,20 +112,20 @@ def test_wall_lift_infeasible_reports_the_numbers():
     out = process_raw_text(plan.to_json(), facts)
     assert out.stage.value == "validate" and isinstance(out.error, InfeasibleTaskError)
     # the forced runs: the check off, the plan passes (and its band is still floored)
-    forced = validate_plan(plan, facts, check_feasibility=False)
+    forced = validate_plan(plan, facts, PlanChecks(reject_infeasible=False))
     assert forced.plan.phases[2].f_min >= w / 0.5 - 1e-6
 
 
 def test_squeeze_is_impossible_when_the_hand_slips_first():
     facts = scene_facts("wall_lift", box_mass=0.09, mu=1.0, mu_hand=0.8)
-    feas = check_feasibility(facts)
+    feas = judge_feasibility(facts)
     assert not feas.feasible and math.isinf(feas.required_N)
     assert "slips" in feas.message
 
 
 def test_wall_lift_feasible_band_floor():
     facts = wall_facts("wall_lift", mass=0.09)
-    assert check_feasibility(facts).feasible
+    assert judge_feasibility(facts).feasible
     data = scripted_plan_dict(facts)
     data["phases"][2]["force_band"] = [0.5, 3.0]
     res = validate_plan(PhasePlan.model_validate(data), facts)

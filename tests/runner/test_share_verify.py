@@ -77,7 +77,7 @@ def test_validator_rules_order_the_share_on_a_real_plan():
     facts = spring_facts(200.0)
     share = {}
     for rules in ("full", "paper", False):
-        out = process_raw_text(raw, facts, validate=rules)
+        out = process_raw_text(raw, facts, checks=rules)
         share[rules] = model_share(out.schema_plan, out.plan).share
     assert share[False] == 1.0
     assert share["full"] < share["paper"] < 1.0
