@@ -19,7 +19,7 @@ def test_checks_shorthands_read_one_way() -> None:
     assert PlanChecks.of("paper") == PlanChecks("paper")
     keep = PlanChecks("paper", reject_infeasible=False)
     assert PlanChecks.of(keep) is keep
-    with pytest.raises(ConfigError, match="unknown validator rules 'strict'.*full, paper"):
+    with pytest.raises(ConfigError, match=r"unknown validator rules 'strict'.*full, paper"):
         PlanChecks.of("strict")
     with pytest.raises(ConfigError, match="PlanChecks, True, False or a rule-set name"):
         PlanChecks.of(3)  # type: ignore[arg-type]
