@@ -73,7 +73,7 @@ API_GROUPS: dict[str, dict[str, str]] = {
 }
 
 _EXPORTS = {name: module for group in API_GROUPS.values() for name, module in group.items()}
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__getattr__, __dir__, _ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = ["__version__", *_EXPORTS]
 

@@ -12,43 +12,14 @@ from typing import TYPE_CHECKING
 
 from forte_torch._lazy import lazy_exports
 
-_EXPORTS = {
-    "EpisodeConfig": "forte_torch.runner.config",
-    "explain_validation_error": "forte_torch.runner.config",
-    "Episode": "forte_torch.runner.episode",
-    "run_episode": "forte_torch.runner.loop",
-    "run_episodes": "forte_torch.runner.loop",
-    "read_step_records": "forte_torch.runner.records",
-    "read_steps": "forte_torch.runner.records",
-    "STEP_FIELDS": "forte_torch.runner.fields",
-    "results_frame": "forte_torch.runner.results",
-    "results_rows": "forte_torch.runner.results",
-    "write_results": "forte_torch.runner.results",
-    "EpisodeStats": "forte_torch.runner.summary",
-    "EpisodeSummary": "forte_torch.runner.summary",
-    "SweepConfig": "forte_torch.runner.sweep",
-    "SweepResult": "forte_torch.runner.sweep",
-    "expand_sweep": "forte_torch.runner.sweep",
-    "load_sweep_config": "forte_torch.runner.sweep",
-    "run_sweep": "forte_torch.runner.sweep",
-    "summaries_in": "forte_torch.runner.sweep",
-    "PlanScore": "forte_torch.runner.verify",
-    "SurrogateStart": "forte_torch.runner.verify",
-    "VerifyConfig": "forte_torch.runner.verify",
-    "score_plans": "forte_torch.runner.verify",
-    "select_plan": "forte_torch.runner.verify",
-    "surrogate_start": "forte_torch.runner.verify",
-}
+# each exported name is spelled once, in the block below: lazy_exports reads it from this file
+__getattr__, __dir__, __all__ = lazy_exports(__name__, __file__)
 
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
-
-__all__ = sorted(_EXPORTS)
-
-if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
+if TYPE_CHECKING:  # the public names, for type checkers and IDEs; loaded lazily at run time
     from forte_torch.runner.config import EpisodeConfig, explain_validation_error
     from forte_torch.runner.episode import Episode
     from forte_torch.runner.fields import STEP_FIELDS
-    from forte_torch.runner.loop import run_episode, run_episodes
+    from forte_torch.runner.loop import run_episode, run_episodes, run_loop
     from forte_torch.runner.records import read_step_records, read_steps
     from forte_torch.runner.results import results_frame, results_rows, write_results
     from forte_torch.runner.summary import EpisodeStats, EpisodeSummary

@@ -12,53 +12,11 @@ from typing import TYPE_CHECKING
 
 from forte_torch._lazy import lazy_exports
 
-_EXPORTS = {
-    "MujocoPlant": "forte_torch.sim.batch",
-    "CorruptionKind": "forte_torch.sim.config",
-    "FaultConfig": "forte_torch.sim.config",
-    "OSCBackend": "forte_torch.sim.config",
-    "PlantConfig": "forte_torch.sim.config",
-    "GroundTruth": "forte_torch.sim.plant",
-    "Observation": "forte_torch.sim.plant",
-    "Plant": "forte_torch.sim.plant",
-    "estimator_inputs": "forte_torch.sim.plant",
-    "HOME_QPOS": "forte_torch.sim.scenes",
-    "Scene": "forte_torch.sim.scenes",
-    "SceneSpec": "forte_torch.sim.scenes",
-    "available_scenes": "forte_torch.sim.scenes",
-    "make_scene": "forte_torch.sim.scenes",
-    "scene_facts": "forte_torch.sim.scenes",
-}
+# each exported name is spelled once, in the block below: lazy_exports reads it from this file
+__getattr__, __dir__, __all__ = lazy_exports(__name__, __file__)
 
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
-
-__all__ = [
-    "HOME_QPOS",
-    "CorruptionKind",
-    "FaultConfig",
-    "GroundTruth",
-    "MujocoPlant",
-    "OSCBackend",
-    "Observation",
-    "Plant",
-    "PlantConfig",
-    "Scene",
-    "SceneSpec",
-    "available_scenes",
-    "estimator_inputs",
-    "make_scene",
-    "scene_facts",
-]
-
-if TYPE_CHECKING:  # static re-exports for type checkers and IDEs
+if TYPE_CHECKING:  # the public names, for type checkers and IDEs; loaded lazily at run time
     from forte_torch.sim.batch import MujocoPlant
     from forte_torch.sim.config import CorruptionKind, FaultConfig, OSCBackend, PlantConfig
-    from forte_torch.sim.plant import GroundTruth, Observation, Plant, estimator_inputs
-    from forte_torch.sim.scenes import (
-        HOME_QPOS,
-        Scene,
-        SceneSpec,
-        available_scenes,
-        make_scene,
-        scene_facts,
-    )
+    from forte_torch.sim.plant import GroundTruth, Observation, Plant
+    from forte_torch.sim.scenes import Scene, SceneSpec, available_scenes, make_scene, scene_facts
