@@ -23,6 +23,19 @@ objective: the share of steps out of band (smoothed band indicator), force above
 (relative to F*), the log error of ``n^T Sigma_hat n`` against k at the end, and the
 expected time to first contact (a product of smoothed no-contact indicators).
 
+What it shares with the closed loop (:func:`forte_torch.runner.loop.run_loop`), and what
+it does not: the plant (:class:`~forte_torch.control.plants.DifferentiablePlant`, behind
+the plant protocol), the MPPI kernel (:func:`~forte_torch.control.mppi.mppi_step`), eq. (2)
+(:func:`~forte_torch.estimation.riemannian.riemannian_update` with
+:func:`~forte_torch.estimation.riemannian.normalized_eta`), the cost parameters
+(:class:`~forte_torch.control.CostParams`) and the spring validator's band rule
+(:func:`spring_band`). It is not that loop: it is its relaxation, which a gradient needs.
+The loop's contact gate, phase switch and band test are hard decisions (smoothed or
+straight-through here), its MPPI draws fresh noise and detaches the warm start (here:
+fixed draws and backpropagation through the whole horizon), and its temperature and cost
+weights are configuration numbers, not tensors with gradients. Nor does it run the
+safety layer or the monitor's revisions.
+
 The parameters (:class:`SurrogateParams`) are held unconstrained (logs; the band margin as a
 logit onto [0, 0.5)), so any real vector is a valid controller.
 """
