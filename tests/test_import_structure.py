@@ -3,10 +3,10 @@ layer above its own.
 
 Every import statement counts, the ones inside functions included: a deferred import still
 ties two modules together, it only hides a circle until the function runs. Only imports under
-``if TYPE_CHECKING:`` are left out (annotations; never executed). A package's ``__init__`` is
-a module of its own, and the module paths of its lazy export table
-(:func:`forte_torch._lazy.lazy_exports`) count as its imports: reading the name runs that
-import. Importing ``a.b.c`` is an edge to ``a.b.c`` only, not to ``a.b``'s ``__init__`` (the
+``if TYPE_CHECKING:`` are left out (annotations; never executed), except in a package
+``__init__`` that calls :func:`forte_torch._lazy.lazy_exports`: there that block is the lazy
+export table, and its module paths count as the package's imports (reading the name runs
+that import). A package's ``__init__`` is a module of its own. Importing ``a.b.c`` is an edge to ``a.b.c`` only, not to ``a.b``'s ``__init__`` (the
 package ``__init__`` modules re-export lazily, so they import nothing on that path).
 ``importlib.import_module`` of a computed name (the registry's discovery of the built-in
 families, the CLI's subcommand table) is no edge: that is the plugin mechanism by design.
@@ -98,12 +98,19 @@ def _absolute(module: str, node: ast.ImportFrom) -> str:
 
 
 def _lazy_targets(tree: ast.Module) -> Iterator[tuple[str, int]]:
-    """Package module paths (``"forte_torch.…"`` strings) in the module-level dict literals of
-    a module that calls ``lazy_exports``: its export table."""
+    """The export table of a module that calls ``lazy_exports``: the modules its top-level
+    ``if TYPE_CHECKING:`` block imports from (what ``lazy_exports(__name__, __file__)``
+    resolves at run time), and package module paths (``"forte_torch.…"`` strings) in its
+    module-level dict literals (an explicit table)."""
     calls = any(isinstance(n, ast.Call) and getattr(n.func, "id", None) == "lazy_exports"
                 for n in ast.walk(tree))
     if not calls:
         return
+    for stmt in tree.body:
+        if isinstance(stmt, ast.If) and _is_type_checking(stmt.test):
+            for imp in stmt.body:
+                if isinstance(imp, ast.ImportFrom) and imp.module and imp.module.startswith(PACKAGE + "."):
+                    yield imp.module, imp.lineno
     for stmt in tree.body:
         value = stmt.value if isinstance(stmt, ast.Assign | ast.AnnAssign) else None
         if value is None:
