@@ -8,10 +8,12 @@ One control step of the loop, per row ``r`` then for the rows together:
     engaged = controller.guard(rows, f_n, depth, bands)        # the safety layer, (R,) masks
     actions, logs = controller.act(rows, x_ee, x_contact, params, priors, push=..., robot=...)
 
-Row state is held as tensors with a leading B dim: Sigma_hat ``(B, 3, 3)``, the controller
-stiffness K_c ``(B, 3, 3)`` (refreshed, for the rows due, every ``kc_every`` steps from the
-Jacobian and mass matrix the caller provides), the safety layer's counters and latches
-``(B,)``, and in :class:`~forte_torch.control.mppi.MPPIRows` each row's plan, adaptive
+Row state is held as arrays with a leading B dim: Sigma_hat ``(B, 3, 3)`` and the controller
+stiffness K_c ``(B, 3, 3)`` as tensors (K_c refreshed, for the rows due, every ``kc_every``
+steps from the Jacobian and mass matrix the caller provides), the safety layer's counters,
+latches and band ``(B,)`` as NumPy arrays (a dozen elementwise operations on a few rows a
+step: NumPy's per-call cost is a fraction of torch's, and the arithmetic is the same IEEE
+operations), and in :class:`~forte_torch.control.mppi.MPPIRows` each row's plan, adaptive
 temperature and seeded noise stream. :meth:`act` works on any subset of rows (finished rows
 leave the batch), and a row's numbers do not depend on which rows share the call: every
 per-row quantity is computed elementwise or with one matrix per row (no BLAS reductions
@@ -31,12 +33,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 
 from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
 from forte_torch.control.cost import CostParams
 from forte_torch.control.models import make_rollout
-from forte_torch.control.mppi import MPPIRows
+from forte_torch.control.mppi import MPPIRows, row_index
 from forte_torch.control.osc import task_stiffness
 from forte_torch.control.rollout import ContactState, osc_settling_fraction
 from forte_torch.estimation.config import EstimatorConfig
@@ -68,15 +71,23 @@ class ContactReading:
     gate: bool
 
 
-def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Row-wise ``a . b`` of (R, 3) tensors, in a fixed order (elementwise ops only)."""
+def _dot(a: Any, b: Any) -> Any:
+    """Row-wise ``a . b`` of (R, 3) arrays (tensors or NumPy), in a fixed order: elementwise
+    operations only, so a row's value does not depend on the batch or the library."""
     return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
-def _quad(n: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
-    """Row-wise ``n^T K n`` of (R, 3) and (R, 3, 3), in a fixed order."""
+def _quad(n: Any, k: Any) -> Any:
+    """Row-wise ``n^T K n`` of (R, 3) and (R, 3, 3) arrays, in a fixed order."""
     kn = k[:, :, 0] * n[:, 0:1] + k[:, :, 1] * n[:, 1:2] + k[:, :, 2] * n[:, 2:3]   # (R, 3)
     return _dot(n, kn)
+
+
+def _np(x: Any) -> np.ndarray:
+    """A float64 NumPy view (or copy) of a tensor, array or list."""
+    if isinstance(x, torch.Tensor):
+        return x.detach().to(torch.float64).numpy()
+    return np.asarray(x, dtype=np.float64)
 
 
 class ForceController:
@@ -108,23 +119,22 @@ class ForceController:
         self.dtype = self.mppi.dtype
         self.alpha = control.alpha if control.alpha is not None else osc_settling_fraction(
             mppi.dt, kp=osc.kp, damping_ratio=osc.damping_ratio)
-        f64, i64, bb = torch.float64, torch.long, torch.bool
-        self.sigma = sigma.clone()                      # (B, 3, 3) Sigma_hat [N/m]
-        self._kc = torch.zeros(b, 3, 3, dtype=f64)      # (B, 3, 3) K_c [N/m]
-        self._has_kc = torch.zeros(b, dtype=bb)
-        self._held_kc = False                           # K_c given, never refreshed
-        self._steps = torch.zeros(b, dtype=i64)         # act calls per row
-        self._pushing = torch.zeros(b, dtype=bb)
+        self.sigma = sigma.clone()                       # (B, 3, 3) Sigma_hat [N/m]
+        self._kc = torch.zeros(b, 3, 3, dtype=torch.float64)  # (B, 3, 3) K_c [N/m]
+        self._held_kc = False                            # K_c given, never refreshed
+        self._has_kc = np.zeros(b, dtype=bool)
+        self._steps = np.zeros(b, dtype=np.int64)        # act calls per row
+        self._pushing = np.zeros(b, dtype=bool)
         # the safety layer
-        self._over = torch.zeros(b, dtype=i64)          # consecutive over-force readings
-        self.backing_off = torch.zeros(b, dtype=bb)
-        self.backoffs = torch.zeros(b, dtype=i64)
-        self._latched = torch.zeros(b, dtype=bb)        # an over-force happened: cap every push
-        self._band = torch.zeros(b, 2, dtype=f64)       # the phase band (lo, hi) [N]
-        self._past_surface = torch.zeros(b, dtype=bb)
-        self._last_f = torch.zeros(b, dtype=f64)
-        self._backoff_steps = torch.zeros(b, dtype=i64)
-        self._backoff_target = torch.zeros(b, dtype=f64)
+        self._over = np.zeros(b, dtype=np.int64)         # consecutive over-force readings
+        self.backing_off = np.zeros(b, dtype=bool)
+        self.backoffs = np.zeros(b, dtype=np.int64)
+        self._latched = np.zeros(b, dtype=bool)          # an over-force happened: cap every push
+        self._band = np.zeros((b, 2))                    # the phase band (lo, hi) [N]
+        self._past_surface = np.zeros(b, dtype=bool)
+        self._last_f = np.zeros(b)
+        self._backoff_steps = np.zeros(b, dtype=np.int64)
+        self._backoff_target = np.zeros(b)
 
     @property
     def batch_size(self) -> int:
@@ -185,7 +195,7 @@ class ForceController:
         if self._held_kc:
             return
         every = self.config.kc_every
-        due = [r for r in rows if not bool(self._has_kc[r]) or int(self._steps[r]) % every == 0]
+        due = [r for r in rows if not self._has_kc[r] or self._steps[r] % every == 0]
         if not due:
             return
         if robot is None:
@@ -207,68 +217,66 @@ class ForceController:
         upward offset pulls the hand off the face). Sampling pushes instead of offsets
         decouples the normal force from the push along the face.
         """
-        idx = torch.arange(self.batch_size) if rows is None else torch.as_tensor(list(rows), dtype=torch.long)
-        kc = self._kc[idx]
-        n = normal.to(torch.float64).reshape(-1, 3).expand(len(idx), 3)
+        kc = self._kc if rows is None else self._kc[row_index(rows)]
+        n = normal.to(torch.float64).reshape(-1, 3).expand(kc.shape[0], 3)
         return _quad(n, kc).reshape(-1, 1, 1) * torch.linalg.inv(kc)
 
     # ---- the force safety layer
-    def guard(self, rows: Sequence[int], f_n: torch.Tensor, depth: torch.Tensor,
-              band: torch.Tensor) -> torch.Tensor:
+    def guard(self, rows: Sequence[int], f_n: Any, depth: Any, band: Any) -> np.ndarray:
         """Update the safety layer of ``rows`` with this step's readings ``f_n`` (R,) [N],
-        ``depth`` (R,) [m] and phase bands ``band`` (R, 2) [N] (either order); the (R,)
-        mask of rows on which a back-off engages. A NaN reading changes nothing."""
+        ``depth`` (R,) [m] and phase bands ``band`` (R, 2) [N] (either order; arrays, tensors
+        or lists); the (R,) mask of rows on which a back-off engages. A NaN reading changes
+        nothing."""
         r = len(rows)
         if not self.config.safety:
-            return torch.zeros(r, dtype=torch.bool)
-        idx = torch.as_tensor(list(rows), dtype=torch.long)
-        f = f_n.to(torch.float64).reshape(r)
+            return np.zeros(r, dtype=bool)
+        idx = row_index(rows)
+        f = _np(f_n).reshape(r)
+        bd = _np(band).reshape(r, 2)
         ok = f == f
-        lo = band.to(torch.float64).amin(-1)
-        hi = band.to(torch.float64).amax(-1)
+        lo, hi = bd.min(-1), bd.max(-1)
         over = (hi > 0) & (f > self.config.safety_factor * hi)
-        count = torch.where(ok, torch.where(over, self._over[idx] + 1, 0), self._over[idx])
+        count = np.where(ok, np.where(over, self._over[idx] + 1, 0), self._over[idx])
         backing = self.backing_off[idx] & ~(ok & (f <= hi))
         engaged = ok & ~backing & (count >= self.config.safety_steps)
         self._over[idx] = count
-        self._last_f[idx] = torch.where(ok, f, self._last_f[idx])
-        self._backoff_steps[idx] = torch.where(ok & ~backing, 0, self._backoff_steps[idx])
+        self._last_f[idx] = np.where(ok, f, self._last_f[idx])
+        self._backoff_steps[idx] = np.where(ok & ~backing, 0, self._backoff_steps[idx])
         self.backing_off[idx] = backing | engaged
-        self.backoffs[idx] += engaged.to(torch.long)
+        self.backoffs[idx] += engaged
         self._latched[idx] |= engaged
-        self._band[idx] = torch.where(ok.unsqueeze(-1), torch.stack([lo, hi], -1), self._band[idx])
-        self._past_surface[idx] = torch.where(ok, depth.to(torch.float64).reshape(r) > self.config.contact_depth_m,
-                                              self._past_surface[idx])
+        self._band[idx] = np.where(ok[:, None], np.stack([lo, hi], -1), self._band[idx])
+        self._past_surface[idx] = np.where(ok, _np(depth).reshape(r) > self.config.contact_depth_m,
+                                           self._past_surface[idx])
         return engaged
 
-    def _backoff(self, idx: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+    def _backoff(self, idx: Any, normal: np.ndarray) -> np.ndarray:
         """The back-off of rows ``idx`` (R,): command the middle of the phase band along n
         through K_c, ``u = n F_mid / (n^T K_c n)``. While the force stays above F_max after
         the first back-off step (the contact does not give: friction, a stuck body), the
         commanded force is lowered by the excess each step, down to zero."""
         lo, hi = self._band[idx, 0], self._band[idx, 1]
-        k_n = _quad(normal, self._kc[idx])
+        k_n = _quad(normal, self._kc.numpy()[idx])
         last = self._last_f[idx]
         lower = (self._backoff_steps[idx] > 0) & (last == last) & (last > hi)
-        target = torch.where(lower, torch.clamp_min(self._backoff_target[idx] - (last - hi), 0.0),
-                             0.5 * (lo + hi))
+        target = np.where(lower, np.maximum(self._backoff_target[idx] - (last - hi), 0.0), 0.5 * (lo + hi))
         self._backoff_target[idx] = target
         self._backoff_steps[idx] += 1
-        return normal * (target / torch.clamp_min(k_n, 1e-6)).unsqueeze(-1)
+        return normal * (target / np.maximum(k_n, 1e-6))[:, None]
 
-    def _cap(self, idx: torch.Tensor, action: torch.Tensor, normal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _cap(self, idx: Any, action: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Past the surface, limit the push along n so that the quasi-static force it asks
         for, K_c u, stays at or below ``safety_factor`` x F_max; (actions, capped mask)."""
         c = self.config
         if not c.safety:
-            return action, torch.zeros(len(idx), dtype=torch.bool)
+            return action, np.zeros(action.shape[0], dtype=bool)
         capping = (self._latched[idx] | c.safety_cap) & self._past_surface[idx]
         hi = self._band[idx, 1]
-        k_n = _quad(normal, self._kc[idx])
-        cap = c.safety_factor * hi / torch.where(k_n > 0, k_n, 1.0)
+        k_n = _quad(normal, self._kc.numpy()[idx])
+        cap = c.safety_factor * hi / np.where(k_n > 0, k_n, 1.0)
         u_n = _dot(normal, action)
         capped = capping & (hi > 0) & (k_n > 0) & (u_n > cap)
-        out = torch.where(capped.unsqueeze(-1), action - (u_n - cap).unsqueeze(-1) * normal, action)
+        out = np.where(capped[:, None], action - (u_n - cap)[:, None] * normal, action)
         return out, capped
 
     # ---- act
@@ -310,17 +318,17 @@ class ForceController:
         latched.
         """
         r = len(rows)
-        push_t = torch.as_tensor(push, dtype=torch.bool).reshape(r)
+        push_t = np.asarray(push, dtype=bool).reshape(r)
         if x_ee.shape != (r, 3) or x_contact.shape != (r, 3) or prior.shape != (r, 3) or len(params) != r:
             raise ShapeError(f"act: {r} rows need x_ee, x_contact and prior of shape ({r}, 3) and {r} params")
         self._refresh_stiffness(rows, robot)
-        idx = torch.as_tensor(list(rows), dtype=torch.long)
+        idx = row_index(rows)
         self._steps[idx] += 1
         switch = push_t != self._pushing[idx]  # the stored plan changes meaning: restart from the prior
-        if bool(switch.any()):
-            sw = [rows[j] for j in range(r) if bool(switch[j])]
-            self.mppi.warm_start(sw, prior[switch].to(self.dtype).unsqueeze(1).expand(
-                len(sw), self.mppi.config.horizon, 3))
+        if switch.any():
+            js = np.flatnonzero(switch).tolist()
+            self.mppi.warm_start([rows[j] for j in js], prior[js].to(self.dtype).unsqueeze(1).expand(
+                len(js), self.mppi.config.horizon, 3))
         self._pushing[idx] = push_t
         actions = torch.zeros(r, 3, dtype=torch.float64)
         logs: list[dict[str, Any]] = [{} for _ in range(r)]
@@ -328,6 +336,9 @@ class ForceController:
         for j in range(r):
             key = (bool(push_t[j]), tuple(getattr(params[j], f.name) is None for f in dataclasses.fields(params[j])))
             groups.setdefault(key, []).append(j)
+        if len(groups) == 1:  # the common case: one MPPI call for every row
+            ((pushing, _),) = groups
+            return self._act_group(list(rows), x_ee, x_contact, list(params), prior, pushing)
         for (pushing, _), js in groups.items():
             a, lg = self._act_group([rows[j] for j in js], x_ee[js], x_contact[js],
                                     [params[j] for j in js], prior[js], pushing)
@@ -341,7 +352,7 @@ class ForceController:
                    pushing: bool) -> tuple[torch.Tensor, list[dict[str, Any]]]:
         """One MPPI call for rows that agree on pushing and on the cost fields present."""
         dt = self.dtype
-        idx = torch.as_tensor(rows, dtype=torch.long)
+        idx = row_index(rows)
         p = CostParams.stack(params) if len(params) > 1 else params[0]
         normal = p.normal.to(torch.float64).reshape(-1, 3)
         amap = self.push_map(normal, rows) if pushing else None
@@ -359,21 +370,20 @@ class ForceController:
                  "temperature": float(lam[j]), **({"push": True} if pushing else {})}
                 for j in range(len(rows))]
         # the safety layer after the MPPI step
-        action, capped = self._cap(idx, result.action.to(torch.float64), normal)
+        n_np = normal.detach().numpy()
+        action, capped = self._cap(idx, result.action.detach().to(torch.float64).numpy(), n_np)
         back = self.backing_off[idx]
-        if bool(back.any()):
-            b_rows = back.nonzero().reshape(-1)
-            b_act = self._backoff(idx[b_rows], normal[b_rows])
-            plan0 = b_act if amap is None else torch.linalg.solve(amap[b_rows], b_act)
-            self.mppi.warm_start([rows[int(j)] for j in b_rows], plan0.to(dt).unsqueeze(1).expand(
+        if back.any():
+            b_rows = np.flatnonzero(back)
+            b_act = torch.from_numpy(self._backoff(np.asarray(rows)[b_rows], n_np[b_rows]))
+            plan0 = b_act if amap is None else torch.linalg.solve(amap[torch.from_numpy(b_rows)], b_act)
+            self.mppi.warm_start([rows[j] for j in b_rows.tolist()], plan0.to(dt).unsqueeze(1).expand(
                 len(b_rows), self.mppi.config.horizon, 3))
-            action[b_rows] = b_act
-        for j in range(len(rows)):
-            if bool(back[j]):
-                logs[j]["safety_backoff"] = True
-            elif bool(capped[j]):
-                logs[j]["safety_cap"] = True
-        return action, logs
+            action = action.copy()
+            action[b_rows] = b_act.numpy()
+        for j in np.flatnonzero(back | capped).tolist():
+            logs[j]["safety_backoff" if back[j] else "safety_cap"] = True
+        return torch.from_numpy(np.ascontiguousarray(action)), logs
 
 
 class ControllerRow:

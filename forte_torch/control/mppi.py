@@ -537,6 +537,15 @@ def _replace_seed(config: MPPIConfig, seed: int) -> MPPIConfig:
     return replace(config, seed=seed)
 
 
+def row_index(rows: Sequence[int]) -> slice | list[int]:
+    """An index of ``rows`` for tensors and arrays with a leading row dim: a slice (a view,
+    no gather) when the rows are a contiguous ascending range, else the list."""
+    rows = list(rows)
+    if rows and rows == list(range(rows[0], rows[0] + len(rows))):
+        return slice(rows[0], rows[0] + len(rows))
+    return rows
+
+
 class MPPIRows:
     """B independent MPPI problems of one configuration, stepped together or in any subset.
 
@@ -601,7 +610,7 @@ class MPPIRows:
         them. The generators and temperatures are kept."""
         if plan.shape != (len(rows), self.config.horizon, 3):
             raise ShapeError(f"plan must be ({len(rows)}, {self.config.horizon}, 3), got {tuple(plan.shape)}")
-        idx = torch.as_tensor(list(rows), dtype=torch.long)
+        idx = row_index(rows)
         self._plan[idx] = plan.detach().to(self.dtype)
         self._has_plan[idx] = True
 
@@ -617,7 +626,7 @@ class MPPIRows:
             raise ShapeError(f"MPPIRows.step: {r} rows need state and params of batch {r} and a ({r}, 3) "
                              f"prior; got {state.batch_size}, {params.batch_size}, {tuple(prior.shape)}")
         dt = self.dtype
-        idx = torch.as_tensor(list(rows), dtype=torch.long)
+        idx = row_index(rows)
         bound = self.max_offset.to(dt)
         prior = torch.clamp(prior.to(dt), -bound, bound)
         fresh = prior.unsqueeze(1).expand(r, cfg.horizon, 3)
@@ -640,8 +649,9 @@ class MPPIRows:
             result = result._replace(plan=refined, action=refined[:, 0])
         self._plan[idx] = result.plan.detach()
         self._has_plan[idx] = True
-        if cfg.temperature_mode is TemperatureMode.ADAPTIVE:
-            nxt = adaptive_temperatures(result.costs, [cfg.target_ess] * r, [cfg.temperature] * r)
+        if cfg.temperature_mode is TemperatureMode.ADAPTIVE:  # (one row: the 1-D bisection, the same steps)
+            nxt = ([adaptive_temperature(result.costs[0].detach(), cfg.target_ess, cfg.temperature)] if r == 1
+                   else adaptive_temperatures(result.costs, [cfg.target_ess] * r, [cfg.temperature] * r))
             for i, t in zip(rows, nxt, strict=True):
                 self._temperature[i] = t
         return result

@@ -284,9 +284,8 @@ class _Lockstep:
             ctl = self.ctl[members[0]][0]
             rows = [self.ctl[i][1] for i in members]
             rq = [reqs[i] for i in members]
-            engaged = ctl.guard(rows, torch.tensor([q.reading.f_n for q in rq], dtype=torch.float64),
-                                torch.tensor([q.reading.depth for q in rq], dtype=torch.float64),
-                                torch.tensor([q.band for q in rq], dtype=torch.float64)).tolist()
+            engaged = ctl.guard(rows, [q.reading.f_n for q in rq], [q.reading.depth for q in rq],
+                                [q.band for q in rq]).tolist()
             acting = [j for j, q in enumerate(rq) if q.params is not None]
             for j, i in enumerate(members):
                 answers[i] = (torch.zeros(3, dtype=torch.float64), {}, bool(engaged[j]))

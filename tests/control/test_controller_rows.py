@@ -78,7 +78,7 @@ def test_rows_together_equal_rows_alone(push: bool) -> None:
 def test_a_subset_leaves_the_other_rows_untouched() -> None:
     ctl = _ctl(3, [1, 2, 3])
     _run(ctl, [0, 1, 2], 0, [False] * 3)
-    plan2, over2, steps2 = ctl.mppi.plan[2].clone(), ctl._over[2].clone(), ctl._steps[2].clone()
+    plan2, over2, steps2 = ctl.mppi.plan[2].clone(), int(ctl._over[2]), int(ctl._steps[2])
     _run(ctl, [0, 1], 1, [False, False])
     assert_close(ctl.mppi.plan[2], plan2, rtol=0, atol=0)
     assert int(ctl._over[2]) == int(over2) and int(ctl._steps[2]) == int(steps2)
