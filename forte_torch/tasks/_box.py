@@ -15,6 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from forte_torch.exceptions import SceneError
 from forte_torch.planning.monitor import Metrics
 from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
@@ -84,6 +85,10 @@ BOX_MASS_MIN = 0.01
 #: 1.17e7 and 2.3e7 N/m (the 0.5 kg plate's spring is integrated explicitly); 1e6 N/m keeps
 #: a factor of 5 and is far stiffer than any foam (7.5 N deflect it by 7.5 um).
 K_EFF_MAX = 1e6
+#: The foam's travel [m]: the plate slides this far along the wall normal before a rigid stop
+#: (the slide joint's range). A foam of stiffness k_eff gives at most ``k_eff * FOAM_TRAVEL_M``
+#: before the stop, so a band whose top lies above that is refused (:func:`box_params`).
+FOAM_TRAVEL_M = 0.05
 
 
 def box_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
@@ -103,6 +108,14 @@ def box_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -
         p["force_band"] = band_param("force_band", p["force_band"], top=MAX_FORCE_N)
     if "lift_target" in p:
         p["lift_target"] = num_param("lift_target", p["lift_target"], lo=0.0, hi=0.5, what=" [m]")
+    if "k_eff" in p and "force_band" in p:
+        reach = p["k_eff"] * FOAM_TRAVEL_M
+        top = p["force_band"][1]
+        if reach < top:
+            raise SceneError(
+                f"k_eff={p['k_eff']:g} N/m with force_band top {top:g} N: the foam's "
+                f"{100 * FOAM_TRAVEL_M:g} cm travel gives at most {reach:g} N before its rigid stop, "
+                f"below the band top; use k_eff >= {top / FOAM_TRAVEL_M:g} N/m or a band top <= {reach:g} N")
     return p
 
 
@@ -148,7 +161,7 @@ def wall_xml(p: dict[str, Any], *, compliant: bool) -> str:
         'contype="0" conaffinity="0"/></body>'
         f'<body name="wall" pos="{fmt(x, BOX_XY[1], z)}">'
         '<inertial pos="0 0 0" mass="0.5" diaginertia="0.05 0.05 0.05"/>'
-        f'<joint name="wall_slide" type="slide" axis="1 0 0" range="0 0.05" limited="true" '
+        f'<joint name="wall_slide" type="slide" axis="1 0 0" range="0 {FOAM_TRAVEL_M:g}" limited="true" '
         f'stiffness="{k:.9g}" damping="{2.0 * math.sqrt(k * 0.5):.9g}"/>'
         f'<geom name="wall_geom" type="box" size="{size}" mass="0" rgba="0.35 0.7 0.45 1" '
         'contype="0" conaffinity="3"/></body>'

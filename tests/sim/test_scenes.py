@@ -92,3 +92,20 @@ def test_cap_mass_is_explicit() -> None:
     model = mujoco.MjModel.from_xml_string(make_scene("spring_button", cap_mass=0.03).xml)
     assert float(model.body("button").mass[0]) == pytest.approx(0.03)
     assert float(model.body("button_base").mass[0]) == 0.0
+
+
+def test_a_foam_whose_travel_cannot_reach_the_band_top_is_refused() -> None:
+    """Issue 21: k_eff = 100 N/m gives at most 5 N over the foam's 5 cm travel, below the
+    [3, 8] N band; the scene says so before anything runs (it used to run 200 steps against
+    the rigid stop)."""
+    from forte_torch.exceptions import SceneError
+    from forte_torch.runner import EpisodeConfig
+    from forte_torch.tasks._box import FOAM_TRAVEL_M
+
+    with pytest.raises(SceneError, match=r"k_eff=100 N/m with force_band top 8 N.*at most 5 N.*k_eff >= 160 N/m"):
+        scene_facts("foam_wall", k_eff=100.0)
+    with pytest.raises(Exception, match=r"at most 5 N before its rigid stop"):
+        EpisodeConfig.model_validate({"scene": "foam_wall", "scene_params": {"k_eff": 100.0}})
+    # the edge and the remedies the message names are accepted
+    assert scene_facts("foam_wall", k_eff=8.0 / FOAM_TRAVEL_M).declared_stiffness == 160.0
+    assert scene_facts("foam_wall", k_eff=100.0, force_band=(2.0, 5.0)).force_band == (2.0, 5.0)
