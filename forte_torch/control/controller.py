@@ -62,13 +62,16 @@ class ContactReading:
         f_n: normal force ``n . F`` [N] (may be negative or NaN: a raw reading).
         in_contact: depth and F_n both past the gate thresholds.
         gate: whether the estimator may update (in contact, or past the surface with a
-            predicted force above the threshold under ``update_on_prediction``).
+            predicted force above the threshold under ``update_on_prediction``; never off
+            the face).
+        on_face: the hand is over the face it presses.
     """
 
     depth: float
     f_n: float
     in_contact: bool
     gate: bool
+    on_face: bool = True
 
 
 def _dot(a: Any, b: Any) -> Any:
@@ -148,8 +151,10 @@ class ForceController:
 
     # ---- sense and estimate (one row, one reading)
     def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor, *,
-              row: int = 0) -> ContactReading:
-        """Read depth and F_n along ``normal`` and decide contact and the update gate."""
+              row: int = 0, on_face: bool = True) -> ContactReading:
+        """Read depth and F_n along ``normal`` and decide contact and the update gate. Off
+        the face (``on_face`` False: the hand slid past its edge) the gate stays shut: a
+        reading there is not the face's stiffness."""
         c = self.config
         depth = float(normal @ delta)
         f_n = float(normal @ force)
@@ -157,7 +162,8 @@ class ForceController:
         gate = in_contact
         if not gate and c.update_on_prediction and depth > c.contact_depth_m:
             gate = float(normal @ (self.sigma[row] @ delta)) > c.contact_force_N
-        return ContactReading(depth=depth, f_n=f_n, in_contact=in_contact, gate=gate)
+        return ContactReading(depth=depth, f_n=f_n, in_contact=in_contact, gate=gate and on_face,
+                              on_face=on_face)
 
     def estimate(self, force: torch.Tensor, delta: torch.Tensor, reading: ContactReading, *,
                  row: int = 0) -> bool:
@@ -415,8 +421,9 @@ class ControllerRow:
         """(3, 3) this row's K_c [N/m]."""
         return self.controller.controller_stiffness[self.index].clone()
 
-    def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor) -> ContactReading:
-        return self.controller.sense(normal, delta, force, row=self.index)
+    def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor, *,
+              on_face: bool = True) -> ContactReading:
+        return self.controller.sense(normal, delta, force, row=self.index, on_face=on_face)
 
     def estimate(self, force: torch.Tensor, delta: torch.Tensor, reading: ContactReading) -> bool:
         return self.controller.estimate(force, delta, reading, row=self.index)

@@ -54,6 +54,7 @@ class MonitorEvent(str, Enum):
     DROP = "drop"
     OVER_FORCE = "over_force"
     CONTACT_LOST = "contact_lost"
+    OFF_FACE = "off_face"
 
 
 class RevisionMode(str, Enum):
@@ -156,6 +157,8 @@ class Metrics:
         in_contact: whether the hand touches the manipulated body.
         wall_gap_m: object-wall gap [m], box families only.
         height_m: object height [m], box families only.
+        on_face: the hand is over the face it presses (False: it slid off; the families
+            that declare a face radius judge it, the others always pass True).
     """
 
     step: int
@@ -164,6 +167,7 @@ class Metrics:
     in_contact: bool
     wall_gap_m: float | None = None
     height_m: float | None = None
+    on_face: bool = True
 
     def __post_init__(self) -> None:
         if self.force_n < 0:
@@ -203,6 +207,7 @@ class MonitorState:
     over_count: int = 0
     contact_established: bool = False
     contact_lost_active: bool = False
+    off_face_active: bool = False
     stall_active: bool = False
     drop_active: bool = False
     heights: tuple[float, ...] = ()
@@ -242,7 +247,7 @@ def monitor_step(state: MonitorState, plan: PhasePlan, m: Metrics,
         advanced = True
         # Phase-local watchers restart in the new phase.
         s = dataclasses.replace(s, over_count=0, contact_established=False,
-                                contact_lost_active=False, stall_active=False,
+                                contact_lost_active=False, off_face_active=False, stall_active=False,
                                 drop_active=False, heights=(), best_height=None)
     ph = plan.phases[idx]
     f_lo, f_hi = sorted((ph.f_min, ph.f_max))
@@ -258,6 +263,11 @@ def monitor_step(state: MonitorState, plan: PhasePlan, m: Metrics,
                                                 or not m.in_contact)
     if lost_now and not s.contact_lost_active and cfg.watches(MonitorEvent.CONTACT_LOST):
         events.append(MonitorEvent.CONTACT_LOST)
+
+    # Off the face: the hand left the face it presses, once contact was established here.
+    off_now = established and force_phase and not m.on_face
+    if off_now and not s.off_face_active and cfg.watches(MonitorEvent.OFF_FACE):
+        events.append(MonitorEvent.OFF_FACE)
 
     # Force drop: below F_min after a fall of more than drop_jump_N in one step.
     drop_now = False
@@ -301,7 +311,7 @@ def monitor_step(state: MonitorState, plan: PhasePlan, m: Metrics,
         mode = RevisionMode.MODEL if _model_allowed(s, cfg) else RevisionMode.RULE
     new_state = dataclasses.replace(
         s, phase_index=idx, prev_force=F, over_count=over_count,
-        contact_established=established, contact_lost_active=lost_now,
+        contact_established=established, contact_lost_active=lost_now, off_face_active=off_now,
         stall_active=stall_active, drop_active=drop_active, heights=heights, best_height=best,
         last_revision_step=m.step if due else s.last_revision_step,
     )

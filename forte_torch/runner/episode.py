@@ -254,7 +254,8 @@ class Episode:
         face = self.geometry.of(plans.phase)
         x_ee, force = obs.ee_pos, obs.force
         delta = x_ee - self.geometry.contact_point(face, x_ee)                # (3,) [m]
-        reading = ctl.sense(face.normal, delta, force)
+        on_face = self.geometry.on_face(face, x_ee)
+        reading = ctl.sense(face.normal, delta, force, on_face=on_face)
         valid = reading.f_n == reading.f_n and bool(torch.isfinite(force).all())
         if not valid:  # a NaN reading: skipped and counted, never estimated or monitored
             reading = dataclasses.replace(reading, in_contact=False, gate=False)
@@ -270,7 +271,7 @@ class Episode:
         step_reading = StepReading(step=t, x_ee=x_ee, f_n=reading.f_n, depth=reading.depth,
                                    in_contact=reading.in_contact,
                                    eval_force=self.family.evaluation_force(task_gt, reading.f_n),
-                                   task=task_gt)
+                                   task=task_gt, on_face=on_face)
         task = self.family.metrics(step_reading, obs, self.geometry, face, plan, phase_idx)
         mres = plans.observe(task.monitor) if valid else plans.hold(t)
         for e in mres.events:

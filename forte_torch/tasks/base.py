@@ -46,6 +46,7 @@ class StepReading:
         eval_force: the force the task is judged by when it is not ``f_n`` (the box
             families: the ground-truth wall-normal force) [N]; None: ``f_n``.
         task: the family's ground-truth metrics of the step (:meth:`TaskFamily.ground_truth_metrics`).
+        on_face: the EE site is over the face (:meth:`FaceGeometry.on_face`).
     """
 
     step: int
@@ -55,6 +56,7 @@ class StepReading:
     in_contact: bool
     eval_force: float | None = None
     task: Mapping[str, float] = field(default_factory=dict)
+    on_face: bool = True
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,8 @@ class TaskFamily:
     scenes: ClassVar[Mapping[str, SceneSpec]] = {}
     task_prompt: ClassVar[str] = ""
     watchers: ClassVar[tuple[str, ...]] = (
-        MonitorEvent.OVER_FORCE.value, MonitorEvent.CONTACT_LOST.value, MonitorEvent.DROP.value)
+        MonitorEvent.OVER_FORCE.value, MonitorEvent.CONTACT_LOST.value, MonitorEvent.DROP.value,
+        MonitorEvent.OFF_FACE.value)
     manipulated: ClassVar[str | None] = None
 
     # ---- planning
@@ -171,7 +174,12 @@ class TaskFamily:
         label = self.manipulated_label(facts)
         pos, rot = self.sensed_pose(facts, obs)
         return FaceGeometry(facts, pos, rot, contact_set=contact_set, tool_offset=tool_offset,
-                            label=label)
+                            label=label, face_radius=self.face_radius(facts))
+
+    def face_radius(self, facts: SceneFacts) -> float | None:
+        """How far [m] the EE site may be from the pressed face's centre line and still be
+        over the face (:meth:`FaceGeometry.on_face`); None (the default): not judged."""
+        return None
 
     def sensed_pose(self, facts: SceneFacts, obs: Observation) -> tuple[Any, Any]:
         """The manipulated object's sensed position (3,) and rotation (3, 3), or Nones."""
@@ -198,7 +206,7 @@ class TaskFamily:
         return TaskMetrics(Metrics(
             step=reading.step,
             ee_to_contact_m=geometry.proximity_distance(plan, phase_index, reading.x_ee, face),
-            force_n=max(force, 0.0), in_contact=reading.in_contact))
+            force_n=max(force, 0.0), in_contact=reading.in_contact, on_face=reading.on_face))
 
     def true_normal_force(self, contact_forces: Mapping[str, Any], normal: torch.Tensor) -> float:
         """The ground-truth hand-on-object force along ``normal`` [N] (logged, never fed back)."""

@@ -98,12 +98,17 @@ class FaceGeometry:
             direction [m] (:func:`forte_torch.sim.reach.hand_support`); the goal and the
             surface are moved back by it, so that they are where the EE site must be.
         label: the manipulated object's label (its half-extents key).
+        face_radius: how far [m] from the pressed face's centre, in the face's plane, the
+            EE site may be and still be over the face (:meth:`on_face`); None: not judged
+            (every position counts as over the face).
     """
 
     def __init__(self, facts: SceneFacts, obj_pos: torch.Tensor | None,
                  obj_rot: torch.Tensor | None, *, contact_set: bool = True,
-                 tool_offset: float = 0.0, label: str | None = None) -> None:
+                 tool_offset: float = 0.0, label: str | None = None,
+                 face_radius: float | None = None) -> None:
         self.facts = facts
+        self.face_radius = None if face_radius is None else float(face_radius)
         self.contact_set = contact_set
         self.rot = obj_rot if obj_rot is not None else torch.eye(3, dtype=torch.float64)
         self.point = torch.tensor(facts.contact_point, dtype=torch.float64)
@@ -205,6 +210,22 @@ class FaceGeometry:
         n = face.normal
         e = x_ee - face.point
         return face.point + (e - (n @ e) * n)
+
+    def face_offset(self, face: Face, x_ee: torch.Tensor) -> float:
+        """The EE site's distance [m] from the face's centre line: the part of
+        ``x_ee - face.point`` in the face's plane."""
+        e = x_ee.to(torch.float64) - face.point
+        n = face.normal
+        return float((e - (n @ e) * n).norm())
+
+    def on_face(self, face: Face, x_ee: torch.Tensor) -> bool:
+        """Whether the EE site is over the face: within ``face_radius`` of its centre line
+        (True where the family declares no radius). Off the face, a reading along the
+        face's normal is not the face's stiffness (the hand presses its rim, or the floor
+        beside it), so the estimator's gate stays shut."""
+        if self.face_radius is None:
+            return True
+        return self.face_offset(face, x_ee) <= self.face_radius
 
     def rectangle_distance(self, face: Face, x_ee: torch.Tensor) -> float:
         """Distance [m] from the EE to the contact set's rectangle on the face as it is now

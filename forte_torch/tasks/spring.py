@@ -82,6 +82,9 @@ BUTTON_BASE: tuple[float, float, float] = (0.55, 0.0, 0.0)
 #: Height [m] of the cap top above the button base, at rest.
 CAP_TOP_HEIGHT = 0.12
 CAP_RADIUS = 0.04
+#: How far past the cap's rim [m] the EE site still counts as over the cap (the fingertips'
+#: pads are about 1 cm wide).
+ON_FACE_TOL_M = 0.005
 CAP_HALF_HEIGHT = 0.02
 BUTTON_TRAVEL = 0.06
 #: Lightest cap [kg] a scene accepts (1 g).
@@ -376,6 +379,11 @@ class SpringFamily(TaskFamily):
     #: On the tilted cap's contact set the prior is a push (the offset that presses along
     #: the cap's axis); without a set (the upright button) nothing changes.
     push_prior = True
+
+    def face_radius(self, facts: SceneFacts) -> float | None:
+        """The cap's radius and :data:`ON_FACE_TOL_M`: past it the site is beside the cap
+        (a reading there is the cap's rim under a finger, or the floor)."""
+        return CAP_RADIUS + ON_FACE_TOL_M
 
     def validator(self, config: ValidatorConfig) -> SpringValidator:
         return SpringValidator(config=config)

@@ -65,9 +65,10 @@ def test_prompt_never_sees_the_declared_stiffness(name, scene):
     key = next((k for k in ("k", "k_eff") if k in defaults), None)
     if key is None:
         pytest.skip("no stiffness parameter")
-    facts = scene_facts(scene, **{key: 137.0})
+    value = 137.0 if key == "k" else 1370.0  # a foam must reach its band within its travel
+    facts = scene_facts(scene, **{key: value})
     text = "\n".join(m["content"] for m in build_messages(PlanContext(facts=facts)))
-    assert "137" not in text
+    assert f"{value:g}" not in text
 
 
 @pytest.mark.parametrize(("name", "scene"), SCENES)

@@ -157,3 +157,23 @@ def test_config_validation():
         MonitorConfig(rule_edit_min_N=2.0, rule_edit_max_N=1.0)
     with pytest.raises(ConfigError):
         Metrics(step=0, ee_to_contact_m=0.0, force_n=-1.0, in_contact=False)
+
+
+def test_leaving_the_face_is_an_event_once_contact_was_made():
+    """Issue 21: the hand sliding off the face it presses is an event (a revision is due),
+    raised once per excursion and only after contact was established in a force phase."""
+    import dataclasses
+
+    mon = SemanticMonitor(_spring_plan(), MonitorConfig(revision_period=1000))
+    off = lambda m: dataclasses.replace(m, on_face=False)  # noqa: E731
+    r = mon.step(off(_m(0, 0.0)))  # approach, beside the cap: nothing to leave yet
+    assert MonitorEvent.OFF_FACE not in r.events
+    _run(mon, [_m(1, 1.0, contact=True), _m(2, 4.0, contact=True)])  # pressing, in band
+    r = mon.step(off(_m(3, 4.0, contact=True)))
+    assert r.events == (MonitorEvent.OFF_FACE,) and r.revision.due and "off_face" in r.revision.reasons
+    assert mon.step(off(_m(4, 4.0, contact=True))).events == ()  # still off: no new event
+    assert mon.step(_m(5, 4.0, contact=True)).events == ()        # back on the face
+    assert mon.step(off(_m(6, 4.0, contact=True))).events == (MonitorEvent.OFF_FACE,)
+    quiet = SemanticMonitor(_spring_plan(), MonitorConfig(revision_period=1000, watchers=("drop",)))
+    _run(quiet, [_m(1, 1.0, contact=True), _m(2, 4.0, contact=True)])
+    assert quiet.step(off(_m(3, 4.0, contact=True))).events == ()

@@ -108,7 +108,9 @@ def test_a_toml_syntax_error_names_the_file_and_line(tmp_path, capsys):
 def test_scene_params_have_physical_bounds(scene, key, bad, edge, pattern):
     with pytest.raises(ConfigError, match=pattern):
         EpisodeConfig.model_validate({"scene": scene, "scene_params": {key: bad}})
-    EpisodeConfig.model_validate({"scene": scene, "scene_params": {key: edge}})  # the bound itself
+    # the bound itself (a 100 N band top needs a foam that reaches it within its 5 cm travel)
+    extra = {"k_eff": 2000.0} if key == "force_band" else {}
+    EpisodeConfig.model_validate({"scene": scene, "scene_params": {key: edge, **extra}})
 
 
 @pytest.mark.parametrize(("scene", "params"), [
