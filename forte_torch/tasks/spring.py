@@ -381,8 +381,12 @@ class SpringFamily(TaskFamily):
     push_prior = True
 
     def face_radius(self, facts: SceneFacts) -> float | None:
-        """The cap's radius and :data:`ON_FACE_TOL_M`: past it the site is beside the cap
-        (a reading there is the cap's rim under a finger, or the floor)."""
+        """The upright cap's radius and :data:`ON_FACE_TOL_M`: past it the site is beside
+        the cap (a reading there is the cap's rim under a finger, or the floor). A tilted
+        cap is not judged (None): a finger's corner meets it, not the site, so the site's
+        offset from the cap's axis does not say whether the hand is on the cap."""
+        if float((facts.extra or {}).get("tilt_deg", 0.0)) != 0.0:
+            return None
         return CAP_RADIUS + ON_FACE_TOL_M
 
     def validator(self, config: ValidatorConfig) -> SpringValidator:

@@ -29,7 +29,7 @@ def _phase(scene: str):
     return facts, plan.phases[1]
 
 
-@pytest.mark.parametrize("scene", ["spring_button", "tilted_spring"])
+@pytest.mark.parametrize("scene", ["spring_button"])
 def test_the_site_is_over_the_cap_within_its_radius(scene: str) -> None:
     facts, phase = _phase(scene)
     label = family_of_scene(scene).manipulated_label(facts)
@@ -50,8 +50,9 @@ def test_the_site_is_over_the_cap_within_its_radius(scene: str) -> None:
         assert math.isclose(geo.face_offset(face, centre + 0.03 * side), 0.03, abs_tol=1e-12)
 
 
-def test_box_families_do_not_judge_the_face() -> None:
-    for scene in ("foam_wall", "wall_lift"):
+def test_box_families_and_the_tilted_cap_do_not_judge_the_face() -> None:
+    """A box face is pushed at its edge by design; a tilted cap meets a finger's corner."""
+    for scene in ("foam_wall", "wall_lift", "tilted_spring"):
         assert family_of_scene(scene).face_radius(scene_facts(scene)) is None
 
 
