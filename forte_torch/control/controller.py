@@ -12,7 +12,7 @@ Row state is held as arrays with a leading B dim: Sigma_hat ``(B, 3, 3)`` and th
 stiffness K_c ``(B, 3, 3)`` as tensors (K_c refreshed, for the rows due, every ``kc_every``
 steps from the Jacobian and mass matrix the caller provides), the safety layer's counters,
 latches and band ``(B,)`` as NumPy arrays (a dozen elementwise operations on a few rows a
-step: NumPy's per-call cost is a fraction of torch's, and the arithmetic is the same IEEE
+step: NumPy's per-call overhead on small arrays is below torch's, and the arithmetic is the same IEEE
 operations), and in :class:`~forte_torch.control.mppi.MPPIRows` each row's plan, adaptive
 temperature and seeded noise stream. :meth:`act` works on any subset of rows (finished rows
 leave the batch), and a row's numbers do not depend on which rows share the call: every
