@@ -278,6 +278,10 @@ class ControllerConfig:
             weights in the phases that regulate force (those whose plan has rho > 0 or
             gamma > 0; an approach phase keeps its zeros); None: the plan's weights. What
             ``forte tune`` sets.
+        face_gate: the estimator's gate stays shut while the EE site is not over the face it
+            presses, and the monitor sees the hand leave the face (``off_face``), for the
+            families that declare a face radius (the upright spring button). False: where
+            the hand is does not count (the ablation; the loop as it was before issue 21).
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -294,6 +298,7 @@ class ControllerConfig:
     safety_steps: int = 1
     safety_cap: bool = False
     cost_weights: tuple[float, float, float] | None = None
+    face_gate: bool = True
 
     def __post_init__(self) -> None:
         own = "control."

@@ -254,7 +254,7 @@ class Episode:
         face = self.geometry.of(plans.phase)
         x_ee, force = obs.ee_pos, obs.force
         delta = x_ee - self.geometry.contact_point(face, x_ee)                # (3,) [m]
-        on_face = self.geometry.on_face(face, x_ee)
+        on_face = self.geometry.on_face(face, x_ee) if self.cfg.control.face_gate else True
         reading = ctl.sense(face.normal, delta, force, on_face=on_face)
         valid = reading.f_n == reading.f_n and bool(torch.isfinite(force).all())
         if not valid:  # a NaN reading: skipped and counted, never estimated or monitored

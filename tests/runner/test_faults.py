@@ -150,18 +150,20 @@ def test_5_a_run_that_raises_becomes_an_error_status_and_the_sweep_goes_on(tmp_p
 
 @pytest.mark.slow
 def test_6_the_safety_layer_arrests_the_over_force_runaway(tmp_path):
+    # the runaway as it was before the face gate (issue 21): with the gate the estimate no
+    # longer collapses beside the cap and this case does not over-force at all
     cfg = {"scene_params": {"k": 800}, "seed": 1, "mppi": {"num_samples": 256}, "threads": 1,
            "plots": False}
     counts = {}
     for safety in (False, True):
         out = tmp_path / f"safety={safety}"
-        s = run_episode({**cfg, "control": {"safety": safety}, "out_dir": str(out)})
+        s = run_episode({**cfg, "control": {"safety": safety, "face_gate": False}, "out_dir": str(out)})
         top = 1.2 * s.band[1]
         counts[safety] = sum(1 for r in read_step_records(out) if (r["f_n"] or 0.0) > top)
         if safety:
             assert s.events.get("safety_backoff", 0) >= 1
     assert counts[True] < 0.5 * counts[False], counts
-    capped = run_episode({**cfg, "control": {"safety_cap": True}})
+    capped = run_episode({**cfg, "control": {"safety_cap": True, "face_gate": False}})
     assert capped.success and capped.max_force_n <= 1.2 * capped.band[1]
 
 

@@ -111,7 +111,8 @@ def test_foam_k_eff_is_the_declared_stiffness(k_eff):
     travel = []
     forces = (0.01 * k_eff, 0.02 * k_eff)
     for f in forces:
-        _, m, d = _model("foam_wall", k_eff=k_eff)
+        # a band this foam reaches within its 5 cm travel (the scene refuses one it cannot)
+        _, m, d = _model("foam_wall", k_eff=k_eff, force_band=(1.0, 4.0))
         j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "wall_slide")
         _run(m, d, 3.0, body="wall", force=(f, 0.0, 0.0))
         travel.append(float(d.qpos[m.jnt_qposadr[j]]))

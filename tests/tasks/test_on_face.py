@@ -93,3 +93,15 @@ def test_the_runaway_no_longer_learns_from_the_floor(tmp_path) -> None:
     assert not any(r["est_updated"] for r in off)
     assert s.events.get("off_face", 0) >= 1
     assert abs(s.sigma_press / 800.0 - 1.0) <= 0.30, s.sigma_press
+
+
+def test_the_ablation_without_the_face_gate_learns_from_beside_the_cap() -> None:
+    """``control.face_gate=false`` is the loop before issue 21 (its step log is bit-identical to
+    the pre-gate code's on this case): the estimator learns beside the cap and Σ̂ collapses."""
+    from forte_torch.runner import run_episode
+
+    cfg = {"scene_params": {"k": 800.0}, "seed": 1, "mppi": {"num_samples": 256}, "plots": False, "threads": 1}
+    off = run_episode({**cfg, "control": {"face_gate": False}})
+    on = run_episode(cfg)
+    assert off.sigma_press / 800.0 - 1.0 < -0.5 < on.sigma_press / 800.0 - 1.0
+    assert "off_face" not in off.events and on.events.get("off_face", 0) >= 1
