@@ -290,7 +290,7 @@ class _Lockstep:
             for j, i in enumerate(members):
                 answers[i] = (torch.zeros(3, dtype=torch.float64), {}, bool(engaged[j]))
             if acting:
-                eps = {r: self.eps[members[j]] for j, r in zip(acting, [rows[j] for j in acting], strict=True)}
+                eps = {rows[j]: self.eps[members[j]] for j in acting}  # controller row -> episode
                 actions, logs = ctl.act(
                     [rows[j] for j in acting], torch.stack([rq[j].x_ee for j in acting]),
                     torch.stack([rq[j].x_contact for j in acting]), [rq[j].params for j in acting],

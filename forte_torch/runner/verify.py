@@ -213,7 +213,7 @@ class _Candidate:
         self.monitor = SemanticMonitor(plan, MonitorConfig())
         self.geometry = copy.deepcopy(start.geometry)  # its own copy of the object
         self.stats: dict[str, Any] = dict(success_step=None, in_band=0, over=0, first_contact=None, max_f=0.0)
-        self.streak = [0]
+        self.streak = 0  # in-band steps in a row
         self.timing: Counter[str] = Counter()
         self.action = torch.zeros(3, dtype=torch.float64)
         self.controller: Any = None
@@ -250,8 +250,7 @@ class _Candidate:
         point = geometry.contact_point(face, x)
         self.plant.set_contact_row(i, point.to(dt_).reshape(3), face.normal.to(dt_).reshape(3))
         f = self.plant.normal_force(i)
-        phase, face, x_c, in_contact = _observe(mon, geometry, x, face, point, f, t, self.stats, self.streak, 0,
-                                                self.cfg)
+        phase, face, x_c, in_contact = self._observe(x, face, point, f, t)
         x_c = x_c.to(dt_).reshape(3)
         self.plant.set_contact_row(i, x_c, face.normal.to(dt_).reshape(3))  # the face after the switch
         depth = float((x - x_c) @ face.normal.to(dt_).reshape(3))
@@ -265,6 +264,38 @@ class _Candidate:
         push = self.surrogate.push and face.is_set and (in_contact or face.mode != "press")
         self.action, _, _ = yield ActRequest(reading, band, x, x_c, params, prior, bool(push))
         return False
+
+    def _observe(self, x: torch.Tensor, face: Any, x_c: torch.Tensor, f: float,
+                 t: int) -> tuple[Any, Any, Any, bool]:
+        """The step before the MPPI: with the force ``f`` [N] the plant row reads at ``x`` on
+        ``face`` (contact point ``x_c``), the monitor's phase switch and the step's tally.
+        Returns ``(phase, face, contact point, in contact)`` after the switch."""
+        mon, geometry, st, cfg = self.monitor, self.geometry, self.stats, self.cfg
+        n = face.normal.to(torch.float64).reshape(3)
+        in_contact = float((x - x_c) @ n) > 0
+        # the monitor reads what the loop's family metrics give it: the distance to the
+        # next proximity target (the contact set's rectangle), the force and contact
+        res = mon.step(Metrics(
+            step=t, ee_to_contact_m=geometry.proximity_distance(mon.plan, mon.state.phase_index, x, face),
+            force_n=f, in_contact=in_contact))
+        phase = mon.phase
+        face = geometry.of(phase)
+        x_c = geometry.contact_point(face, x)
+        lo, hi = sorted((phase.f_min, phase.f_max))
+        if in_contact and st["first_contact"] is None:
+            st["first_contact"] = t
+        st["max_f"] = max(st["max_f"], f)
+        in_band = res.phase_index > 0 and in_contact and lo <= f <= hi and f >= cfg.in_band_min_force_N
+        if f > hi and res.phase_index > 0:
+            st["over"] += 1
+        if in_band:
+            st["in_band"] += 1
+            self.streak += 1
+            if self.streak >= cfg.success_consecutive and st["success_step"] is None:
+                st["success_step"] = t
+        else:
+            self.streak = 0
+        return phase, face, x_c, in_contact
 
     def moves(self, t: int, done: bool) -> bool:
         return not done
@@ -281,43 +312,6 @@ class _Candidate:
                          steps_in_band=st["in_band"], over_force_steps=st["over"],
                          first_contact_step=st["first_contact"], max_force_n=round(st["max_f"], 6),
                          final_phase=self.monitor.state.phase_index)
-
-
-def _observe(mon: SemanticMonitor, geometry: Any, x_i: torch.Tensor, face: Any, x_c: torch.Tensor,
-             f: float, t: int, st: dict[str, Any], streak: list[int], i: int,
-             cfg: VerifyConfig) -> tuple[Any, Any, Any, bool]:
-    """Candidate ``i``'s step before the MPPI: with the force ``f`` [N] its plant row reads
-    at ``x_i`` on ``face`` (contact point ``x_c``), the monitor's phase switch, and the step's
-    tally in ``st`` and ``streak[i]``. Returns ``(phase, face, contact point, in contact)``
-    after the switch."""
-    dt_ = torch.float64
-    n = face.normal.to(dt_).reshape(3)
-    depth = float((x_i - x_c) @ n)
-    in_contact = depth > 0
-    # the monitor reads what the loop's family metrics give it: the distance to the
-    # next proximity target (the contact set's rectangle), the force and contact
-    res = mon.step(Metrics(
-        step=t, ee_to_contact_m=geometry.proximity_distance(mon.plan, mon.state.phase_index,
-                                                            x_i, face),
-        force_n=f, in_contact=in_contact))
-    phase = mon.phase
-    face = geometry.of(phase)
-    x_c = geometry.contact_point(face, x_i)
-    lo, hi = sorted((phase.f_min, phase.f_max))
-    if in_contact and st["first_contact"] is None:
-        st["first_contact"] = t
-    st["max_f"] = max(st["max_f"], f)
-    in_band = res.phase_index > 0 and in_contact and lo <= f <= hi and f >= cfg.in_band_min_force_N
-    if f > hi and res.phase_index > 0:
-        st["over"] += 1
-    if in_band:
-        st["in_band"] += 1
-        streak[i] += 1
-        if streak[i] >= cfg.success_consecutive and st["success_step"] is None:
-            st["success_step"] = t
-    else:
-        streak[i] = 0
-    return phase, face, x_c, in_contact
 
 
 def push_body(geometry: Any, phase: Phase, x_ee: torch.Tensor) -> Any:
