@@ -1,18 +1,25 @@
-"""Robustness sweep: the spring button over k x MPPI samples x estimator x seeds, plus every
-fault class of ``plant.faults``, on the runner's resumable sweep (what ``forte sweep`` runs).
+"""Robustness sweep: the spring button over k x MPPI samples x seeds with a hold after
+success, the tilted spring and the foam wall, plus every fault class of ``plant.faults``,
+on the runner's resumable sweep (what ``forte sweep`` runs).
 
-Grid (full): k in {25, 50, 100, 200, 400, 800, 1600} N/m, N in {64, 128, 256, 512, 1024},
-estimators riemannian (normalised step), euclidean_clipped, diagonal, seeds 0-4; and at
-k in {50, 200, 800}, seeds 0-4, N = 128, riemannian, each fault class: NaN readings (5 %
-and 30 %), force noise 0.5 N, 2-step force and pose latency, 5 mm pose noise, a NaN joint
-state and an absurd joint velocity at step 30, and a 10 N m torque spike at step 30.
+Grids (full):
+- spring: k in {25, 50, 100, 200, 400, 800, 1600, 3000} N/m x N in {64, 128, 256} x seeds
+  0-9, the riemannian estimator (``--estimators`` adds euclidean_clipped and diagonal),
+  each run holding 100 steps after success (``hold_after_success``; budget 300 steps);
+- tilted: the tilted spring at tilt 20, 30, 45 degrees x k in {50, 200, 800} x seeds 0-4;
+- foam: the foam wall at k_eff in {200, 400, 800} N/m x seeds 0-9;
+- faults: k in {50, 200, 800}, seeds 0-4, N = 128, riemannian, each fault class: NaN
+  readings (5 % and 30 %), force noise 0.5 N, 2-step force and pose latency, 5 mm pose
+  noise, a NaN joint state and an absurd joint velocity at step 30, and a 10 N m torque
+  spike at step 30.
 
-Writes ``sweep.json`` (the grid as a ``forte sweep`` config: ``forte sweep sweep.json``
-runs or resumes the same runs), ``robustness.md`` / ``.csv`` (success and Sigma_hat error
-per k x N x estimator), ``faults.md`` (runs, crashes, statuses, successes per fault class)
-and heat maps of success and of |Sigma_hat error| at success.
+Writes ``sweep.json`` (the spring grid as a ``forte sweep`` config: ``forte sweep
+sweep.json`` runs or resumes the same runs), ``robustness.md`` / ``.csv`` (per k: success,
+Sigma_hat error at success, max F_n / F_max, the hold column; and per k x N x estimator),
+``tilted.md``, ``foam.md``, ``faults.md`` and heat maps of success and of |Sigma_hat error|
+at success.
 
-Usage: python experiments/robustness_sweep.py [--tiny] [--workers 2] [--out DIR]
+Usage: python experiments/robustness_sweep.py [--tiny] [--estimators] [--workers 2] [--out DIR]
 """
 
 from __future__ import annotations
@@ -33,9 +40,17 @@ from _common import add_common_args, markdown_table, resolve_out, write_csv
 
 from forte_torch.runner.sweep import SweepConfig, expand_sweep, run_sweep
 
-KS = (25.0, 50.0, 100.0, 200.0, 400.0, 800.0, 1600.0)
-NS = (64, 128, 256, 512, 1024)
+KS = (25.0, 50.0, 100.0, 200.0, 400.0, 800.0, 1600.0, 3000.0)
+NS = (64, 128, 256)
 ESTIMATORS = ("riemannian", "euclidean_clipped", "diagonal")
+SPRING_SEEDS = tuple(range(10))
+HOLD_STEPS = 100
+TILTS = (20.0, 30.0, 45.0)
+TILTED_KS = (50.0, 200.0, 800.0)
+TILTED_SEEDS = (0, 1, 2, 3, 4)
+FOAM_KS = (200.0, 400.0, 800.0)
+FOAM_SEEDS = tuple(range(10))
+#: the fault sweep's seeds (and FAULT_KS its k)
 SEEDS = (0, 1, 2, 3, 4)
 FAULT_KS = (50.0, 200.0, 800.0)
 FAULTS: dict[str, dict[str, Any]] = {
@@ -50,18 +65,28 @@ FAULTS: dict[str, dict[str, Any]] = {
 }
 
 
-def sweep_configs(tiny: bool) -> dict[str, dict[str, Any]]:
-    """The two sweeps (clean grid, faults) as ``forte sweep`` configs (without out_dir)."""
-    ks, ns, seeds, fks = (KS, NS, SEEDS, FAULT_KS) if not tiny else ((200.0,), (64,), (0,), (200.0,))
+def sweep_configs(tiny: bool, estimators: bool = False) -> dict[str, dict[str, Any]]:
+    """The sweeps (spring, tilted, foam, faults) as ``forte sweep`` configs (without out_dir)."""
+    ks, ns, seeds, fks = (KS, NS, SPRING_SEEDS, FAULT_KS) if not tiny else ((200.0,), (64,), (0,), (200.0,))
+    fseeds = SEEDS if not tiny else (0,)
     faults = FAULTS if not tiny else {k: FAULTS[k] for k in ("nan_force_30pct", "nan_qpos_at_30")}
     base: dict[str, Any] = {"scene": "spring_button", "threads": 1, "plots": False}
-    if tiny:
-        base["steps"] = 40
-    clean = {"base": base, "grid": {"scene_params.k": list(ks), "mppi.num_samples": list(ns),
-                                    "estimator.kind": list(ESTIMATORS), "seed": list(seeds)}}
-    fault = {"base": base, "grid": {"scene_params.k": list(fks), "seed": list(seeds)},
+    hold = HOLD_STEPS if not tiny else 10
+    spring_base = {**base, "steps": 300 if not tiny else 60, "hold_after_success": hold}
+    ests = list(ESTIMATORS) if estimators else ["riemannian"]
+    clean = {"base": spring_base, "grid": {"scene_params.k": list(ks), "mppi.num_samples": list(ns),
+                                           "estimator.kind": ests, "seed": list(seeds)}}
+    short = {**base, "steps": 40} if tiny else base
+    fault = {"base": short, "grid": {"scene_params.k": list(fks), "seed": list(fseeds)},
              "runs": [], "faults": faults}
-    return {"clean": clean, "faults": fault}
+    tilted = {"base": {**short, "scene": "tilted_spring"},
+              "grid": {"scene_params.tilt_deg": list(TILTS if not tiny else (30.0,)),
+                       "scene_params.k": list(TILTED_KS if not tiny else (200.0,)),
+                       "seed": list(TILTED_SEEDS if not tiny else (0,))}}
+    foam = {"base": {**short, "scene": "foam_wall"},
+            "grid": {"scene_params.k_eff": list(FOAM_KS if not tiny else (400.0,)),
+                     "seed": list(FOAM_SEEDS if not tiny else (0,))}}
+    return {"clean": clean, "tilted": tilted, "foam": foam, "faults": fault}
 
 
 def _fault_sweep(spec: dict[str, Any], out: Path) -> list[Any]:
@@ -77,28 +102,35 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     add_common_args(ap, "robustness_sweep")
     ap.add_argument("--faults-only", action="store_true",
-                    help="only the fault sweep (120 runs at full size), not the clean grid")
+                    help="only the fault sweep (120 runs at full size)")
+    ap.add_argument("--estimators", action="store_true",
+                    help="run the spring grid with all three estimators (3x the runs)")
     args = ap.parse_args()
     out: Path = resolve_out(args, "robustness_sweep")
     out.mkdir(parents=True, exist_ok=True)
-    specs = sweep_configs(args.tiny)
-    clean_sweep = SweepConfig(out_dir=str(out / "clean"), base=specs["clean"]["base"],
-                              grid=specs["clean"]["grid"])
-    (out / "sweep.json").write_text(json.dumps(clean_sweep.model_dump(), indent=1) + "\n")
-    clean_cfgs = [] if args.faults_only else expand_sweep(clean_sweep)
+    specs = sweep_configs(args.tiny, args.estimators)
+    sweeps = {name: SweepConfig(out_dir=str(out / name), base=specs[name]["base"], grid=specs[name]["grid"])
+              for name in ("clean", "tilted", "foam")}
+    (out / "sweep.json").write_text(json.dumps(sweeps["clean"].model_dump(), indent=1) + "\n")
+    cfgs = {name: [] if args.faults_only else expand_sweep(sw) for name, sw in sweeps.items()}
     fault_cfgs = _fault_sweep(specs["faults"], out / "faults")
     t0 = time.perf_counter()
-    res = run_sweep([*clean_cfgs, *fault_cfgs], workers=args.workers, progress=sys.stderr.isatty())
+    every = [c for name in ("clean", "tilted", "foam") for c in cfgs[name]] + fault_cfgs
+    res = run_sweep(every, workers=args.workers, progress=sys.stderr.isatty())
     print(f"[sweep] {len(res.ran)} run, {len(res.skipped)} resumed, {len(res.damaged)} damaged "
           f"rerun in {time.perf_counter() - t0:.0f} s")
     by_dir = {s.run_dir: s for s in res.summaries}
-    clean = [by_dir[c.out_dir] for c in clean_cfgs if c.out_dir in by_dir]
+    got = {name: [by_dir[c.out_dir] for c in cfgs[name] if c.out_dir in by_dir] for name in cfgs}
     faults = {c.out_dir: by_dir[c.out_dir] for c in fault_cfgs if c.out_dir in by_dir}
-    if clean:
-        _clean_tables(clean, out)
+    if got["clean"]:
+        _clean_tables(got["clean"], out)
+    if got["tilted"]:
+        _scene_table(got["tilted"], ("tilt_deg", "k"), out / "tilted")
+    if got["foam"]:
+        _scene_table(got["foam"], ("k_eff",), out / "foam")
     _fault_table(fault_cfgs, faults, out)
-    if clean:
-        _heatmaps(clean, out)
+    if got["clean"]:
+        _heatmaps(got["clean"], out)
     return 0
 
 
@@ -106,32 +138,63 @@ def _f_max(s: Any) -> float:
     return float(s.band[1]) if s.band else math.inf
 
 
+def _err_at_success(runs: list[Any]) -> list[float]:
+    return [abs(r.sigma_press_rel_error_at_success) for r in runs
+            if r.success and r.sigma_press_rel_error_at_success is not None]
+
+
+def _per_k_row(key: dict[str, Any], runs: list[Any]) -> dict[str, Any]:
+    """One table row: success, Sigma_hat at success, the force bound and the hold column."""
+    ok = [r for r in runs if r.success]
+    errs = _err_at_success(runs)
+    holds = [r.hold_in_band_ratio for r in ok if r.hold_in_band_ratio is not None]
+    return {
+        **key, "runs": len(runs),
+        "success": f"{len(ok)}/{len(runs)}",
+        "|Σ̂ err| <= 10 % at success": f"{sum(e <= 0.10 for e in errs)}/{len(ok)}",
+        "max |Σ̂ err| at success": f"{100 * max(errs):.1f}%" if errs else "-",
+        "max F_n / F_max": round(max(r.max_force_n / _f_max(r) for r in runs), 2),
+        "runs with max F_n <= 1.5 F_max": f"{sum(r.max_force_n <= 1.5 * _f_max(r) for r in runs)}/{len(runs)}",
+        "hold in band (min, mean)": (f"{100 * min(holds):.0f}%, {100 * sum(holds) / len(holds):.0f}%"
+                                     if holds else "-"),
+        "holds >= 90 %": f"{sum(h >= 0.9 for h in holds)}/{len(holds)}" if holds else "-",
+        "statuses": " ".join(f"{k_}={v}" for k_, v in sorted(Counter(r.status for r in runs).items())),
+    }
+
+
 def _clean_tables(summaries: list[Any], out: Path) -> None:
+    by_k: dict[tuple, list[Any]] = defaultdict(list)
     groups: dict[tuple, list[Any]] = defaultdict(list)
     for s in summaries:
+        by_k[(s.estimator, s.scene_params["k"])].append(s)
         groups[(s.estimator, s.scene_params["k"], _num_samples(s))].append(s)
-    rows = []
-    for (est, k, n), runs in sorted(groups.items()):
-        ok = [r for r in runs if r.success]
-        errs = [abs(r.sigma_press_rel_error_at_success) for r in ok
-                if r.sigma_press_rel_error_at_success is not None]
-        rows.append({
-            "estimator": est, "k": int(k), "N": n, "runs": len(runs),
-            "success": f"{len(ok)}/{len(runs)}",
-            "max F_n / F_max": round(max(r.max_force_n / _f_max(r) for r in runs), 2),
-            "max |Σ̂ err| at success": f"{100 * max(errs):.1f}%" if errs else "-",
-            "statuses": " ".join(f"{k_}={v}" for k_, v in sorted(Counter(r.status for r in runs).items())),
-        })
-    _write(rows, out / "robustness")
-    for est in sorted({r["estimator"] for r in rows}):
+    _write([_per_k_row({"estimator": est, "k": int(k)}, runs) for (est, k), runs in sorted(by_k.items())],
+           out / "robustness")
+    _write([_per_k_row({"estimator": est, "k": int(k), "N": n}, runs)
+            for (est, k, n), runs in sorted(groups.items())], out / "robustness_by_n")
+    for est in sorted({s.estimator for s in summaries}):
         sel = [s for s in summaries if s.estimator == est]
         ok = [s for s in sel if s.success]
-        within = [s for s in ok if s.sigma_press_rel_error_at_success is not None
-                  and abs(s.sigma_press_rel_error_at_success) <= 0.10]
+        within = [e for e in _err_at_success(sel) if e <= 0.10]
         bounded = [s for s in sel if s.max_force_n <= 1.5 * _f_max(s)]
+        holds = [s.hold_in_band_ratio for s in ok if s.hold_in_band_ratio is not None]
         print(f"{est}: success {len(ok)}/{len(sel)} ({100 * len(ok) / max(1, len(sel)):.1f} %), "
               f"max F_n <= 1.5 F_max in {len(bounded)}/{len(sel)}, |Σ̂ err| <= 10 % at success in "
-              f"{len(within)}/{len(ok)}")
+              f"{len(within)}/{len(ok)}, hold >= 90 % in band in {sum(h >= 0.9 for h in holds)}/{len(holds)}")
+
+
+def _scene_table(summaries: list[Any], keys: tuple[str, ...], stem: Path) -> None:
+    """Per scene-parameter cell: success, the press-axis Sigma_hat error at success, max F."""
+    groups: dict[tuple, list[Any]] = defaultdict(list)
+    for s in summaries:
+        groups[tuple(s.scene_params[k] for k in keys)].append(s)
+    rows = []
+    for vals, runs in sorted(groups.items()):
+        row = _per_k_row({k: f"{v:g}" for k, v in zip(keys, vals, strict=True)}, runs)
+        for drop in ("hold in band (min, mean)", "holds >= 90 %"):
+            row.pop(drop)
+        rows.append(row)
+    _write(rows, stem)
 
 
 def _num_samples(s: Any) -> int:

@@ -282,6 +282,21 @@ class ControllerConfig:
             presses, and the monitor sees the hand leave the face (``off_face``), for the
             families that declare a face radius (the upright spring button). False: where
             the hand is does not count (the ablation; the loop as it was before issue 21).
+        push_in_contact: in contact, every row plans in pushes
+            (:meth:`~forte_torch.control.ForceController.push_map`): the offset ``u = M v``
+            commands the force ``k_n v`` along the push ``v``. On the Panda's pressing poses
+            K_c couples the axes (an offset along -z alone leans the force by about 10
+            degrees), and the lean walks the hand off a small face. False: only the families'
+            contact sets plan in pushes (the loop before issue 21).
+        push_fit: how a push's offset is brought inside the action box: ``scale`` shrinks
+            the whole offset along its own direction (the force keeps its direction),
+            ``clip`` clips each axis (the force leans wherever an axis saturates; the loop
+            before issue 21).
+        tangent_gain: for a point target planned in pushes, the share in [0, 1] of the goal's
+            offset in the face plane added to the action each step: position control along
+            the face, force control along n (0: none, the loop before issue 21). The
+            eq. (3) tracking term alone does not hold the hand: a lateral error of 3 cm costs
+            less than a force error of 1 N under the plans' weights.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -299,9 +314,15 @@ class ControllerConfig:
     safety_cap: bool = False
     cost_weights: tuple[float, float, float] | None = None
     face_gate: bool = True
+    push_in_contact: bool = True
+    push_fit: str = "scale"
+    tangent_gain: float = 0.5
 
     def __post_init__(self) -> None:
         own = "control."
+        if self.push_fit not in ("scale", "clip"):
+            raise ConfigError(f"{own}push_fit must be 'scale' or 'clip', got {self.push_fit!r}")
+        _finite("tangent_gain", self.tangent_gain, 0.0, 1.0, lo_open=False, owner=own)
         if self.cost_weights is not None:
             w = tuple(self.cost_weights)
             if len(w) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) and v >= 0 for v in w):

@@ -285,6 +285,18 @@ class ForceController:
         out = np.where(capped[:, None], action - (u_n - cap)[:, None] * normal, action)
         return out, capped
 
+    def _hold_tangent(self, action: np.ndarray, goal: torch.Tensor, x_ee: torch.Tensor,
+                      normal: np.ndarray) -> np.ndarray:
+        """``action`` (R, 3) plus ``tangent_gain`` times the goal's offset from the EE in the
+        face plane, brought back into the action box along its own direction: the hand is
+        position-controlled along the face while the MPPI regulates the force along n."""
+        err = goal.detach().to(torch.float64).reshape(-1, 3).expand(action.shape[0], 3).numpy() \
+            - x_ee.detach().to(torch.float64).numpy()
+        err_t = err - _dot(err, normal)[:, None] * normal
+        out = action + self.config.tangent_gain * err_t
+        bound = self.mppi.max_offset.to(torch.float64).numpy()
+        return out / np.maximum(np.max(np.abs(out) / bound, axis=-1, keepdims=True), 1.0)
+
     # ---- act
     def apply_weights(self, params: CostParams) -> CostParams:
         """``params`` with ``control.cost_weights`` (lambda_E, rho, gamma) in place of the
@@ -317,8 +329,9 @@ class ForceController:
             robot: each row's J and M, read when its K_c is due (None after
                 :meth:`hold_stiffness`).
 
-        Rows are stepped in groups of one MPPI call each: those that push and those that do
-        not, and by which optional cost fields are present. While the safety layer backs a
+        Rows are stepped in one MPPI call per set of optional cost fields present (rows that
+        push and rows that do not share it, through a row mask; with ``refine_steps`` they
+        are split, as the refinement works on offsets). While the safety layer backs a
         row off, its MPPI still runs (its warm start is set to the back-off, so it resumes
         from there) but the back-off is its action; otherwise the action is capped when
         latched.
@@ -340,14 +353,15 @@ class ForceController:
         logs: list[dict[str, Any]] = [{} for _ in range(r)]
         groups: dict[tuple, list[int]] = {}
         for j in range(r):
-            key = (bool(push_t[j]), tuple(getattr(params[j], f.name) is None for f in dataclasses.fields(params[j])))
+            key = tuple(getattr(params[j], f.name) is None for f in dataclasses.fields(params[j]))
+            if self.mppi.config.refine_steps > 0:  # the refinement runs on offset plans only
+                key = (*key, bool(push_t[j]))
             groups.setdefault(key, []).append(j)
         if len(groups) == 1:  # the common case: one MPPI call for every row
-            ((pushing, _),) = groups
-            return self._act_group(list(rows), x_ee, x_contact, list(params), prior, pushing)
-        for (pushing, _), js in groups.items():
+            return self._act_group(list(rows), x_ee, x_contact, list(params), prior, push_t)
+        for js in groups.values():
             a, lg = self._act_group([rows[j] for j in js], x_ee[js], x_contact[js],
-                                    [params[j] for j in js], prior[js], pushing)
+                                    [params[j] for j in js], prior[js], push_t[js])
             actions[js] = a
             for j, rec in zip(js, lg, strict=True):
                 logs[j] = rec
@@ -355,34 +369,49 @@ class ForceController:
 
     def _act_group(self, rows: list[int], x_ee: torch.Tensor, x_contact: torch.Tensor,
                    params: list[CostParams], prior: torch.Tensor,
-                   pushing: bool) -> tuple[torch.Tensor, list[dict[str, Any]]]:
-        """One MPPI call for rows that agree on pushing and on the cost fields present."""
+                   pushing: np.ndarray) -> tuple[torch.Tensor, list[dict[str, Any]]]:
+        """One MPPI call for rows that agree on the cost fields present; ``pushing`` (R,)
+        marks the rows that plan in pushes (the others plan offsets, through an identity
+        map that changes none of their numbers)."""
         dt = self.dtype
         idx = row_index(rows)
         p = CostParams.stack(params) if len(params) > 1 else params[0]
         normal = p.normal.to(torch.float64).reshape(-1, 3)
-        amap = self.push_map(normal, rows) if pushing else None
+        amap = mask = None
+        if pushing.any():
+            amap = self.push_map(normal, rows)
+            if not pushing.all():
+                mask = torch.from_numpy(pushing.copy())
+                amap = torch.where(mask.reshape(-1, 1, 1), amap, torch.eye(3, dtype=torch.float64))
         state = ContactState.create(x_ee=x_ee, x_contact=x_contact, sigma_hat=self.sigma[idx],
                                     k_c=self._kc[idx], alpha=torch.full((len(rows),), float(self.alpha),
                                                                         dtype=torch.float64), dtype=dt)
         result = self.mppi.step(rows, state, self.apply_weights(p), prior.to(dt),
-                                action_map=None if amap is None else amap.to(dt))
+                                action_map=None if amap is None else amap.to(dt),
+                                map_fit=self.config.push_fit, map_mask=mask)
         weighted = {name: (result.weights * term).sum(-1).tolist()
                     for name, term in result.cost_terms.named().items()}
         expected, ess = result.expected_cost.tolist(), result.ess.tolist()
         valid, lam = result.valid.tolist(), result.temperature.tolist()
         logs = [{"cost_terms": {name: v[j] for name, v in weighted.items()},
                  "expected_cost": expected[j], "ess": ess[j], "valid": bool(valid[j]),
-                 "temperature": float(lam[j]), **({"push": True} if pushing else {})}
+                 "temperature": float(lam[j]), **({"push": True} if pushing[j] else {})}
                 for j in range(len(rows))]
         # the safety layer after the MPPI step
         n_np = normal.detach().numpy()
-        action, capped = self._cap(idx, result.action.detach().to(torch.float64).numpy(), n_np)
+        raw = result.action.detach().to(torch.float64).numpy()
+        if pushing.any() and not p.has_set and self.config.tangent_gain > 0:
+            held = self._hold_tangent(raw, p.goal, x_ee, n_np)
+            raw = np.where(pushing[:, None], held, raw)
+        action, capped = self._cap(idx, raw, n_np)
         back = self.backing_off[idx]
         if back.any():
             b_rows = np.flatnonzero(back)
             b_act = torch.from_numpy(self._backoff(np.asarray(rows)[b_rows], n_np[b_rows]))
-            plan0 = b_act if amap is None else torch.linalg.solve(amap[torch.from_numpy(b_rows)], b_act)
+            plan0 = b_act
+            if amap is not None:  # a pushing row's plan is in pushes
+                solved = torch.linalg.solve(amap[torch.from_numpy(b_rows)], b_act)
+                plan0 = torch.where(torch.from_numpy(pushing[b_rows]).reshape(-1, 1), solved, b_act)
             self.mppi.warm_start([rows[j] for j in b_rows.tolist()], plan0.to(dt).unsqueeze(1).expand(
                 len(b_rows), self.mppi.config.horizon, 3))
             action = action.copy()

@@ -110,6 +110,13 @@ def shift_plan(plan: torch.Tensor, fill: torch.Tensor) -> torch.Tensor:
     return torch.cat([plan[:, 1:], fill.unsqueeze(1)], dim=1)
 
 
+def fit_box(u: torch.Tensor, bound: torch.Tensor) -> torch.Tensor:
+    """``u`` (..., D) shrunk along its own direction into the box ``|u_i| <= bound_i``
+    (unchanged inside it): a push keeps the direction of the force it commands."""
+    over = (u.abs() / bound).amax(-1, keepdim=True)
+    return u / over.clamp_min(1.0)
+
+
 def mppi_step(
     plan: torch.Tensor,
     action_prior: torch.Tensor,
@@ -126,6 +133,8 @@ def mppi_step(
     cost_fn: Callable[[ContactState, CostParams, torch.Tensor], CostTerms] = sample_cost,
     noise: torch.Tensor | None = None,
     action_map: torch.Tensor | None = None,
+    map_fit: str = "clip",
+    map_mask: torch.Tensor | None = None,
 ) -> MPPIResult:
     """One MPPI update (pure function; the caller shifts the plan beforehand).
 
@@ -151,6 +160,11 @@ def mppi_step(
             the actions rolled out are ``u = M v`` (clipped); the noise is still an offset
             noise (``L eps`` in u). With ``M = k_n K_c^-1`` v is the push the hand makes
             (``K_c u = k_n v``); None: u = v.
+        map_fit: how a mapped action is brought into the bound: ``clip`` (per axis) or
+            ``scale`` (:func:`fit_box`, along its own direction).
+        map_mask: optional ``(B,)`` bool: the rows the map applies to; the others plan
+            plain offsets (clipped per axis, their plan in offsets) whatever their map
+            holds, so rows that push and rows that do not share one call.
     """
     b, h, d = plan.shape
     dt, dev = plan.dtype, plan.device
@@ -164,9 +178,11 @@ def mppi_step(
         eps = noise.to(dtype=dt, device=dev)
     # (B, N, H, D), a fresh tensor; one flat mm (a broadcast matmul would batch DxD products)
     eps = torch.mm(eps.reshape(-1, d), noise_l.to(dtype=dt, device=dev).T).reshape(b, num_samples, h, d)
+    rows_mask = None if map_mask is None else map_mask.to(device=dev).reshape(b, 1, 1, 1)
     if action_map is not None:  # the noise stays an offset noise: v-noise = M^-1 (L eps)
         inv = torch.linalg.inv(action_map.to(dtype=dt, device=dev))
-        eps = torch.einsum("bij,bnhj->bnhi", inv, eps)
+        v_eps = torch.einsum("bij,bnhj->bnhi", inv, eps)
+        eps = v_eps if rows_mask is None else torch.where(rows_mask, v_eps, eps)
     nw = num_warm
     if include_nominal:
         eps[:, 0] = 0.0
@@ -181,7 +197,11 @@ def mppi_step(
     else:
         pushes = eps
         mapped = torch.einsum("bij,bnhj->bnhi", action_map.to(dtype=dt, device=dev), eps)
-        samples = torch.clamp(mapped, -bound, bound)
+        samples = fit_box(mapped, bound) if map_fit == "scale" else torch.clamp(mapped, -bound, bound)
+        if rows_mask is not None:  # the offset rows: exactly the unmapped path
+            plain = torch.clamp(eps, -bound, bound)
+            samples = torch.where(rows_mask, samples, plain)
+            pushes = torch.where(rows_mask, pushes, plain)
     terms = cost_fn(state, params, samples)
     if isinstance(temperature, torch.Tensor):
         lam = temperature.to(dtype=dt, device=dev).reshape(-1)
@@ -200,8 +220,9 @@ def mppi_step(
     ess = torch.where(valid, weights.square().sum(-1).reciprocal(), 0.0)
     first = new_plan[:, 0]
     if action_map is not None:
-        first = torch.clamp(torch.einsum("bij,bj->bi", action_map.to(dtype=dt, device=dev), first),
-                            -bound, bound)
+        mapped = torch.einsum("bij,bj->bi", action_map.to(dtype=dt, device=dev), first)
+        fitted = fit_box(mapped, bound) if map_fit == "scale" else torch.clamp(mapped, -bound, bound)
+        first = fitted if map_mask is None else torch.where(map_mask.to(device=dev).reshape(b, 1), fitted, first)
     return MPPIResult(
         action=first,
         plan=new_plan,
@@ -615,7 +636,8 @@ class MPPIRows:
         self._has_plan[idx] = True
 
     def step(self, rows: Sequence[int], state: ContactState, params: CostParams, prior: torch.Tensor, *,
-             action_map: torch.Tensor | None = None) -> MPPIResult:
+             action_map: torch.Tensor | None = None, map_fit: str = "clip",
+             map_mask: torch.Tensor | None = None) -> MPPIResult:
         """One MPPI step of ``rows`` (R of them): ``state`` and ``params`` of batch R,
         ``prior`` (R, 3) [m per step], ``action_map`` (R, 3, 3) or None (see
         :func:`mppi_step`). Returns the batched result (R rows) and keeps each row's plan
@@ -639,7 +661,8 @@ class MPPIRows:
             result = mppi_step(plan, prior, state, params, noise_l=self.noise_factor, max_offset=bound,
                                num_samples=cfg.num_samples, num_warm=cfg.num_warm, temperature=temperature,
                                include_nominal=cfg.include_nominal, cost_fn=self._shell._cost_fn,
-                               noise=noise, action_map=action_map)
+                               noise=noise, action_map=action_map, map_fit=map_fit,
+                               map_mask=map_mask)
             plan = result.plan
         assert result is not None
         if cfg.refine_steps > 0 and action_map is None:

@@ -75,6 +75,10 @@ class EpisodeConfig(BaseModel):
         steps: control-step budget (paper: 200).
         success_consecutive: consecutive in-band steps for success (paper: 20).
         stop_on_success: end the episode at success (paper: yes).
+        hold_after_success: with ``stop_on_success``, run this many more steps after the
+            success step before ending (what the robustness sweep's hold column measures:
+            the summary's ``hold_*`` fields); 0: end at success. The step budget still ends
+            the episode.
         out_dir: run folder (config.json, steps.jsonl, summary.json, plots); None: no files.
         plots: write PNG plots when matplotlib is installed.
         video: write an MP4 (needs an offscreen GL backend and imageio-ffmpeg).
@@ -100,6 +104,7 @@ class EpisodeConfig(BaseModel):
     steps: Annotated[int, Field(ge=1, le=5000)] = 200
     success_consecutive: Annotated[int, Field(ge=1, le=1000)] = 20
     stop_on_success: bool = True
+    hold_after_success: Annotated[int, Field(ge=0, le=5000)] = 0
     out_dir: str | None = None
     plots: bool = True
     video: bool = False

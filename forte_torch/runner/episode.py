@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 import torch
 
 from forte_torch._safe_io import check_output_dir, make_output_dir, refuse_symlink
+from forte_torch.control.config import ControllerConfig
 from forte_torch.control.controller import ControllerRow
 from forte_torch.estimation.priors import prior_matrix
 from forte_torch.exceptions import ConfigError, PlantError
@@ -74,6 +75,15 @@ class ActRequest(NamedTuple):
     params: Any = None  # CostParams of batch 1 (None: no action, the episode ends)
     prior: torch.Tensor | None = None  # (3,) action prior [m per step]
     push: bool = False  # plan in pushes (ForceController.push_map)
+
+
+def plans_in_pushes(push_prior: bool, face: Any, in_contact: bool, control: ControllerConfig) -> bool:
+    """Whether a row plans in pushes this step (:meth:`ForceController.push_map`): in
+    contact under ``control.push_in_contact``, and on a contact set of a family that names
+    pushes (``TaskFamily.push_prior``) in contact or outside ``press`` mode. The episode and
+    plan verification both ask this."""
+    on_set = push_prior and face.is_set and (in_contact or face.mode != "press")
+    return bool(on_set or (in_contact and control.push_in_contact))
 
 
 class ControllerSpec(NamedTuple):
@@ -217,7 +227,8 @@ class Episode:
         """The summary of an episode that :meth:`advance` ended (or that ran out of steps)."""
         assert self.controller is not None
         last_step = self.last_step
-        if self.status == "success" and self.cfg.stop_on_success and self.stats.success_step is not None:
+        if (self.status == "success" and self.cfg.stop_on_success and self.cfg.hold_after_success == 0
+                and self.stats.success_step is not None):
             last_step = self.stats.success_step
         return self._finish(self.status, self.error, last_step, self.controller.sigma)
 
@@ -293,7 +304,8 @@ class Episode:
             self.stats.sigma_at_success = ctl.press_stiffness(face.normal)
         f_true_n = self.family.true_normal_force(gt.contact_forces, face.normal)
         self.stats.max_force_true = max(self.stats.max_force_true, f_true_n)
-        done = (self.stats.success_step is not None and self.cfg.stop_on_success) or t == self.cfg.steps
+        done = ((self.stats.success_step is not None and self.cfg.stop_on_success
+                 and t >= self.stats.success_step + self.cfg.hold_after_success) or t == self.cfg.steps)
         # ---- safety layer, then the MPPI with Sigma_hat (for all rows at once, by the loop)
         band_phase = (phase.f_min, phase.f_max)
         if done:
@@ -301,8 +313,7 @@ class Episode:
         else:
             params, prior = self._cost_params(phase, face, ctl.dtype)
             # held by the contact (or carrying the body): plan in pushes (ForceController.push_map)
-            push = bool(self.family.push_prior and face.is_set
-                        and (reading.in_contact or face.mode != "press"))
+            push = plans_in_pushes(self.family.push_prior, face, reading.in_contact, self.cfg.control)
             request = ActRequest(reading, band_phase, x_ee, x_c, params, prior, push)
         self.action, mppi_log, engaged = yield request
         if engaged:

@@ -58,6 +58,9 @@ class EpisodeSummary:
         max_force_n: the largest sensed F_n [N]; max_force_n_true: the largest ground-truth
             hand-object normal force [N].
         first_contact_step: first step in contact (None: never).
+        hold_steps, hold_in_band_steps, hold_in_band_ratio: with ``stop_on_success`` false
+            or ``hold_after_success`` > 0, the steps run after the success step, how many of them were in band, and their
+            ratio (None: no step after success).
         press_step: first step in a phase after the first (None: never).
         band: the task band [N] used for evaluation; target_force: F* [N].
         k_true: the declared stiffness along the press axis [N/m] (None: none declared).
@@ -139,6 +142,9 @@ class EpisodeSummary:
     max_tilt_deg: float | None = None
     max_wall_force_n: float | None = None
     final_wall_gap_m: float | None = None
+    hold_steps: int = 0
+    hold_in_band_steps: int = 0
+    hold_in_band_ratio: float | None = None
     log_lines: int | None = None
     log_digest: str | None = None
     summary_digest: str | None = None
@@ -315,6 +321,8 @@ class EpisodeStats:
     press_step: int | None = None
     success_step: int | None = None
     sigma_at_success: float | None = None
+    hold_steps: int = 0
+    hold_in_band_steps: int = 0
 
     def observe(self, t: int, f_n: float, in_contact: bool, phase_idx: int, in_band: bool,
                 success: Callable[[int], bool], *, valid: bool = True) -> None:
@@ -326,6 +334,10 @@ class EpisodeStats:
             self.first_contact = t
         if phase_idx > 0 and self.press_step is None:
             self.press_step = t
+        if self.success_step is not None and t > self.success_step:  # holding after success
+            self.hold_steps += 1
+            self.hold_in_band_steps += int(valid and in_band)
+            return
         if self.success_step is not None or not valid:
             return
         self.consecutive = self.consecutive + 1 if in_band else 0
@@ -382,6 +394,8 @@ def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
         required_force_n=round_value(float(feas.required_N)) if feas is not None else None,
         available_force_n=round_value(float(feas.budget_N)) if feas is not None else None,
         feasibility=feas.message if feas is not None else None, **task_fields,
+        hold_steps=stats.hold_steps, hold_in_band_steps=stats.hold_in_band_steps,
+        hold_in_band_ratio=round(stats.hold_in_band_steps / stats.hold_steps, 6) if stats.hold_steps else None,
         log_lines=ep.log.lines,
         log_digest=ep.log.digest, run_dir=str(run_dir) if run_dir is not None else None, timing=tdict,
     )

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -222,8 +223,15 @@ class _Candidate:
     def start(self) -> None:
         return None
 
+    @functools.cached_property
+    def control(self) -> Any:
+        """The candidate's :class:`ControllerConfig`: the loop's defaults, no safety layer."""
+        from forte_torch.control.config import ControllerConfig
+
+        return ControllerConfig(alpha=self.surrogate.alpha, safety=False)
+
     def controller_spec(self) -> Any:
-        from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
+        from forte_torch.control.config import MPPIConfig, OSCConfig
         from forte_torch.estimation.config import EstimatorConfig
         from forte_torch.runner.episode import ControllerSpec
 
@@ -231,7 +239,7 @@ class _Candidate:
         return ControllerSpec(
             estimator=EstimatorConfig(), osc=OSCConfig(), sigma0=self.sigma0, seed=cfg.seed, k_c=st.k_c.to(torch.float64),
             mppi=MPPIConfig(num_samples=cfg.num_samples, horizon=cfg.horizon, dt=st.dt, seed=cfg.seed, dtype="float64"),
-            control=ControllerConfig(alpha=st.alpha, safety=False))
+            control=self.control)
 
     def robot(self) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError("the surrogate has no arm model: its K_c is held")
@@ -241,7 +249,7 @@ class _Candidate:
 
     def stages(self, t: int) -> Any:
         from forte_torch.control.controller import ContactReading
-        from forte_torch.runner.episode import ActRequest
+        from forte_torch.runner.episode import ActRequest, plans_in_pushes
         from forte_torch.tasks.geometry import phase_cost_params
 
         dt_, i, mon, geometry = torch.float64, self.row, self.monitor, self.geometry
@@ -261,8 +269,8 @@ class _Candidate:
             return True
         params = phase_cost_params(phase, face, self.cfg.band_margin, dt_)
         prior = torch.tensor([float(v) for v in phase.action_prior], dtype=dt_)
-        push = self.surrogate.push and face.is_set and (in_contact or face.mode != "press")
-        self.action, _, _ = yield ActRequest(reading, band, x, x_c, params, prior, bool(push))
+        push = plans_in_pushes(self.surrogate.push, face, in_contact, self.control)
+        self.action, _, _ = yield ActRequest(reading, band, x, x_c, params, prior, push)
         return False
 
     def _observe(self, x: torch.Tensor, face: Any, x_c: torch.Tensor, f: float,

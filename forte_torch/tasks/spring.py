@@ -225,7 +225,7 @@ def _button_xml(p: dict[str, Any]) -> str:
         f'<joint name="button_slide" type="slide" axis="0 0 1" range="{-BUTTON_TRAVEL:g} 0" '
         f'limited="true" stiffness="{k:.9g}" springref="{springref:.9g}" damping="{p["damping"]:.9g}"/>'
         f'<geom name="button_cap" type="cylinder" size="{CAP_RADIUS:g} {CAP_HALF_HEIGHT:g}" '
-        'rgba="0.85 0.15 0.12 1" contype="0" conaffinity="1" mass="0" friction="1 0.005 0.0001" solref="0.004 1"/>'
+        'rgba="0.85 0.15 0.12 1" contype="0" conaffinity="1" mass="0" friction="1 0.005 0.0001" solref="0.004 1" priority="1"/>'
         '<site name="button_top" pos="0 0 0.02" size="0.004" rgba="1 1 1 1"/>'
         "</body></body>"
     )

@@ -2,10 +2,13 @@
 
 k = 200 N/m, Sigma_hat = k n n^T (the model's own error, not the estimator's). The EE
 approaches to 5 mm above the cap, presses with a 1 cm offset (ramp), then holds with the
-offset that balances K_c u = k d* at 2 cm depth. Measured with experiments/rollout_check.py
-and this sequence: ramp |F_pred - F_meas| <= 0.17 N, steady hold <= 0.045 N (of ~3.5 N).
-The bounds below keep a margin of about 2x; an alpha off by half or a wrong K_c or sign
-fails them.
+offset that balances K_c u = k d* at 2 cm depth. Measured with this sequence: ramp
+|F_pred - F_meas| <= 0.20 N, steady hold <= 0.134 N (of ~3.65 N), the plant above the
+model. Since the cap's contact uses its own softness (solref 0.004, priority 1; issue 21)
+the hand no longer sinks ~1 mm into the cap, and the EE site's depth then reads about 0.7 mm
+less than the cap's travel (0.134 N / 200 N/m). Before, that sink hid it (hold <= 0.045 N).
+The bounds below keep a margin of about 1.5-2x; an alpha off by half or a wrong K_c or
+sign fails them.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ sim = pytest.importorskip("forte_torch.sim")
 F64 = torch.float64
 K = 200.0
 RAMP_BOUND_N = 0.3
-HOLD_BOUND_N = 0.12
+HOLD_BOUND_N = 0.25
 
 
 def _predict(obs, x_c, normal, k_c, alpha, u) -> float:

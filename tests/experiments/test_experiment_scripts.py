@@ -115,8 +115,11 @@ def test_bench_import_runs(tmp_path):
 def test_robustness_sweep_tiny(tmp_path):
     out = run_script("robustness_sweep.py", "--tiny", "--out", str(tmp_path / "rob"), cwd=tmp_path)
     assert "| fault" in out and "crashes" in out
-    assert_files(tmp_path / "rob", "sweep.json", "robustness.md", "robustness.csv", "faults.md",
-                 "robustness_heatmap.png")
+    assert "| tilt_deg" in out and "| k_eff" in out, "the tilted and foam tables are printed"
+    assert_files(tmp_path / "rob", "sweep.json", "robustness.md", "robustness.csv", "robustness_by_n.md",
+                 "tilted.md", "foam.md", "faults.md", "robustness_heatmap.png")
+    md = (tmp_path / "rob" / "robustness.md").read_text(encoding="utf-8")
+    assert "hold in band (min, mean)" in md and "| 100%, 100%" in md, "the hold column: k = 200 holds"
     sweep = json.loads((tmp_path / "rob" / "sweep.json").read_text())
     assert set(sweep["grid"]) == {"scene_params.k", "mppi.num_samples", "estimator.kind", "seed"}
 

@@ -15,6 +15,11 @@ from forte_torch.tasks.geometry import FaceGeometry
 from forte_torch.tasks.spring import CAP_RADIUS, ON_FACE_TOL_M
 
 D = torch.float64
+#: The loop's pushes switched off (planning offsets, clipped per axis, no tangent hold): the
+#: hand then slides off the cap at k = 1600, seed 0 (Σ̂ -88.2 % without the gate, -13.6 %
+#: with it), which these tests need. With the pushes on, it succeeds
+#: (tests/runner/test_force_regulation.py), and so does the old N = 256 runaway case.
+OFFSETS = {"push_in_contact": False, "push_fit": "clip", "tangent_gain": 0.0}
 
 
 def _phase(scene: str):
@@ -72,17 +77,17 @@ def test_off_the_face_the_gate_stays_shut() -> None:
 
 
 def test_the_runaway_no_longer_learns_from_the_floor(tmp_path) -> None:
-    """The N = 256 runaway (``forte run spring_button --k 800 --seed 1 --set
-    mppi.num_samples=256``): the hand slips off the cap at step 23. On main before this
-    change the update-on-prediction gate kept learning from the cap's rim and then the
-    floor, and Σ̂ ended 80 % low; now it stops at the rim, the monitor sees the slip, and
-    Σ̂ ends within 30 % of k."""
+    """A hand that slips off the cap (k = 1600, seed 0, with :data:`OFFSETS`; first seen as
+    the N = 256 runaway at k = 800, which no longer slips). Without the gate the
+    update-on-prediction path kept learning from the cap's rim and then the floor, and Σ̂
+    ended 88 % low; with it the updates stop at the rim, the monitor sees the slip, and Σ̂
+    ends within 30 % of k."""
     import json
 
     from forte_torch.runner import run_episode
 
-    s = run_episode({"scene_params": {"k": 800.0}, "seed": 1, "mppi": {"num_samples": 256},
-                     "out_dir": str(tmp_path / "run"), "plots": False, "threads": 1})
+    s = run_episode({"scene_params": {"k": 1600.0}, "seed": 0,
+                     "control": OFFSETS, "out_dir": str(tmp_path / "run"), "plots": False, "threads": 1})
     with (tmp_path / "run" / "steps.jsonl").open() as f:
         rows = [json.loads(line) for line in f]
     facts, _ = _phase("spring_button")
@@ -92,16 +97,16 @@ def test_the_runaway_no_longer_learns_from_the_floor(tmp_path) -> None:
     assert off, "the run no longer slips off the cap: pick another runaway case"
     assert not any(r["est_updated"] for r in off)
     assert s.events.get("off_face", 0) >= 1
-    assert abs(s.sigma_press / 800.0 - 1.0) <= 0.30, s.sigma_press
+    assert abs(s.sigma_press / 1600.0 - 1.0) <= 0.30, s.sigma_press
 
 
 def test_the_ablation_without_the_face_gate_learns_from_beside_the_cap() -> None:
-    """``control.face_gate=false`` is the loop before issue 21 (its step log is bit-identical to
-    the pre-gate code's on this case): the estimator learns beside the cap and Σ̂ collapses."""
+    """``control.face_gate=false`` with :data:`OFFSETS` is the pre-gate loop on this case: the
+    estimator learns beside the cap and Σ̂ collapses."""
     from forte_torch.runner import run_episode
 
-    cfg = {"scene_params": {"k": 800.0}, "seed": 1, "mppi": {"num_samples": 256}, "plots": False, "threads": 1}
-    off = run_episode({**cfg, "control": {"face_gate": False}})
+    cfg = {"scene_params": {"k": 1600.0}, "seed": 0, "plots": False, "threads": 1, "control": OFFSETS}
+    off = run_episode({**cfg, "control": {**OFFSETS, "face_gate": False}})
     on = run_episode(cfg)
-    assert off.sigma_press / 800.0 - 1.0 < -0.5 < on.sigma_press / 800.0 - 1.0
+    assert off.sigma_press / 1600.0 - 1.0 < -0.5 < on.sigma_press / 1600.0 - 1.0
     assert "off_face" not in off.events and on.events.get("off_face", 0) >= 1
