@@ -127,6 +127,7 @@ class ForceController:
         self._held_kc = False                            # K_c given, never refreshed
         self._has_kc = np.zeros(b, dtype=bool)
         self._steps = np.zeros(b, dtype=np.int64)        # act calls per row
+        self._since_set = np.zeros(b, dtype=np.int64)    # estimator updates since Sigma_hat was set
         self._pushing = np.zeros(b, dtype=bool)
         # the safety layer
         self._over = np.zeros(b, dtype=np.int64)         # consecutive over-force readings
@@ -170,13 +171,18 @@ class ForceController:
         """One estimator update of ``row`` when the gate is open; whether Sigma_hat moved."""
         if not reading.gate:
             return False
-        res = self._update(self.sigma[row].clone(), force, delta)
+        cfg = self.estimator_config
+        eta = cfg.gain(int(self._since_set[row])) if cfg.gain_decay else None
+        res = self._update(self.sigma[row].clone(), force, delta, eta=eta)
         self.sigma[row] = res.stiffness
+        self._since_set[row] += int(bool(res.updated))
         return bool(res.updated)
 
     def reset_estimate(self, sigma: torch.Tensor, *, row: int = 0) -> None:
-        """Replace a row's Sigma_hat (a revision that re-initialises it to the new prior)."""
+        """Replace a row's Sigma_hat (a revision that re-initialises it to the new prior); its
+        gain schedule starts again."""
         self.sigma[row] = sigma.to(torch.float64)
+        self._since_set[row] = 0
 
     def press_stiffness(self, normal: torch.Tensor, *, row: int = 0) -> float:
         """``n^T Sigma_hat n`` [N/m] of one row."""

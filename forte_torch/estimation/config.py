@@ -134,6 +134,15 @@ class EstimatorConfig:
         floor: eigenvalue floor [N/m] (floating-point safety only for eq. 2), in (0, 1e3].
         step_clip: riemannian only: optional per-step relative clip in (0, 1) (authors': 0.025).
         eig_max: euclidean_clipped only: upper eigenvalue clip [N/m].
+        gain_decay: the normalised step's gain schedule: the n-th update since the estimate
+            was set (the prior, or a revision that resets it) uses
+            ``max(eta0_min, eta0 / (1 + n / gain_decay))``. With a constant η₀ = 0.5 every
+            reading moves the estimate by half its own error, so per-reading noise (the
+            cap's damping at k = 25 spreads F/δ by ±20 %) stays on the estimate at about
+            ±11 %. None: 20 under ``step="normalized"``, 0 (off) under ``step="paper"``;
+            0: a constant rate (the estimator before issue 21).
+        eta0_min: the schedule's floor in (0, eta0] (0.05), so the estimate still follows
+            a stiffness that changes.
         prior: per-axis prior levels. None: the first plan's ``stiffness_prior`` in the loop;
             MEDIUM on every axis (the paper's start) for a standalone estimator.
         levels: stiffness of each prior level.
@@ -148,6 +157,8 @@ class EstimatorConfig:
     floor: float = 0.1
     step_clip: float | None = None
     eig_max: float = 1e5
+    gain_decay: float | None = None
+    eta0_min: float = 0.05
     prior: tuple[StiffnessLevel | str, ...] | StiffnessLevel | str | None = None
     levels: PriorLevels = field(default_factory=PriorLevels)
 
@@ -177,6 +188,17 @@ class EstimatorConfig:
                 raise ConfigError("estimator.step_clip applies to kind 'riemannian' only")
             if not 0 < self.step_clip < 1:
                 raise ConfigError(f"estimator.step_clip must lie in (0, 1), got {self.step_clip!r}")
+        decay = (20.0 if step is StepRule.NORMALIZED else 0.0) if self.gain_decay is None else self.gain_decay
+        if not (isinstance(decay, int | float) and not isinstance(decay, bool) and math.isfinite(decay)
+                and 0 <= decay <= 1e6):
+            raise ConfigError(f"estimator.gain_decay must be a number of updates in [0, 1e6] (0: off), "
+                              f"got {self.gain_decay!r}")
+        if decay > 0 and step is not StepRule.NORMALIZED:
+            raise ConfigError("estimator.gain_decay applies to step 'normalized' only; "
+                              f"step {step.value!r} accepts gain_decay 0 (its fixed rate eta)")
+        object.__setattr__(self, "gain_decay", float(decay))
+        if not (isinstance(self.eta0_min, int | float) and 0 < self.eta0_min <= self.eta0):
+            raise ConfigError(f"estimator.eta0_min must lie in (0, eta0={self.eta0:g}], got {self.eta0_min!r}")
         if not self.eig_max > self.floor:
             raise ConfigError(f"estimator.eig_max ({self.eig_max}) must exceed floor ({self.floor})")
         if self.prior is not None:
@@ -193,6 +215,13 @@ class EstimatorConfig:
     def rate(self) -> float:
         """The rate of the step rule in force: η₀ (normalized) or η (paper)."""
         return float(self.eta0 if self.normalized else self.eta)  # type: ignore[arg-type]
+
+    def gain(self, n_updates: int) -> float:
+        """The rate of the ``n_updates``-th update since the estimate was set: η₀ under the
+        normalised step's schedule (:attr:`gain_decay`), else :attr:`rate`."""
+        if not self.gain_decay:
+            return self.rate
+        return max(float(self.eta0_min), float(self.eta0) / (1.0 + n_updates / float(self.gain_decay)))
 
     @property
     def topology(self) -> PriorTopology:

@@ -82,8 +82,10 @@ class StiffnessEstimator(nn.Module):
         initial: optional (…, 3, 3) SPD start (default: the prior matrix). Checked.
         dtype, device: of the state.
 
-    Buffers: ``stiffness`` (*batch, 3, 3), ``prior_stiffness`` (3, 3), and the counters
-    ``n_updates``, ``n_nonfinite``, ``n_floored`` (*batch) int64.
+    Buffers: ``stiffness`` (*batch, 3, 3), ``prior_stiffness`` (3, 3), the counters
+    ``n_updates``, ``n_nonfinite``, ``n_floored`` (*batch) int64, and ``n_since_set``
+    (*batch) int64: the updates since the estimate was last set, which the normalised
+    step's gain schedule reads (:meth:`EstimatorConfig.gain`).
     """
 
     stiffness: torch.Tensor
@@ -91,6 +93,7 @@ class StiffnessEstimator(nn.Module):
     n_updates: torch.Tensor
     n_nonfinite: torch.Tensor
     n_floored: torch.Tensor
+    n_since_set: torch.Tensor
 
     def __init__(
         self,
@@ -123,6 +126,7 @@ class StiffnessEstimator(nn.Module):
         self.register_buffer("n_updates", zeros.clone())
         self.register_buffer("n_nonfinite", zeros.clone())
         self.register_buffer("n_floored", zeros.clone())
+        self.register_buffer("n_since_set", zeros.clone())
 
     @property
     def eta(self) -> float:
@@ -133,9 +137,14 @@ class StiffnessEstimator(nn.Module):
         self, force: torch.Tensor, delta: torch.Tensor, mask: torch.Tensor | None = None
     ) -> EstimatorStep:
         """Update from one reading: force (*batch, 3) [N], delta (*batch, 3) [m]."""
-        res = self._update(self.stiffness, force, delta, mask=mask)
+        eta = None
+        if self.config.gain_decay:
+            n = self.n_since_set.to(self.stiffness.dtype)
+            eta = torch.clamp(self.config.eta0 / (1.0 + n / self.config.gain_decay), min=self.config.eta0_min)
+        res = self._update(self.stiffness, force, delta, mask=mask, eta=eta)
         self.stiffness = res.stiffness.detach()
         self.n_updates += res.updated.long()
+        self.n_since_set += res.updated.long()
         self.n_nonfinite += res.nonfinite.long()
         self.n_floored += res.floored.long()
         return EstimatorStep(res.stiffness.detach(), res.updated, res.nonfinite, res.floored)
@@ -154,6 +163,7 @@ class StiffnessEstimator(nn.Module):
         self.prior_stiffness = prior
         if not keep_matrix:
             self.stiffness = prior.expand_as(self.stiffness).clone()
+            self.n_since_set.zero_()
 
     def eigenvalues(self) -> torch.Tensor:
         """Eigenvalues of the current estimates, ascending: (*batch, 3)."""

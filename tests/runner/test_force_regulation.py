@@ -78,3 +78,14 @@ def test_the_cap_meets_the_hand_with_its_own_contact_softness() -> None:
     depth = top - float(obs.ee_pos[2])
     assert f_z > 10.0
     torch.testing.assert_close(f_z / depth, k, rtol=0.05, atol=0.0)
+
+
+@pytest.mark.slow
+def test_the_estimate_at_success_is_within_ten_percent_at_k_25() -> None:
+    """k = 25, N = 64, seed 2: the constant gain ended -17.1 % at success (the worst of
+    that row of the sweep); the gain schedule ends at +1.4 %."""
+    s = _run(25.0, seed=2, mppi={"num_samples": 64})
+    assert s.status == "success"
+    assert abs(s.sigma_press_rel_error_at_success) <= 0.10, s.sigma_press_rel_error_at_success
+    off = _run(25.0, seed=2, mppi={"num_samples": 64}, estimator={"gain_decay": 0})
+    assert abs(off.sigma_press_rel_error_at_success) > 0.10, "the ablation: a constant gain"
