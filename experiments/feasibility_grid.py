@@ -42,6 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--mus", type=float, nargs="+", default=[0.2, 0.5, 0.8])
     p.add_argument("--lift-m", type=float, default=0.01, help="least COM rise that counts as a lift [m]")
     args = p.parse_args(argv)
+    C.resolve_out(args, "feasibility_grid")
     masses, mus = (args.masses[:2], args.mus[:1]) if args.tiny else (args.masses, args.mus)
     family = family_of_scene("wall_lift")
     cells, runs = [], []

@@ -186,6 +186,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--k-sweep", action="store_true",
                    help="also run verification with K in {1, 2, 4, 8} (its own table)")
     args = p.parse_args(argv)
+    C.resolve_out(args, "table2_validator_ablation")
     t0 = time.perf_counter()
     entries = cache_entries(args.plans_dir)
     if not entries:

@@ -204,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--planners", nargs="+", choices=("scripted", "cache"), default=["scripted", "cache"])
     p.add_argument("--video", action="store_true", help="one MP4 per task (contact-set arm, scripted, seed 0)")
     args = p.parse_args(argv)
+    C.resolve_out(args, "table3_box_wall")
     if args.video:
         import os
 

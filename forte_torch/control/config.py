@@ -297,6 +297,11 @@ class ControllerConfig:
             the face, force control along n (0: none, the loop before issue 21). The
             eq. (3) tracking term alone does not hold the hand: a lateral error of 3 cm costs
             less than a force error of 1 N under the plans' weights.
+        tangent_ramp_steps: the tangent hold's share rises linearly over the first this many
+            steps of a push (from contact), so a hand that lands off the goal's line is not
+            pulled sideways at once under load (one SmolLM2 plan at k = 800 landed 2.4 cm off
+            the cap's axis, and the full pull at contact slipped the fingers off the cap's
+            rim). 0: the full share from the first step.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -317,12 +322,15 @@ class ControllerConfig:
     push_in_contact: bool = True
     push_fit: str = "scale"
     tangent_gain: float = 0.5
+    tangent_ramp_steps: int = 10
 
     def __post_init__(self) -> None:
         own = "control."
         if self.push_fit not in ("scale", "clip"):
             raise ConfigError(f"{own}push_fit must be 'scale' or 'clip', got {self.push_fit!r}")
         _finite("tangent_gain", self.tangent_gain, 0.0, 1.0, lo_open=False, owner=own)
+        if not isinstance(self.tangent_ramp_steps, int) or not 0 <= self.tangent_ramp_steps <= 1000:
+            raise ConfigError(f"{own}tangent_ramp_steps must be an int in [0, 1000], got {self.tangent_ramp_steps!r}")
         if self.cost_weights is not None:
             w = tuple(self.cost_weights)
             if len(w) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) and v >= 0 for v in w):

@@ -129,6 +129,7 @@ class ForceController:
         self._steps = np.zeros(b, dtype=np.int64)        # act calls per row
         self._since_set = np.zeros(b, dtype=np.int64)    # estimator updates since Sigma_hat was set
         self._pushing = np.zeros(b, dtype=bool)
+        self._push_steps = np.zeros(b, dtype=np.int64)  # consecutive act calls in pushes
         # the safety layer
         self._over = np.zeros(b, dtype=np.int64)         # consecutive over-force readings
         self.backing_off = np.zeros(b, dtype=bool)
@@ -292,14 +293,18 @@ class ForceController:
         return out, capped
 
     def _hold_tangent(self, action: np.ndarray, goal: torch.Tensor, x_ee: torch.Tensor,
-                      normal: np.ndarray) -> np.ndarray:
+                      normal: np.ndarray, push_steps: np.ndarray) -> np.ndarray:
         """``action`` (R, 3) plus ``tangent_gain`` times the goal's offset from the EE in the
         face plane, brought back into the action box along its own direction: the hand is
-        position-controlled along the face while the MPPI regulates the force along n."""
+        position-controlled along the face while the MPPI regulates the force along n. The
+        share ramps up over the first ``tangent_ramp_steps`` steps of a push (``push_steps``
+        (R,): this one's count, 1 on the first)."""
         err = goal.detach().to(torch.float64).reshape(-1, 3).expand(action.shape[0], 3).numpy() \
             - x_ee.detach().to(torch.float64).numpy()
         err_t = err - _dot(err, normal)[:, None] * normal
-        out = action + self.config.tangent_gain * err_t
+        ramp = self.config.tangent_ramp_steps
+        share = self.config.tangent_gain * (np.minimum(1.0, push_steps / ramp) if ramp > 0 else 1.0)
+        out = action + np.reshape(share, (-1, 1)) * err_t
         bound = self.mppi.max_offset.to(torch.float64).numpy()
         return out / np.maximum(np.max(np.abs(out) / bound, axis=-1, keepdims=True), 1.0)
 
@@ -354,6 +359,7 @@ class ForceController:
             js = np.flatnonzero(switch).tolist()
             self.mppi.warm_start([rows[j] for j in js], prior[js].to(self.dtype).unsqueeze(1).expand(
                 len(js), self.mppi.config.horizon, 3))
+        self._push_steps[idx] = np.where(push_t, self._push_steps[idx] + 1, 0)
         self._pushing[idx] = push_t
         actions = torch.zeros(r, 3, dtype=torch.float64)
         logs: list[dict[str, Any]] = [{} for _ in range(r)]
@@ -407,7 +413,7 @@ class ForceController:
         n_np = normal.detach().numpy()
         raw = result.action.detach().to(torch.float64).numpy()
         if pushing.any() and not p.has_set and self.config.tangent_gain > 0:
-            held = self._hold_tangent(raw, p.goal, x_ee, n_np)
+            held = self._hold_tangent(raw, p.goal, x_ee, n_np, self._push_steps[idx])
             raw = np.where(pushing[:, None], held, raw)
         action, capped = self._cap(idx, raw, n_np)
         back = self.backing_off[idx]

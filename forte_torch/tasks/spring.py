@@ -202,6 +202,15 @@ def _spring_facts(name: str, p: dict[str, Any]) -> SceneFacts:
     )
 
 
+def _cap_priority(p: dict[str, Any]) -> str:
+    """The upright cap's contact uses its own softness (``priority``), not an average with
+    the fingers' solref 0.02: the mixed contact is a ~19 kN/m spring in series with the
+    cap's, and the hand read 1495 N/m at rest on a 1600 N/m cap (the estimate ended 13 %
+    low there). The tilted cap keeps the mixed contact: a finger's corner meets it, and with
+    the stiffer contact the corner slips (Table III's tilted set arm went 10/10 -> 6/10)."""
+    return ' priority="1"' if float(p.get("tilt_deg", 0.0)) == 0.0 else ""
+
+
 def _button_xml(p: dict[str, Any]) -> str:
     tilt = math.radians(p.get("tilt_deg", 0.0))
     quat = (math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0)  # about world y
@@ -225,7 +234,8 @@ def _button_xml(p: dict[str, Any]) -> str:
         f'<joint name="button_slide" type="slide" axis="0 0 1" range="{-BUTTON_TRAVEL:g} 0" '
         f'limited="true" stiffness="{k:.9g}" springref="{springref:.9g}" damping="{p["damping"]:.9g}"/>'
         f'<geom name="button_cap" type="cylinder" size="{CAP_RADIUS:g} {CAP_HALF_HEIGHT:g}" '
-        'rgba="0.85 0.15 0.12 1" contype="0" conaffinity="1" mass="0" friction="1 0.005 0.0001" solref="0.004 1" priority="1"/>'
+        'rgba="0.85 0.15 0.12 1" contype="0" conaffinity="1" mass="0" friction="1 0.005 0.0001" solref="0.004 1"'
+        f'{_cap_priority(p)}/>'
         '<site name="button_top" pos="0 0 0.02" size="0.004" rgba="1 1 1 1"/>'
         "</body></body>"
     )

@@ -85,11 +85,15 @@ def _act(ctl: ForceController, *, push: bool, x_ee: torch.Tensor, contact_set: b
 
 def test_the_tangent_hold_pulls_a_point_target_back_along_the_face_only() -> None:
     x = torch.tensor([0.03, -0.01, -0.01], dtype=D)  # 3 cm and 1 cm beside the goal's line
-    held = _act(_controller(tangent_gain=0.5), push=True, x_ee=x)
+    held = _act(_controller(tangent_gain=0.5, tangent_ramp_steps=0), push=True, x_ee=x)
     free = _act(_controller(tangent_gain=0.0), push=True, x_ee=x)
     # the same MPPI step (same seed) plus 0.5 x the in-plane offset (-0.03, +0.01, 0), fitted
     want = free + torch.tensor([-0.015, 0.005, 0.0], dtype=D)
     assert_close(held, want / max(1.0, float((want.abs() / 0.05).max())))
+    # ramped over 10 steps of the push: a tenth of that share on its first step
+    ramped = _act(_controller(tangent_gain=0.5, tangent_ramp_steps=10), push=True, x_ee=x)
+    want = free + torch.tensor([-0.0015, 0.0005, 0.0], dtype=D)
+    assert_close(ramped, want / max(1.0, float((want.abs() / 0.05).max())))
     # offsets (not pushes) and contact sets are left to the MPPI
     assert_close(_act(_controller(tangent_gain=0.5), push=False, x_ee=x),
                  _act(_controller(tangent_gain=0.0), push=False, x_ee=x), rtol=0, atol=0)
@@ -114,6 +118,7 @@ def test_pushes_in_contact_for_every_family_unless_switched_off() -> None:
     ("push_fit", "shrink", r"push_fit must be 'scale' or 'clip'"),
     ("tangent_gain", 1.5, r"tangent_gain must lie in \[0, 1\]"),
     ("tangent_gain", -0.1, r"tangent_gain must lie in \[0, 1\]"),
+    ("tangent_ramp_steps", 2.5, r"tangent_ramp_steps must be an int in \[0, 1000\]"),
 ])
 def test_bad_loop_settings_name_what_is_accepted(field: str, value, match: str) -> None:
     with pytest.raises(ConfigError, match=match):

@@ -125,6 +125,17 @@ def test_robustness_sweep_tiny(tmp_path):
 
 
 @pytest.mark.slow
+def test_force_loop_ablation_tiny(tmp_path):
+    out = run_script("force_loop_ablation.py", "--tiny", "--out", str(tmp_path / "abl"), cwd=tmp_path)
+    assert_files(tmp_path / "abl", "ablation.md", "ablation.csv")
+    md = (tmp_path / "abl" / "ablation.md").read_text(encoding="utf-8")
+    for variant in ("default", "no pushes in contact", "per-axis clip", "no tangent hold", "no tangent ramp",
+                    "constant estimator gain", "no face gate", "before issue 21"):
+        assert f"| {variant} " in md, variant
+    assert "24 run" in out
+
+
+@pytest.mark.slow
 def test_table3_box_wall_tiny(tmp_path):
     out = tmp_path / "t3"
     text = run_script("table3_box_wall.py", "--tiny", "--planners", "scripted", "--out", str(out),

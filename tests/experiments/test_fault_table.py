@@ -34,7 +34,8 @@ def test_the_latency_row_reproduces():
 
     row = _readme_row("force and pose latency 2 steps")
     cells = [c.strip() for c in row.strip("|").split("|")]
-    runs, crashes, statuses, successes = int(cells[1]), int(cells[2]), cells[3], int(cells[4])
+    # a successes cell may carry the earlier count in brackets: "15 [12]"
+    runs, crashes, statuses, successes = int(cells[1]), int(cells[2]), cells[3], int(cells[4].split()[0])
     configs = [{"scene": "spring_button", "scene_params": {"k": k}, "seed": seed, "threads": 1,
                 "plots": False, "plant": {"faults": FAULTS["latency_2steps"]}}
                for k in FAULT_KS for seed in SEEDS]
@@ -45,6 +46,9 @@ def test_the_latency_row_reproduces():
     budget = sorted(key for key, st in got.items() if st == "budget")
     # "budget 3 (k = 800, seeds 0–2)": the README names the runs that end at budget
     m = re.search(r"budget (\d+) \(k = (\d+), seeds (\d+)–(\d+)\)", statuses)
+    if "budget" not in statuses:  # every run succeeds
+        assert budget == [] and successes == len(configs), got
+        return
     assert m, statuses
     n, k, s0, s1 = (int(g) for g in m.groups())
     assert budget == [(float(k), s) for s in range(s0, s1 + 1)] and n == len(budget), got

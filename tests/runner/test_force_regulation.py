@@ -20,17 +20,18 @@ def _run(k: float, **cfg) -> object:
 @pytest.mark.slow
 def test_a_stiff_spring_succeeds_within_the_force_bound() -> None:
     """``forte run spring_button --k 1600``: was budget after 200 steps, 5 + 33 revisions,
-    Sigma_hat -85.9 %; now success at step 41, Sigma_hat +10.7 % at success (outside the
-    issue's 10 % target), max F_n 0.80 F_max."""
+    Sigma_hat -85.9 %; now success at step 41, Sigma_hat +5.7 % at success, max F_n
+    0.82 F_max."""
     s = _run(1600.0)
     assert s.status == "success", s.status
     assert s.max_force_n <= 1.5 * s.band[1]
-    assert abs(s.sigma_press_rel_error_at_success) <= 0.15, s.sigma_press_rel_error_at_success
+    assert abs(s.sigma_press_rel_error_at_success) <= 0.10, s.sigma_press_rel_error_at_success
 
 
 @pytest.mark.slow
 def test_the_runaway_case_succeeds() -> None:
-    """k = 800, seed 1, N = 256: the hand slid 10.6 cm off the cap and ended at budget."""
+    """k = 800, seed 1, N = 256: the hand slid 10.6 cm off the cap and ended at budget; now
+    success at step 40, Sigma_hat -0.1 % at success, max F_n 0.90 F_max."""
     s = _run(800.0, seed=1, mppi={"num_samples": 256})
     assert s.status == "success", s.status
     assert s.max_force_n <= 1.5 * s.band[1]
@@ -40,7 +41,7 @@ def test_the_runaway_case_succeeds() -> None:
 @pytest.mark.slow
 def test_the_hand_holds_the_band_after_success() -> None:
     """k = 800 held 100 steps past success: was 44 % of the steps in band with Sigma_hat
-    drifting to -88 %; now 100 % (seed 0)."""
+    drifting to -88 %; now 100 % (seed 0), Sigma_hat +3.2 % at the end."""
     s = _run(800.0, steps=300, hold_after_success=100)
     assert s.status == "success" and s.hold_steps == 100
     assert s.hold_in_band_ratio >= 0.9, s.hold_in_band_ratio
@@ -83,9 +84,41 @@ def test_the_cap_meets_the_hand_with_its_own_contact_softness() -> None:
 @pytest.mark.slow
 def test_the_estimate_at_success_is_within_ten_percent_at_k_25() -> None:
     """k = 25, N = 64, seed 2: the constant gain ended -17.1 % at success (the worst of
-    that row of the sweep); the gain schedule ends at +1.4 %."""
+    that row of the sweep); the gain schedule ends at +1.4 %, and holds 99 % in band."""
     s = _run(25.0, seed=2, mppi={"num_samples": 64})
     assert s.status == "success"
     assert abs(s.sigma_press_rel_error_at_success) <= 0.10, s.sigma_press_rel_error_at_success
     off = _run(25.0, seed=2, mppi={"num_samples": 64}, estimator={"gain_decay": 0})
     assert abs(off.sigma_press_rel_error_at_success) > 0.10, "the ablation: a constant gain"
+
+
+def test_only_the_upright_cap_takes_its_own_contact_softness() -> None:
+    """The tilted cap keeps the mixed contact: a finger's corner meets it, and with the cap's
+    own softness the corner slips (Table III's tilted set arm, k = 200 at 30 degrees, went
+    from 10/10 to 6/10 successes)."""
+    import mujoco
+
+    from forte_torch.sim.scenes import make_scene
+
+    def cap_priority(scene: str) -> int:
+        model = mujoco.MjModel.from_xml_string(make_scene(scene).xml)
+        return int(model.geom_priority[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "button_cap")])
+
+    assert cap_priority("spring_button") == 1
+    assert cap_priority("tilted_spring") == 0
+
+
+@pytest.mark.slow
+def test_a_hand_that_lands_off_the_axis_is_not_pulled_off_the_cap() -> None:
+    """Table II's SmolLM2 plan s25 at k = 800 lands 2.4 cm off the cap's axis. With the full
+    tangent hold from the first contact step the fingers slipped 6 cm sideways off the cap's
+    rim and the run ended at budget (full_rules went 18/18 -> 17/18); ramped over 10 steps it
+    succeeds at step 40."""
+    from pathlib import Path
+
+    plans = Path(__file__).resolve().parents[2] / "experiments" / "plans"
+    plan = plans / "spring-button-405d8c59-huggingfacetb-smollm2-135m-instruct-q4-1-d3ddc307-s25.json"
+    cfg = {"planner": {"name": "file", "plan_file": str(plan)}, "seed": 25}
+    assert _run(800.0, **cfg).status == "success"
+    jerk = _run(800.0, **cfg, control={"tangent_ramp_steps": 0})
+    assert jerk.status == "budget" and jerk.events.get("off_face", 0) >= 1
