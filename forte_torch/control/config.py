@@ -282,7 +282,9 @@ class ControllerConfig:
             presses, and the monitor sees the hand leave the face (``off_face``), for the
             families that declare a face radius (the upright spring button). False: where
             the hand is does not count (the ablation; the loop as it was before issue 21).
-        push_in_contact: in contact, every row plans in pushes
+        push_in_contact: in contact, a row whose contact point the loop knows (the EE site on
+            the upright spring button, the hand's leading point on the box faces; the loop
+            decides, :func:`~forte_torch.runner.episode.plans_in_pushes`) plans in pushes
             (:meth:`~forte_torch.control.ForceController.push_map`): the offset ``u = M v``
             commands the force ``k_n v`` along the push ``v``. On the Panda's pressing poses
             K_c couples the axes (an offset along -z alone leans the force by about 10
@@ -294,7 +296,9 @@ class ControllerConfig:
             before issue 21).
         tangent_gain: for a point target planned in pushes, the share in [0, 1] of the goal's
             offset in the face plane added to the action each step: position control along
-            the face, force control along n (0: none, the loop before issue 21). The
+            the face, force control along n (0: none, the loop before issue 21). The loop
+            applies it where the EE site is what meets the face (the families with a face
+            radius: the upright spring button). The
             eq. (3) tracking term alone does not hold the hand: a lateral error of 3 cm costs
             less than a force error of 1 N under the plans' weights.
         tangent_ramp_steps: the tangent hold's share rises linearly over the first this many

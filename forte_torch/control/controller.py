@@ -327,6 +327,7 @@ class ForceController:
 
     def act(self, rows: Sequence[int], x_ee: torch.Tensor, x_contact: torch.Tensor,
             params: Sequence[CostParams], prior: torch.Tensor, *, push: Sequence[bool] | torch.Tensor,
+            hold: Sequence[bool] | None = None,
             robot: RobotModel | None = None) -> tuple[torch.Tensor, list[dict[str, Any]]]:
         """One MPPI step with Sigma_hat for ``rows`` (R of them); their actions (R, 3) [m]
         and log records.
@@ -339,6 +340,9 @@ class ForceController:
                 place; a row that switches restarts its stored plan from the prior.
             robot: each row's J and M, read when its K_c is due (None after
                 :meth:`hold_stiffness`).
+            hold: (R,) rows on which the tangent hold (``control.tangent_gain``) may act,
+                when they push on a point target (None: every such row). The loop passes
+                the rows whose EE site is what meets the face.
 
         Rows are stepped in one MPPI call per set of optional cost fields present (rows that
         push and rows that do not share it, through a row mask; with ``refine_steps`` they
@@ -349,6 +353,7 @@ class ForceController:
         """
         r = len(rows)
         push_t = np.asarray(push, dtype=bool).reshape(r)
+        hold_t = np.ones(r, dtype=bool) if hold is None else np.asarray(hold, dtype=bool).reshape(r)
         if x_ee.shape != (r, 3) or x_contact.shape != (r, 3) or prior.shape != (r, 3) or len(params) != r:
             raise ShapeError(f"act: {r} rows need x_ee, x_contact and prior of shape ({r}, 3) and {r} params")
         self._refresh_stiffness(rows, robot)
@@ -370,18 +375,18 @@ class ForceController:
                 key = (*key, bool(push_t[j]))
             groups.setdefault(key, []).append(j)
         if len(groups) == 1:  # the common case: one MPPI call for every row
-            return self._act_group(list(rows), x_ee, x_contact, list(params), prior, push_t)
+            return self._act_group(list(rows), x_ee, x_contact, list(params), prior, push_t, hold_t)
         for js in groups.values():
             a, lg = self._act_group([rows[j] for j in js], x_ee[js], x_contact[js],
-                                    [params[j] for j in js], prior[js], push_t[js])
+                                    [params[j] for j in js], prior[js], push_t[js], hold_t[js])
             actions[js] = a
             for j, rec in zip(js, lg, strict=True):
                 logs[j] = rec
         return actions, logs
 
     def _act_group(self, rows: list[int], x_ee: torch.Tensor, x_contact: torch.Tensor,
-                   params: list[CostParams], prior: torch.Tensor,
-                   pushing: np.ndarray) -> tuple[torch.Tensor, list[dict[str, Any]]]:
+                   params: list[CostParams], prior: torch.Tensor, pushing: np.ndarray,
+                   hold: np.ndarray) -> tuple[torch.Tensor, list[dict[str, Any]]]:
         """One MPPI call for rows that agree on the cost fields present; ``pushing`` (R,)
         marks the rows that plan in pushes (the others plan offsets, through an identity
         map that changes none of their numbers)."""
@@ -412,9 +417,10 @@ class ForceController:
         # the safety layer after the MPPI step
         n_np = normal.detach().numpy()
         raw = result.action.detach().to(torch.float64).numpy()
-        if pushing.any() and not p.has_set and self.config.tangent_gain > 0:
+        holding = pushing & hold
+        if holding.any() and not p.has_set and self.config.tangent_gain > 0:
             held = self._hold_tangent(raw, p.goal, x_ee, n_np, self._push_steps[idx])
-            raw = np.where(pushing[:, None], held, raw)
+            raw = np.where(holding[:, None], held, raw)
         action, capped = self._cap(idx, raw, n_np)
         back = self.backing_off[idx]
         if back.any():

@@ -75,15 +75,20 @@ class ActRequest(NamedTuple):
     params: Any = None  # CostParams of batch 1 (None: no action, the episode ends)
     prior: torch.Tensor | None = None  # (3,) action prior [m per step]
     push: bool = False  # plan in pushes (ForceController.push_map)
+    hold: bool = False  # the tangent hold may act on this push (the EE site is the contact)
 
 
-def plans_in_pushes(push_prior: bool, face: Any, in_contact: bool, control: ControllerConfig) -> bool:
-    """Whether a row plans in pushes this step (:meth:`ForceController.push_map`): in
-    contact under ``control.push_in_contact``, and on a contact set of a family that names
-    pushes (``TaskFamily.push_prior``) in contact or outside ``press`` mode. The episode and
-    plan verification both ask this."""
+def plans_in_pushes(push_prior: bool, face: Any, in_contact: bool, control: ControllerConfig,
+                    known_contact: bool) -> bool:
+    """Whether a row plans in pushes this step (:meth:`ForceController.push_map`): on a
+    contact set of a family that names pushes (``TaskFamily.push_prior``) in contact or
+    outside ``press`` mode; and in contact under ``control.push_in_contact`` where the loop
+    knows the point that meets the face (``known_contact``: the EE site on the upright
+    spring button, the hand's leading point on the box faces). On the tilted cap a finger's
+    corner meets it, and pushes along its normal from a point target left Table III's tilted
+    point arm at 0/10 (5/6 with offsets). The episode and plan verification both ask this."""
     on_set = push_prior and face.is_set and (in_contact or face.mode != "press")
-    return bool(on_set or (in_contact and control.push_in_contact))
+    return bool(on_set or (in_contact and control.push_in_contact and known_contact))
 
 
 class ControllerSpec(NamedTuple):
@@ -195,6 +200,9 @@ class Episode:
         self.geometry = self.family.contact_geometry(self.facts, self.obs,
                                                      contact_set=self.cfg.control.contact_set,
                                                      tool_offset=tool)
+        # the tangent hold steers the EE site: only where the site is what meets the face
+        # (the families that judge the face by it; a finger's corner meets the tilted cap)
+        self.site_is_contact = self.family.face_radius(self.facts) is not None
         self.first_repairs = [r.to_dict() for r in first.repairs]
         self.status, self.error, self.last_step = "budget", None, 0
         return None
@@ -313,8 +321,9 @@ class Episode:
         else:
             params, prior = self._cost_params(phase, face, ctl.dtype)
             # held by the contact (or carrying the body): plan in pushes (ForceController.push_map)
-            push = plans_in_pushes(self.family.push_prior, face, reading.in_contact, self.cfg.control)
-            request = ActRequest(reading, band_phase, x_ee, x_c, params, prior, push)
+            push = plans_in_pushes(self.family.push_prior, face, reading.in_contact, self.cfg.control,
+                                   self.site_is_contact or self.family.uses_hand_support)
+            request = ActRequest(reading, band_phase, x_ee, x_c, params, prior, push, self.site_is_contact)
         self.action, mppi_log, engaged = yield request
         if engaged:
             self.counts["safety_backoff"] += 1

@@ -295,7 +295,7 @@ class _Lockstep:
                     [rows[j] for j in acting], torch.stack([rq[j].x_ee for j in acting]),
                     torch.stack([rq[j].x_contact for j in acting]), [rq[j].params for j in acting],
                     torch.stack([rq[j].prior for j in acting]), push=[rq[j].push for j in acting],
-                    robot=lambda r, eps=eps: eps[r].robot())
+                    hold=[rq[j].hold for j in acting], robot=lambda r, eps=eps: eps[r].robot())
                 for k, j in enumerate(acting):
                     answers[members[j]] = (actions[k], logs[k], bool(engaged[j]))
             share = (time.perf_counter() - t0) / len(members)

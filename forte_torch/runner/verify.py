@@ -91,6 +91,11 @@ class SurrogateStart:
         push: the family plans pushes on a contact set (``TaskFamily.push_prior``): while
             the hand is on a set face (in contact, or a set not in ``press`` mode) the MPPI
             samples pushes ``v`` with offsets ``u = k_n K_c^-1 v``, as the loop does.
+        site_contact: the EE site is what meets the face (the family judges the face by it),
+            so the tangent hold may act on a point target's push, as in the loop.
+        hand_support: the family's faces are met by the hand's leading point
+            (``TaskFamily.uses_hand_support``); with ``site_contact``, where a point target
+            plans pushes in contact.
     """
 
     x_ee: torch.Tensor
@@ -100,6 +105,8 @@ class SurrogateStart:
     dt: float
     levels: Any = None
     push: bool = False
+    site_contact: bool = False
+    hand_support: bool = False
 
 
 def surrogate_start(config: Any) -> SurrogateStart:
@@ -135,7 +142,8 @@ def surrogate_start(config: Any) -> SurrogateStart:
             close()
     return SurrogateStart(x_ee=x_ee, k_c=torch.as_tensor(k_c, dtype=torch.float64), alpha=float(alpha),
                           geometry=geometry, dt=dt, levels=cfg.estimator.levels,
-                          push=bool(family.push_prior))
+                          push=bool(family.push_prior), site_contact=family.face_radius(facts) is not None,
+                          hand_support=bool(family.uses_hand_support))
 
 
 @dataclass(frozen=True)
@@ -269,8 +277,9 @@ class _Candidate:
             return True
         params = phase_cost_params(phase, face, self.cfg.band_margin, dt_)
         prior = torch.tensor([float(v) for v in phase.action_prior], dtype=dt_)
-        push = plans_in_pushes(self.surrogate.push, face, in_contact, self.control)
-        self.action, _, _ = yield ActRequest(reading, band, x, x_c, params, prior, push)
+        push = plans_in_pushes(self.surrogate.push, face, in_contact, self.control,
+                               self.surrogate.site_contact or self.surrogate.hand_support)
+        self.action, _, _ = yield ActRequest(reading, band, x, x_c, params, prior, push, self.surrogate.site_contact)
         return False
 
     def _observe(self, x: torch.Tensor, face: Any, x_c: torch.Tensor, f: float,

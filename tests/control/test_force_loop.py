@@ -71,7 +71,8 @@ def _controller(**control) -> ForceController:
     return ctl
 
 
-def _act(ctl: ForceController, *, push: bool, x_ee: torch.Tensor, contact_set: bool = False) -> torch.Tensor:
+def _act(ctl: ForceController, *, push: bool, x_ee: torch.Tensor, contact_set: bool = False,
+         hold: bool | None = None) -> torch.Tensor:
     extra = {}
     if contact_set:
         extra = dict(face_axes=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], range_lo=[-0.01, -0.01],
@@ -79,7 +80,8 @@ def _act(ctl: ForceController, *, push: bool, x_ee: torch.Tensor, contact_set: b
     params = CostParams.create(q=[400.0, 400.0, 50.0], lambda_e=1.0, rho=50.0, gamma=50.0, f_min=12.0,
                                f_max=18.0, normal=N.tolist(), goal=[0.0, 0.0, -0.02], dtype=D, **extra)
     act, _ = ctl.act([0], x_ee.reshape(1, 3), torch.tensor([[x_ee[0], x_ee[1], 0.0]], dtype=D), [params],
-                     torch.tensor([[0.0, 0.0, -0.004]], dtype=D), push=[push])
+                     torch.tensor([[0.0, 0.0, -0.004]], dtype=D), push=[push],
+                     hold=None if hold is None else [hold])
     return act[0]
 
 
@@ -99,9 +101,12 @@ def test_the_tangent_hold_pulls_a_point_target_back_along_the_face_only() -> Non
                  _act(_controller(tangent_gain=0.0), push=False, x_ee=x), rtol=0, atol=0)
     assert_close(_act(_controller(tangent_gain=0.5), push=True, x_ee=x, contact_set=True),
                  _act(_controller(tangent_gain=0.0), push=True, x_ee=x, contact_set=True), rtol=0, atol=0)
+    # and so are rows whose EE site is not what meets the face (hold=False: the tilted cap)
+    assert_close(_act(_controller(tangent_gain=0.5), push=True, x_ee=x, hold=False),
+                 _act(_controller(tangent_gain=0.0), push=True, x_ee=x), rtol=0, atol=0)
 
 
-def test_pushes_in_contact_for_every_family_unless_switched_off() -> None:
+def test_pushes_in_contact_where_the_contact_point_is_known_unless_switched_off() -> None:
     from types import SimpleNamespace
 
     from forte_torch.runner.episode import plans_in_pushes
@@ -109,9 +114,10 @@ def test_pushes_in_contact_for_every_family_unless_switched_off() -> None:
     point = SimpleNamespace(is_set=False, mode="press")
     slide = SimpleNamespace(is_set=True, mode="slide")
     on, off = ControllerConfig(), ControllerConfig(push_in_contact=False)
-    assert plans_in_pushes(False, point, True, on) and not plans_in_pushes(False, point, False, on)
-    assert not plans_in_pushes(True, point, True, off), "the pre-issue-21 rule: only contact sets"
-    assert plans_in_pushes(True, slide, False, off) and not plans_in_pushes(False, slide, False, off)
+    assert plans_in_pushes(False, point, True, on, True) and not plans_in_pushes(False, point, False, on, True)
+    assert not plans_in_pushes(True, point, True, on, False), "a finger's corner meets the face: offsets"
+    assert not plans_in_pushes(True, point, True, off, True), "the pre-issue-21 rule: only contact sets"
+    assert plans_in_pushes(True, slide, False, off, False) and not plans_in_pushes(False, slide, False, off, False)
 
 
 @pytest.mark.parametrize(("field", "value", "match"), [

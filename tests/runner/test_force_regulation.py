@@ -20,8 +20,8 @@ def _run(k: float, **cfg) -> object:
 @pytest.mark.slow
 def test_a_stiff_spring_succeeds_within_the_force_bound() -> None:
     """``forte run spring_button --k 1600``: was budget after 200 steps, 5 + 33 revisions,
-    Sigma_hat -85.9 %; now success at step 41, Sigma_hat +5.7 % at success, max F_n
-    0.82 F_max."""
+    Sigma_hat -85.9 %; now success at step 41, Sigma_hat +5.1 % at success, max F_n
+    0.84 F_max."""
     s = _run(1600.0)
     assert s.status == "success", s.status
     assert s.max_force_n <= 1.5 * s.band[1]
@@ -41,7 +41,8 @@ def test_the_runaway_case_succeeds() -> None:
 @pytest.mark.slow
 def test_the_hand_holds_the_band_after_success() -> None:
     """k = 800 held 100 steps past success: was 44 % of the steps in band with Sigma_hat
-    drifting to -88 %; now 100 % (seed 0), Sigma_hat +3.2 % at the end."""
+    drifting to -88 %; now 100 % (seed 0). ``--set stop_on_success=false`` (the issue's
+    command): 159 steps after success, all in band, Sigma_hat +1.5 % at the end."""
     s = _run(800.0, steps=300, hold_after_success=100)
     assert s.status == "success" and s.hold_steps == 100
     assert s.hold_in_band_ratio >= 0.9, s.hold_in_band_ratio
