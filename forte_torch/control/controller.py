@@ -39,7 +39,7 @@ import torch
 from forte_torch.control.config import ControllerConfig, MPPIConfig, OSCConfig
 from forte_torch.control.cost import CostParams
 from forte_torch.control.models import make_rollout
-from forte_torch.control.mppi import MPPIRows, row_index
+from forte_torch.control.mppi import MPPIRows, fit_box, row_index
 from forte_torch.control.osc import task_stiffness
 from forte_torch.control.rollout import ContactState, osc_settling_fraction
 from forte_torch.estimation.config import EstimatorConfig
@@ -304,9 +304,8 @@ class ForceController:
         err_t = err - _dot(err, normal)[:, None] * normal
         ramp = self.config.tangent_ramp_steps
         share = self.config.tangent_gain * (np.minimum(1.0, push_steps / ramp) if ramp > 0 else 1.0)
-        out = action + np.reshape(share, (-1, 1)) * err_t
-        bound = self.mppi.max_offset.to(torch.float64).numpy()
-        return out / np.maximum(np.max(np.abs(out) / bound, axis=-1, keepdims=True), 1.0)
+        out = torch.from_numpy(action + np.reshape(share, (-1, 1)) * err_t)
+        return fit_box(out, self.mppi.max_offset.to(torch.float64)).numpy()
 
     # ---- act
     def apply_weights(self, params: CostParams) -> CostParams:
