@@ -306,6 +306,19 @@ class ControllerConfig:
             pulled sideways at once under load (one SmolLM2 plan at k = 800 landed 2.4 cm off
             the cap's axis, and the full pull at contact slipped the fingers off the cap's
             rim). 0: the full share from the first step.
+        force_filter: filter the sensed normal force where the sensor shows noise (see
+            :meth:`~forte_torch.control.ForceController.sense`): the sensor's noise is
+            measured on the readings taken with the hand clear of the surface, and while it
+            is zero the reading passes through unchanged. The filtered force is what the
+            loop reads (contact, the monitor, the safety layer, the in-band count); the
+            estimator keeps the raw wrench. False: the raw reading everywhere (the loop
+            before issue 21).
+        force_filter_q: the filter's process noise [N per step], in (0, 10]: how far the
+            true force may move in a step beyond what ``n^T Sigma_hat n`` times the change in
+            penetration predicts.
+        force_filter_rel: the process noise's share of that predicted change, in [0, 10].
+        noise_clearance_m: readings with the hand at least this far clear of the surface
+            [m], in [0, 0.1], are the free-hand readings the noise is measured on.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -327,12 +340,21 @@ class ControllerConfig:
     push_fit: str = "scale"
     tangent_gain: float = 0.5
     tangent_ramp_steps: int = 10
+    force_filter: bool = True
+    force_filter_q: float = 0.03
+    force_filter_rel: float = 0.25
+    noise_clearance_m: float = 0.005
 
     def __post_init__(self) -> None:
         own = "control."
         if self.push_fit not in ("scale", "clip"):
             raise ConfigError(f"{own}push_fit must be 'scale' or 'clip', got {self.push_fit!r}")
         _finite("tangent_gain", self.tangent_gain, 0.0, 1.0, lo_open=False, owner=own)
+        _finite("force_filter_q", self.force_filter_q, 0.0, 10.0, owner=own)
+        _finite("force_filter_rel", self.force_filter_rel, 0.0, 10.0, lo_open=False, owner=own)
+        _finite("noise_clearance_m", self.noise_clearance_m, 0.0, 0.1, lo_open=False, owner=own)
+        if not isinstance(self.force_filter, bool):
+            raise ConfigError(f"{own}force_filter must be true or false, got {self.force_filter!r}")
         if not isinstance(self.tangent_ramp_steps, int) or not 0 <= self.tangent_ramp_steps <= 1000:
             raise ConfigError(f"{own}tangent_ramp_steps must be an int in [0, 1000], got {self.tangent_ramp_steps!r}")
         if self.cost_weights is not None:

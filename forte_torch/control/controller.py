@@ -28,6 +28,8 @@ knows the robot only through K_c = Lambda*Kp (:func:`~forte_torch.control.task_s
 
 from __future__ import annotations
 
+from collections import deque
+
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -48,6 +50,11 @@ from forte_torch.exceptions import ConfigError, ShapeError
 
 __all__ = ["ContactReading", "ControllerRow", "ForceController"]
 
+#: The force filter measures the sensor's noise on the last this many free-hand readings
+#: (and starts once it has ``_NOISE_MIN`` of them).
+_NOISE_WINDOW = 40
+_NOISE_MIN = 8
+
 #: ``robot(row) -> (J (6, 7), M (7, 7))``: the arm model of one controller row, read only
 #: when that row's K_c is due.
 RobotModel = Callable[[int], tuple[torch.Tensor, torch.Tensor]]
@@ -59,12 +66,19 @@ class ContactReading:
 
     Attributes:
         depth: penetration ``n . delta`` [m] (positive past the surface).
-        f_n: normal force ``n . F`` [N] (may be negative or NaN: a raw reading).
+        f_n: normal force ``n . F`` [N] as the loop reads it: the force filter's estimate
+            (``control.force_filter``; the raw reading while the sensor shows no noise). May
+            be negative, or NaN for a NaN reading.
         in_contact: depth and F_n both past the gate thresholds.
         gate: whether the estimator may update (in contact, or past the surface with a
             predicted force above the threshold under ``update_on_prediction``; never off
             the face).
         on_face: the hand is over the face it presses.
+        f_raw: the raw ``n . F`` [N] where the force filter changed it (None: ``f_n`` is
+            the raw reading).
+        clear: the hand is at least ``control.noise_clearance_m`` clear of the surface
+            (under ``control.force_filter``): the force there is taken to be zero, its
+            readings measure the sensor's noise, and a force trigger does not fire on them.
     """
 
     depth: float
@@ -72,6 +86,13 @@ class ContactReading:
     in_contact: bool
     gate: bool
     on_face: bool = True
+    f_raw: float | None = None
+    clear: bool = False
+
+    @property
+    def f_sensed(self) -> float:
+        """The raw reading ``n . F`` [N] (``f_n`` where no filter acted)."""
+        return self.f_n if self.f_raw is None else self.f_raw
 
 
 def _dot(a: Any, b: Any) -> Any:
@@ -91,6 +112,21 @@ def _np(x: Any) -> np.ndarray:
     if isinstance(x, torch.Tensor):
         return x.detach().to(torch.float64).numpy()
     return np.asarray(x, dtype=np.float64)
+
+
+def noise_variance(readings: np.ndarray) -> float:
+    """The variance [N^2] of white noise on ``readings`` (T,) of a force that is constant
+    but for rare steps: half the mean squared successive difference, over the differences
+    within 3 sigma of the median's estimate (a step, such as a touch, is dropped), corrected
+    for that truncation (E[chi2_1 | chi2_1 <= 9] = 0.9707). 0 for a constant signal."""
+    d2 = np.diff(np.asarray(readings, dtype=np.float64)) ** 2
+    if d2.size == 0:
+        return 0.0
+    scale = float(np.median(d2)) / 0.4549   # 2 sigma^2, from the median of chi2_1
+    kept = d2[d2 <= 9.0 * scale]
+    if scale <= 0.0 or kept.size == 0:
+        return 0.0
+    return float(kept.mean()) / (2.0 * 0.9707)
 
 
 class ForceController:
@@ -140,6 +176,13 @@ class ForceController:
         self._last_f = np.zeros(b)
         self._backoff_steps = np.zeros(b, dtype=np.int64)
         self._backoff_target = np.zeros(b)
+        # the force filter (control.force_filter): per-row state, and the free-hand readings
+        # the sensor's noise is measured on
+        self._f_hat = np.zeros(b)
+        self._f_var = np.zeros(b)
+        self._f_depth = np.full(b, np.nan)               # the last filtered reading's depth
+        self._free: list[deque[float]] = [deque(maxlen=_NOISE_WINDOW + 1) for _ in range(b)]
+        self._noise_var = np.zeros(b)
 
     @property
     def batch_size(self) -> int:
@@ -153,19 +196,61 @@ class ForceController:
 
     # ---- sense and estimate (one row, one reading)
     def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor, *,
-              row: int = 0, on_face: bool = True) -> ContactReading:
+              row: int = 0, on_face: bool = True, free: bool = True) -> ContactReading:
         """Read depth and F_n along ``normal`` and decide contact and the update gate. Off
         the face (``on_face`` False: the hand slid past its edge) the gate stays shut: a
-        reading there is not the face's stiffness."""
+        reading there is not the face's stiffness. ``free``: a reading with the hand clear
+        of the surface is a free hand's (False where the hand carries a body to the face,
+        as on the box scenes: the force filter then neither measures the noise nor marks
+        a reading ``clear``)."""
         c = self.config
         depth = float(normal @ delta)
         f_n = float(normal @ force)
+        f_raw = None
+        clear = c.force_filter and free and depth < -c.noise_clearance_m
+        if c.force_filter and f_n == f_n:
+            filtered = self._filter(row, f_n, depth, normal, clear)
+            if filtered != f_n:
+                f_n, f_raw = filtered, f_n
         in_contact = depth > c.contact_depth_m and f_n > c.contact_force_N
         gate = in_contact
         if not gate and c.update_on_prediction and depth > c.contact_depth_m:
             gate = float(normal @ (self.sigma[row] @ delta)) > c.contact_force_N
         return ContactReading(depth=depth, f_n=f_n, in_contact=in_contact, gate=gate and on_face,
-                              on_face=on_face)
+                              on_face=on_face, f_raw=f_raw, clear=clear)
+
+    def _filter(self, row: int, f_n: float, depth: float, normal: torch.Tensor, clear: bool) -> float:
+        """One step of the force filter of ``row``; the filtered F_n [N].
+
+        The sensor's noise variance R is measured where the true force is known to be
+        zero: on the readings with the hand at least ``control.noise_clearance_m`` clear of
+        the surface (``clear``), over the last :data:`_NOISE_WINDOW` of them
+        (:func:`noise_variance`). While R is zero (a noiseless sensor, as in every scene without the fault) the reading passes through
+        unchanged. Otherwise a scalar Kalman filter tracks F_n: the prediction adds
+        ``n^T Sigma_hat n`` times the change in penetration past the surface, with a
+        process noise of ``force_filter_q`` [N] per step plus ``force_filter_rel`` of the
+        predicted change (the estimate's error).
+        """
+        c = self.config
+        if clear:
+            free = self._free[row]
+            free.append(f_n)
+            if len(free) >= _NOISE_MIN:
+                self._noise_var[row] = noise_variance(np.asarray(free))
+        r = self._noise_var[row]
+        last = self._f_depth[row]
+        self._f_depth[row] = depth
+        if r <= 0.0 or last != last:
+            self._f_hat[row], self._f_var[row] = f_n, r
+            return f_n
+        k_n = float(normal @ self.sigma[row] @ normal)
+        step = k_n * (max(depth, 0.0) - max(float(last), 0.0))
+        prior = self._f_hat[row] + step
+        p = self._f_var[row] + c.force_filter_q ** 2 + (c.force_filter_rel * step) ** 2
+        gain = p / (p + r)
+        self._f_hat[row] = prior + gain * (f_n - prior)
+        self._f_var[row] = (1.0 - gain) * p
+        return float(self._f_hat[row])
 
     def estimate(self, force: torch.Tensor, delta: torch.Tensor, reading: ContactReading, *,
                  row: int = 0) -> bool:
@@ -468,8 +553,8 @@ class ControllerRow:
         return self.controller.controller_stiffness[self.index].clone()
 
     def sense(self, normal: torch.Tensor, delta: torch.Tensor, force: torch.Tensor, *,
-              on_face: bool = True) -> ContactReading:
-        return self.controller.sense(normal, delta, force, row=self.index, on_face=on_face)
+              on_face: bool = True, free: bool = True) -> ContactReading:
+        return self.controller.sense(normal, delta, force, row=self.index, on_face=on_face, free=free)
 
     def estimate(self, force: torch.Tensor, delta: torch.Tensor, reading: ContactReading) -> bool:
         return self.controller.estimate(force, delta, reading, row=self.index)

@@ -159,6 +159,9 @@ class Metrics:
         height_m: object height [m], box families only.
         on_face: the hand is over the face it presses (False: it slid off; the families
             that declare a face radius judge it, the others always pass True).
+        clear: the hand is clear of the surface, where the force is taken to be zero (the
+            controller's force filter decides; False without it): a force trigger does not
+            fire on such a reading, which is sensor noise.
     """
 
     step: int
@@ -168,6 +171,7 @@ class Metrics:
     wall_gap_m: float | None = None
     height_m: float | None = None
     on_face: bool = True
+    clear: bool = False
 
     def __post_init__(self) -> None:
         if self.force_n < 0:
@@ -225,7 +229,7 @@ def trigger_fired(phase: Phase, m: Metrics) -> bool:
     """Whether ``phase``'s trigger predicate holds for ``m``."""
     t = phase.trigger
     if isinstance(t, ForceThresholdTrigger):
-        return m.force_n >= t.target_N
+        return m.force_n >= t.target_N and not m.clear
     if isinstance(t, ProximityTrigger):
         return m.ee_to_contact_m <= t.distance_m
     assert isinstance(t, InitialTrigger)

@@ -274,7 +274,8 @@ class Episode:
         x_ee, force = obs.ee_pos, obs.force
         delta = x_ee - self.geometry.contact_point(face, x_ee)                # (3,) [m]
         on_face = self.geometry.on_face(face, x_ee) if self.cfg.control.face_gate else True
-        reading = ctl.sense(face.normal, delta, force, on_face=on_face)
+        reading = ctl.sense(face.normal, delta, force, on_face=on_face,
+                            free=not self.family.uses_hand_support)
         valid = reading.f_n == reading.f_n and bool(torch.isfinite(force).all())
         if not valid:  # a NaN reading: skipped and counted, never estimated or monitored
             reading = dataclasses.replace(reading, in_contact=False, gate=False)
@@ -290,7 +291,7 @@ class Episode:
         step_reading = StepReading(step=t, x_ee=x_ee, f_n=reading.f_n, depth=reading.depth,
                                    in_contact=reading.in_contact,
                                    eval_force=self.family.evaluation_force(task_gt, reading.f_n),
-                                   task=task_gt, on_face=on_face)
+                                   task=task_gt, on_face=on_face, clear=reading.clear)
         task = self.family.metrics(step_reading, obs, self.geometry, face, plan, phase_idx)
         mres = plans.observe(task.monitor) if valid else plans.hold(t)
         for e in mres.events:
@@ -377,6 +378,7 @@ class Episode:
             "sigma_eig": torch.linalg.eigvalsh(ctl.sigma), "sigma_press": ctl.press_stiffness(face.normal),
             "x_contact": x_c, "topology": list(self.topology), "band_phase": [phase.f_min, phase.f_max],
             "action": self.action, "ee_pos": obs.ee_pos, "ee_rot": obs.ee_rot,
+            **({"f_n_raw": reading.f_raw} if reading.f_raw is not None else {}),
             "gt": {"ee_pos": gt.ee_pos, "contact_forces": {k: v.tolist() for k, v in gt.contact_forces.items()},
                    "joint_qpos": gt.joint_qpos, "f_n": f_true_n,
                    **({"task": dict(task_gt)} if task_gt else {})},

@@ -55,7 +55,10 @@ STEP_FIELDS: dict[str, StepField] = {
     "repairs": _F("list[object]", "-", "the validator's repairs of the first plan (step 0; [] after)"),
     "in_contact": _F("bool", "-", "depth and F_n past the contact gate (controller.contact_depth_m, contact_force_N)"),
     "depth": _F("float", "m", "penetration n·delta along the contact normal (positive past the surface)"),
-    "f_n": _F("float or null", "N", "sensed normal force n·force (null: a NaN reading)"),
+    "f_n": _F("float or null", "N", "normal force n·force as the loop reads it: the force filter's estimate "
+              "where the sensor shows noise, else the raw reading (null: a NaN reading)"),
+    "f_n_raw": _F("float", "N", "the raw n·force where the force filter changed it",
+                  when="control.force_filter acted this step"),
     "in_band": _F("bool", "-", "the step counts as in band for the evaluation (the family's band and predicate)"),
     "in_phase_band": _F("bool", "-", "the monitor saw F_n inside the active phase's band"),
     "consecutive": _F("int", "-", "current streak of in-band steps (success at success_consecutive)"),

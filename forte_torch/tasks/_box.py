@@ -579,7 +579,7 @@ class BoxWallFamily(TaskFamily):
                 gap = float(wall[0]) - WALL_HALF[0] - float(box[0]) - BOX_HALF
                 extra["wall_gap_m"] = gap
         m = Metrics(step=base.step, ee_to_contact_m=base.ee_to_contact_m, force_n=base.force_n,
-                    in_contact=base.in_contact, wall_gap_m=gap, height_m=height)
+                    in_contact=base.in_contact, wall_gap_m=gap, height_m=height, clear=base.clear)
         return TaskMetrics(m, extra)
 
     def ground_truth_metrics(self, gt: Any, facts: SceneFacts) -> dict[str, float]:

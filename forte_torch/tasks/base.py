@@ -47,6 +47,7 @@ class StepReading:
             families: the ground-truth wall-normal force) [N]; None: ``f_n``.
         task: the family's ground-truth metrics of the step (:meth:`TaskFamily.ground_truth_metrics`).
         on_face: the EE site is over the face (:meth:`FaceGeometry.on_face`).
+        clear: the hand is clear of the surface (``ContactReading.clear``).
     """
 
     step: int
@@ -57,6 +58,7 @@ class StepReading:
     eval_force: float | None = None
     task: Mapping[str, float] = field(default_factory=dict)
     on_face: bool = True
+    clear: bool = False
 
 
 @dataclass(frozen=True)
@@ -206,7 +208,8 @@ class TaskFamily:
         return TaskMetrics(Metrics(
             step=reading.step,
             ee_to_contact_m=geometry.proximity_distance(plan, phase_index, reading.x_ee, face),
-            force_n=max(force, 0.0), in_contact=reading.in_contact, on_face=reading.on_face))
+            force_n=max(force, 0.0), in_contact=reading.in_contact, on_face=reading.on_face,
+            clear=reading.clear))
 
     def true_normal_force(self, contact_forces: Mapping[str, Any], normal: torch.Tensor) -> float:
         """The ground-truth hand-on-object force along ``normal`` [N] (logged, never fed back)."""

@@ -177,3 +177,13 @@ def test_leaving_the_face_is_an_event_once_contact_was_made():
     quiet = SemanticMonitor(_spring_plan(), MonitorConfig(revision_period=1000, watchers=("drop",)))
     _run(quiet, [_m(1, 1.0, contact=True), _m(2, 4.0, contact=True)])
     assert quiet.step(off(_m(3, 4.0, contact=True))).events == ()
+
+
+def test_a_force_trigger_does_not_fire_on_a_clear_reading():
+    """A reading taken clear of the surface (the force filter marks it) is sensor noise: 1.2 N
+    there does not start the press; the same force in contact does."""
+    mon = SemanticMonitor(_spring_plan(), MonitorConfig(revision_period=1000))
+    r = mon.step(Metrics(step=0, ee_to_contact_m=0.1, force_n=1.2, in_contact=False, clear=True))
+    assert r.phase_name == "approach"
+    r = mon.step(Metrics(step=1, ee_to_contact_m=0.0, force_n=1.2, in_contact=True))
+    assert r.phase_name == "press"

@@ -129,15 +129,18 @@ def _keys(record, prefix=""):
 @pytest.fixture(scope="module")
 def written_keys(tmp_path_factory):
     """Every key written by short runs that reach contact, the safety layer's back-off and
-    cap, a family's extras, pushes on a contact set and a plan error: spring_button at
-    k = 50 with 1 N force noise and the cap on, foam_wall into contact, and a plan that does
-    not parse."""
+    cap, a family's extras, pushes on a contact set, the force filter and a plan error:
+    spring_button at k = 50 with 1 N force noise, the cap on and the filter off, at k = 200
+    with 0.5 N noise and the filter on, foam_wall into contact, and a plan that does not
+    parse."""
     base = tmp_path_factory.mktemp("fields")
     keys: set[str] = set()
     runs = [
         {"scene": "spring_button", "scene_params": {"k": 50}, "steps": 40, "seed": 1,
-         "control": {"safety_cap": True, "safety_factor": 1.0},
+         "control": {"safety_cap": True, "safety_factor": 1.0, "force_filter": False},
          "plant": {"faults": {"force_noise_std": 1.0}}},
+        {"scene": "spring_button", "scene_params": {"k": 200}, "steps": 30, "seed": 1,
+         "plant": {"faults": {"force_noise_std": 0.5}}},  # the force filter at work (f_n_raw)
         {"scene": "foam_wall", "steps": 84, "mppi": {}},  # in contact (pushes) from step 82
         {"scene": "spring_button", "steps": 4,
          "planner": {"name": "file", "plan_file": str(base / "bad.plan.json")}},
