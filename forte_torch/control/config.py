@@ -306,6 +306,10 @@ class ControllerConfig:
             pulled sideways at once under load (one SmolLM2 plan at k = 800 landed 2.4 cm off
             the cap's axis, and the full pull at contact slipped the fingers off the cap's
             rim). 0: the full share from the first step.
+        tangent_target: what the tangent hold holds along the face: ``landing``, the EE's
+            position where the push began (the hand stays where it touched down); ``goal``,
+            the point target's line (the hold pulls a hand that lands off it toward it: a
+            SmolLM2 plan that landed 3.3 cm off the cap's axis was dragged off the rim).
         force_filter: filter the sensed normal force where the sensor shows noise (see
             :meth:`~forte_torch.control.ForceController.sense`): the sensor's noise is
             measured on the readings taken with the hand clear of the surface, and while it
@@ -340,6 +344,7 @@ class ControllerConfig:
     push_fit: str = "scale"
     tangent_gain: float = 0.5
     tangent_ramp_steps: int = 10
+    tangent_target: str = "landing"
     force_filter: bool = True
     force_filter_q: float = 0.03
     force_filter_rel: float = 0.25
@@ -347,6 +352,8 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         own = "control."
+        if self.tangent_target not in ("landing", "goal"):
+            raise ConfigError(f"{own}tangent_target must be 'landing' or 'goal', got {self.tangent_target!r}")
         if self.push_fit not in ("scale", "clip"):
             raise ConfigError(f"{own}push_fit must be 'scale' or 'clip', got {self.push_fit!r}")
         _finite("tangent_gain", self.tangent_gain, 0.0, 1.0, lo_open=False, owner=own)

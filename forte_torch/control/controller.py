@@ -166,6 +166,7 @@ class ForceController:
         self._since_set = np.zeros(b, dtype=np.int64)    # estimator updates since Sigma_hat was set
         self._pushing = np.zeros(b, dtype=bool)
         self._push_steps = np.zeros(b, dtype=np.int64)  # consecutive act calls in pushes
+        self._landing = np.zeros((b, 3))                 # the EE where the current push began
         # the safety layer
         self._over = np.zeros(b, dtype=np.int64)         # consecutive over-force readings
         self.backing_off = np.zeros(b, dtype=bool)
@@ -379,8 +380,9 @@ class ForceController:
 
     def _hold_tangent(self, action: np.ndarray, goal: torch.Tensor, x_ee: torch.Tensor,
                       normal: np.ndarray, push_steps: np.ndarray) -> np.ndarray:
-        """``action`` (R, 3) plus ``tangent_gain`` times the goal's offset from the EE in the
-        face plane, brought back into the action box along its own direction: the hand is
+        """``action`` (R, 3) plus ``tangent_gain`` times the offset of ``goal`` (R, 3) or (3,)
+        (the point target, or where the push began: ``control.tangent_target``) from the EE
+        in the face plane, brought back into the action box along its own direction: the hand is
         position-controlled along the face while the MPPI regulates the force along n. The
         share ramps up over the first ``tangent_ramp_steps`` steps of a push (``push_steps``
         (R,): this one's count, 1 on the first)."""
@@ -503,7 +505,12 @@ class ForceController:
         raw = result.action.detach().to(torch.float64).numpy()
         holding = pushing & hold
         if holding.any() and not p.has_set and self.config.tangent_gain > 0:
-            held = self._hold_tangent(raw, p.goal, x_ee, n_np, self._push_steps[idx])
+            first = self._push_steps[idx] == 1
+            x_np = x_ee.detach().to(torch.float64).numpy()
+            self._landing[idx] = np.where(first[:, None], x_np, self._landing[idx])
+            target = (torch.from_numpy(self._landing[idx].copy()) if self.config.tangent_target == "landing"
+                      else p.goal)
+            held = self._hold_tangent(raw, target, x_ee, n_np, self._push_steps[idx])
             raw = np.where(holding[:, None], held, raw)
         action, capped = self._cap(idx, raw, n_np)
         back = self.backing_off[idx]

@@ -87,13 +87,13 @@ def _act(ctl: ForceController, *, push: bool, x_ee: torch.Tensor, contact_set: b
 
 def test_the_tangent_hold_pulls_a_point_target_back_along_the_face_only() -> None:
     x = torch.tensor([0.03, -0.01, -0.01], dtype=D)  # 3 cm and 1 cm beside the goal's line
-    held = _act(_controller(tangent_gain=0.5, tangent_ramp_steps=0), push=True, x_ee=x)
+    held = _act(_controller(tangent_gain=0.5, tangent_ramp_steps=0, tangent_target="goal"), push=True, x_ee=x)
     free = _act(_controller(tangent_gain=0.0), push=True, x_ee=x)
     # the same MPPI step (same seed) plus 0.5 x the in-plane offset (-0.03, +0.01, 0), fitted
     want = free + torch.tensor([-0.015, 0.005, 0.0], dtype=D)
     assert_close(held, want / max(1.0, float((want.abs() / 0.05).max())))
     # ramped over 10 steps of the push: a tenth of that share on its first step
-    ramped = _act(_controller(tangent_gain=0.5, tangent_ramp_steps=10), push=True, x_ee=x)
+    ramped = _act(_controller(tangent_gain=0.5, tangent_ramp_steps=10, tangent_target="goal"), push=True, x_ee=x)
     want = free + torch.tensor([-0.0015, 0.0005, 0.0], dtype=D)
     assert_close(ramped, want / max(1.0, float((want.abs() / 0.05).max())))
     # offsets (not pushes) and contact sets are left to the MPPI
@@ -104,6 +104,21 @@ def test_the_tangent_hold_pulls_a_point_target_back_along_the_face_only() -> Non
     # and so are rows whose EE site is not what meets the face (hold=False: the tilted cap)
     assert_close(_act(_controller(tangent_gain=0.5), push=True, x_ee=x, hold=False),
                  _act(_controller(tangent_gain=0.0), push=True, x_ee=x), rtol=0, atol=0)
+
+
+def test_the_default_hold_keeps_the_hand_where_the_push_began() -> None:
+    """``tangent_target="landing"``: on the push's first step the hand is where it landed (no
+    pull, 3 cm off the goal's line or not); once it has slid 1 cm along the face, the hold
+    pulls it back by half of that."""
+    x0 = torch.tensor([0.03, -0.01, -0.01], dtype=D)
+    ctl, ref = _controller(tangent_ramp_steps=0), _controller(tangent_gain=0.0)
+    assert_close(_act(ctl, push=True, x_ee=x0), _act(ref, push=True, x_ee=x0), rtol=0, atol=0)
+    x1 = x0 + torch.tensor([0.01, 0.0, -0.002], dtype=D)  # slid 1 cm in x (and 2 mm deeper)
+    held, free = _act(ctl, push=True, x_ee=x1), _act(ref, push=True, x_ee=x1)
+    want = free + torch.tensor([-0.005, 0.0, 0.0], dtype=D)
+    assert_close(held, want / max(1.0, float((want.abs() / 0.05).max())))
+    with pytest.raises(ConfigError, match="tangent_target"):
+        ControllerConfig(tangent_target="axis")
 
 
 def test_pushes_in_contact_where_the_contact_point_is_known_unless_switched_off() -> None:

@@ -111,18 +111,26 @@ def test_only_the_upright_cap_takes_its_own_contact_softness() -> None:
 
 @pytest.mark.slow
 def test_a_hand_that_lands_off_the_axis_is_not_pulled_off_the_cap() -> None:
-    """Table II's SmolLM2 plan s25 at k = 800 lands 2.4 cm off the cap's axis. With the full
-    tangent hold from the first contact step the fingers slipped 6 cm sideways off the cap's
-    rim and the run ended at budget (full_rules went 18/18 -> 17/18); ramped over 10 steps it
-    succeeds at step 40."""
+    """SmolLM2 plans that land off the cap's axis at k = 800: s25 (Table II) 2.4 cm off, s20
+    (the latency sweep, seed 1) 3.3 cm off. A hold that pulls toward the axis at once slipped
+    s25's fingers 6 cm sideways off the rim (budget); ramped over 10 steps s25 succeeded but
+    s20 was still dragged off the rim at step 38 (budget, held 100 steps past success or
+    not). Holding where the push began (``control.tangent_target="landing"``, the default)
+    both succeed: s25 at step 40, s20 at step 41 and every held step after it in band."""
     from pathlib import Path
 
     plans = Path(__file__).resolve().parents[2] / "experiments" / "plans"
     plan = plans / "spring-button-405d8c59-huggingfacetb-smollm2-135m-instruct-q4-1-d3ddc307-s25.json"
     cfg = {"planner": {"name": "file", "plan_file": str(plan)}, "seed": 25}
     assert _run(800.0, **cfg).status == "success"
-    jerk = _run(800.0, **cfg, control={"tangent_ramp_steps": 0})
+    jerk = _run(800.0, **cfg, control={"tangent_ramp_steps": 0, "tangent_target": "goal"})
     assert jerk.status == "budget" and jerk.events.get("off_face", 0) >= 1
+    s20 = {"planner": {"name": "file", "plan_file": str(plan).replace("-s25.json", "-s20.json")}, "seed": 1,
+           "stop_on_success": False}
+    held = _run(800.0, **s20)
+    assert held.status == "success" and held.hold_in_band_ratio >= 0.9, (held.status, held.hold_in_band_ratio)
+    dragged = _run(800.0, **s20, control={"tangent_target": "goal"})
+    assert dragged.status == "budget" and dragged.events.get("off_face", 0) >= 1
 
 
 @pytest.mark.slow
