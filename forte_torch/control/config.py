@@ -306,10 +306,14 @@ class ControllerConfig:
             pulled sideways at once under load (one SmolLM2 plan at k = 800 landed 2.4 cm off
             the cap's axis, and the full pull at contact slipped the fingers off the cap's
             rim). 0: the full share from the first step.
-        tangent_target: what the tangent hold holds along the face: ``landing``, the EE's
-            position where the push began (the hand stays where it touched down); ``goal``,
-            the point target's line (the hold pulls a hand that lands off it toward it: a
-            SmolLM2 plan that landed 3.3 cm off the cap's axis was dragged off the rim).
+        tangent_target: what the tangent hold holds along the face. ``landing``: the EE's
+            position where the row's first push began, moving to the point target's line
+            over ``tangent_settle_steps`` holding steps (a hand that lands off the line is
+            brought to it slowly, under load, not pulled at once). ``goal``: the line from
+            the first step (a SmolLM2 plan that landed 3.3 cm off the cap's axis was dragged
+            off the rim).
+        tangent_settle_steps: those steps (0: the landing point for good; then a hand that
+            lands 2.4 cm off the axis and drifts under the lean walks off the cap).
         force_filter: filter the sensed normal force where the sensor shows noise (see
             :meth:`~forte_torch.control.ForceController.sense`): the sensor's noise is
             measured on the readings taken with the hand clear of the surface, and while it
@@ -345,6 +349,7 @@ class ControllerConfig:
     tangent_gain: float = 0.5
     tangent_ramp_steps: int = 10
     tangent_target: str = "landing"
+    tangent_settle_steps: int = 40
     force_filter: bool = True
     force_filter_q: float = 0.03
     force_filter_rel: float = 0.25
@@ -352,6 +357,9 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         own = "control."
+        if not isinstance(self.tangent_settle_steps, int) or not 0 <= self.tangent_settle_steps <= 10000:
+            raise ConfigError(f"{own}tangent_settle_steps must be an int in [0, 10000], got "
+                              f"{self.tangent_settle_steps!r}")
         if self.tangent_target not in ("landing", "goal"):
             raise ConfigError(f"{own}tangent_target must be 'landing' or 'goal', got {self.tangent_target!r}")
         if self.push_fit not in ("scale", "clip"):

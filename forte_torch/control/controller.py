@@ -166,7 +166,9 @@ class ForceController:
         self._since_set = np.zeros(b, dtype=np.int64)    # estimator updates since Sigma_hat was set
         self._pushing = np.zeros(b, dtype=bool)
         self._push_steps = np.zeros(b, dtype=np.int64)  # consecutive act calls in pushes
-        self._landing = np.zeros((b, 3))                 # the EE where the current push began
+        self._landing = np.zeros((b, 3))                 # the EE where the row's first push began
+        self._landed = np.zeros(b, dtype=bool)
+        self._since_landing = np.zeros(b, dtype=np.int64)  # holding steps since the landing
         # the safety layer
         self._over = np.zeros(b, dtype=np.int64)         # consecutive over-force readings
         self.backing_off = np.zeros(b, dtype=bool)
@@ -505,11 +507,18 @@ class ForceController:
         raw = result.action.detach().to(torch.float64).numpy()
         holding = pushing & hold
         if holding.any() and not p.has_set and self.config.tangent_gain > 0:
-            first = self._push_steps[idx] == 1
+            first = (self._push_steps[idx] == 1) & ~self._landed[idx]
             x_np = x_ee.detach().to(torch.float64).numpy()
             self._landing[idx] = np.where(first[:, None], x_np, self._landing[idx])
-            target = (torch.from_numpy(self._landing[idx].copy()) if self.config.tangent_target == "landing"
-                      else p.goal)
+            self._landed[idx] |= first
+            self._since_landing[idx] = np.where(first, 0, self._since_landing[idx] + holding)
+            if self.config.tangent_target == "landing":  # from the landing point to the goal's line
+                settle = self.config.tangent_settle_steps
+                goal = p.goal.detach().to(torch.float64).reshape(-1, 3).expand(len(rows), 3).numpy()
+                blend = np.minimum(1.0, self._since_landing[idx] / settle)[:, None] if settle > 0 else 0.0
+                target = torch.from_numpy(self._landing[idx] + blend * (goal - self._landing[idx]))
+            else:
+                target = p.goal
             held = self._hold_tangent(raw, target, x_ee, n_np, self._push_steps[idx])
             raw = np.where(holding[:, None], held, raw)
         action, capped = self._cap(idx, raw, n_np)

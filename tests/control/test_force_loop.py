@@ -109,16 +109,27 @@ def test_the_tangent_hold_pulls_a_point_target_back_along_the_face_only() -> Non
 def test_the_default_hold_keeps_the_hand_where_the_push_began() -> None:
     """``tangent_target="landing"``: on the push's first step the hand is where it landed (no
     pull, 3 cm off the goal's line or not); once it has slid 1 cm along the face, the hold
-    pulls it back by half of that."""
+    pulls it back by half of that. With ``tangent_settle_steps`` the target then moves to
+    the goal's line: a quarter of the way per step with 4."""
     x0 = torch.tensor([0.03, -0.01, -0.01], dtype=D)
-    ctl, ref = _controller(tangent_ramp_steps=0), _controller(tangent_gain=0.0)
-    assert_close(_act(ctl, push=True, x_ee=x0), _act(ref, push=True, x_ee=x0), rtol=0, atol=0)
     x1 = x0 + torch.tensor([0.01, 0.0, -0.002], dtype=D)  # slid 1 cm in x (and 2 mm deeper)
-    held, free = _act(ctl, push=True, x_ee=x1), _act(ref, push=True, x_ee=x1)
+
+    def two_steps(**cfg: object) -> tuple[torch.Tensor, torch.Tensor]:
+        ctl, ref = _controller(tangent_ramp_steps=0, **cfg), _controller(tangent_gain=0.0)
+        assert_close(_act(ctl, push=True, x_ee=x0), _act(ref, push=True, x_ee=x0), rtol=0, atol=0)
+        return _act(ctl, push=True, x_ee=x1), _act(ref, push=True, x_ee=x1)
+
+    held, free = two_steps(tangent_settle_steps=0)
     want = free + torch.tensor([-0.005, 0.0, 0.0], dtype=D)
+    assert_close(held, want / max(1.0, float((want.abs() / 0.05).max())))
+    held, free = two_steps(tangent_settle_steps=4)
+    # the target: x0 + (goal - x0) / 4 in the face plane, goal (0, 0, -0.02): (0.0225, -0.0075)
+    want = free + 0.5 * torch.tensor([0.0225 - 0.04, -0.0075 + 0.01, 0.0], dtype=D)
     assert_close(held, want / max(1.0, float((want.abs() / 0.05).max())))
     with pytest.raises(ConfigError, match="tangent_target"):
         ControllerConfig(tangent_target="axis")
+    with pytest.raises(ConfigError, match="tangent_settle_steps"):
+        ControllerConfig(tangent_settle_steps=-1)
 
 
 def test_pushes_in_contact_where_the_contact_point_is_known_unless_switched_off() -> None:

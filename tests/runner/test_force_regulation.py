@@ -115,8 +115,9 @@ def test_a_hand_that_lands_off_the_axis_is_not_pulled_off_the_cap() -> None:
     (the latency sweep, seed 1) 3.3 cm off. A hold that pulls toward the axis at once slipped
     s25's fingers 6 cm sideways off the rim (budget); ramped over 10 steps s25 succeeded but
     s20 was still dragged off the rim at step 38 (budget, held 100 steps past success or
-    not). Holding where the push began (``control.tangent_target="landing"``, the default)
-    both succeed: s25 at step 40, s20 at step 41 and every held step after it in band."""
+    not). Holding where the push began and moving that target to the axis over 40 steps
+    (``control.tangent_target="landing"``, the default) both succeed: s25 at step 40, s20 at
+    step 41 with every held step after it in band."""
     from pathlib import Path
 
     plans = Path(__file__).resolve().parents[2] / "experiments" / "plans"
