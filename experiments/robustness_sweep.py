@@ -112,7 +112,9 @@ def main() -> int:
     sweeps = {name: SweepConfig(out_dir=str(out / name), base=specs[name]["base"], grid=specs[name]["grid"])
               for name in ("clean", "tilted", "foam")}
     (out / "sweep.json").write_text(json.dumps(sweeps["clean"].model_dump(), indent=1) + "\n")
-    cfgs = {name: [] if args.faults_only else expand_sweep(sw) for name, sw in sweeps.items()}
+    refused: dict[str, list[tuple[str, dict[str, Any], str]]] = {name: [] for name in sweeps}
+    cfgs = {name: [] if args.faults_only else expand_sweep(sw, refused[name]) for name, sw in sweeps.items()}
+    _write_refused(refused, out)
     fault_cfgs = _fault_sweep(specs["faults"], out / "faults")
     t0 = time.perf_counter()
     every = [c for name in ("clean", "tilted", "foam") for c in cfgs[name]] + fault_cfgs
@@ -123,15 +125,39 @@ def main() -> int:
     got = {name: [by_dir[c.out_dir] for c in cfgs[name] if c.out_dir in by_dir] for name in cfgs}
     faults = {c.out_dir: by_dir[c.out_dir] for c in fault_cfgs if c.out_dir in by_dir}
     if got["clean"]:
-        _clean_tables(got["clean"], out)
+        _clean_tables(got["clean"], out, refused["clean"])
     if got["tilted"]:
-        _scene_table(got["tilted"], ("tilt_deg", "k"), out / "tilted")
+        _scene_table(got["tilted"], ("tilt_deg", "k"), out / "tilted", refused["tilted"])
     if got["foam"]:
-        _scene_table(got["foam"], ("k_eff",), out / "foam")
+        _scene_table(got["foam"], ("k_eff",), out / "foam", refused["foam"])
     _fault_table(fault_cfgs, faults, out)
     if got["clean"]:
         _heatmaps(got["clean"], out)
     return 0
+
+
+def _write_refused(refused: dict[str, list[tuple[str, dict[str, Any], str]]], out: Path) -> None:
+    """``refused.md``: the grid points a scene refused before any run, with its message."""
+    lines = ["# Grid points refused before the run", ""]
+    for name, items in refused.items():
+        for run, _, msg in items:
+            lines.append(f"- {name} / {run}: {msg}")
+    if len(lines) == 2:
+        lines.append("none")
+    (out / "refused.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    for name, items in refused.items():
+        if items:
+            print(f"[sweep] {name}: {len(items)} grid points refused before the run (refused.md)")
+
+
+def _refused_row(key: dict[str, Any], n: int, hold: bool = True) -> dict[str, Any]:
+    """A table row for ``n`` grid points the scene refused: no run, status ``refused``."""
+    row = {**key, "runs": n, "success": f"0/{n}", "|Σ̂ err| <= 10 % at success": "-",
+           "max |Σ̂ err| at success": "-", "max F_n / F_max": "-", "runs with max F_n <= 1.5 F_max": "-"}
+    if hold:
+        row.update({"hold in band (min, mean)": "-", "holds >= 90 %": "-"})
+    row["statuses"] = f"refused={n}"
+    return row
 
 
 def _f_max(s: Any) -> float:
@@ -162,16 +188,27 @@ def _per_k_row(key: dict[str, Any], runs: list[Any]) -> dict[str, Any]:
     }
 
 
-def _clean_tables(summaries: list[Any], out: Path) -> None:
+def _clean_tables(summaries: list[Any], out: Path, refused: list[tuple[str, dict[str, Any], str]] = ()) -> None:
     by_k: dict[tuple, list[Any]] = defaultdict(list)
     groups: dict[tuple, list[Any]] = defaultdict(list)
     for s in summaries:
         by_k[(s.estimator, s.scene_params["k"])].append(s)
         groups[(s.estimator, s.scene_params["k"], _num_samples(s))].append(s)
-    _write([_per_k_row({"estimator": est, "k": int(k)}, runs) for (est, k), runs in sorted(by_k.items())],
-           out / "robustness")
-    _write([_per_k_row({"estimator": est, "k": int(k), "N": n}, runs)
-            for (est, k, n), runs in sorted(groups.items())], out / "robustness_by_n")
+    labels = {s.estimator for s in summaries}
+    label = next(iter(labels)) if len(labels) == 1 else None
+    gone: Counter = Counter()
+    gone_n: Counter = Counter()
+    for _, d, _ in refused:
+        est = label or d.get("estimator", {}).get("kind", "riemannian")
+        gone[(est, d["scene_params"]["k"])] += 1
+        gone_n[(est, d["scene_params"]["k"], d.get("mppi", {}).get("num_samples"))] += 1
+    rows = [(key, _per_k_row({"estimator": key[0], "k": int(key[1])}, runs)) for key, runs in by_k.items()]
+    rows += [(key, _refused_row({"estimator": key[0], "k": int(key[1])}, n)) for key, n in gone.items()]
+    _write([r for _, r in sorted(rows, key=lambda kr: kr[0])], out / "robustness")
+    rows = [(key, _per_k_row({"estimator": key[0], "k": int(key[1]), "N": key[2]}, runs))
+            for key, runs in groups.items()]
+    rows += [(key, _refused_row({"estimator": key[0], "k": int(key[1]), "N": key[2]}, n)) for key, n in gone_n.items()]
+    _write([r for _, r in sorted(rows, key=lambda kr: kr[0])], out / "robustness_by_n")
     for est in sorted({s.estimator for s in summaries}):
         sel = [s for s in summaries if s.estimator == est]
         ok = [s for s in sel if s.success]
@@ -183,16 +220,23 @@ def _clean_tables(summaries: list[Any], out: Path) -> None:
               f"{len(within)}/{len(ok)}, hold >= 90 % in band in {sum(h >= 0.9 for h in holds)}/{len(holds)}")
 
 
-def _scene_table(summaries: list[Any], keys: tuple[str, ...], stem: Path) -> None:
-    """Per scene-parameter cell: success, the press-axis Sigma_hat error at success, max F."""
+def _scene_table(summaries: list[Any], keys: tuple[str, ...], stem: Path,
+                 refused: list[tuple[str, dict[str, Any], str]] = ()) -> None:
+    """Per scene-parameter cell: success, the press-axis Sigma_hat error at success, max F
+    (and the cells the scene refused before any run)."""
     groups: dict[tuple, list[Any]] = defaultdict(list)
     for s in summaries:
-        groups[tuple(s.scene_params[k] for k in keys)].append(s)
+        groups[tuple(float(s.scene_params[k]) for k in keys)].append(s)
+    gone: Counter = Counter(tuple(float(d["scene_params"][k]) for k in keys) for _, d, _ in refused)
     rows = []
-    for vals, runs in sorted(groups.items()):
-        row = _per_k_row({k: f"{v:g}" for k, v in zip(keys, vals, strict=True)}, runs)
-        for drop in ("hold in band (min, mean)", "holds >= 90 %"):
-            row.pop(drop)
+    for vals in sorted(set(groups) | set(gone)):
+        key = {k: f"{v:g}" for k, v in zip(keys, vals, strict=True)}
+        if vals in groups:
+            row = _per_k_row(key, groups[vals])
+            for drop in ("hold in band (min, mean)", "holds >= 90 %"):
+                row.pop(drop)
+        else:
+            row = _refused_row(key, gone[vals], hold=False)
         rows.append(row)
     _write(rows, stem)
 

@@ -20,6 +20,7 @@ __all__ = [
     "PlannerTimeoutError",
     "PlantError",
     "SceneError",
+    "SceneRefusal",
     "ShapeError",
     "SummaryError",
 ]
@@ -61,6 +62,12 @@ class EstimatorError(ForteError):
 
 class SceneError(ForteError, ValueError):
     """Unknown scene, or scene parameters out of range."""
+
+
+class SceneRefusal(SceneError, ConfigError):
+    """Well-formed scene parameters that the scene, or the robot at its pose, cannot serve
+    (a foam too soft to reach its band, a spring too stiff for the arm's push): a limit of
+    the task, which a sweep records as a refused grid point rather than a crash."""
 
 
 class PlantError(ForteError):

@@ -41,11 +41,14 @@ def run(args: argparse.Namespace) -> int:
         sweep = load_sweep_config(args.config)
         if args.out:
             sweep = sweep.model_copy(update={"out_dir": args.out})
-        configs = expand_sweep(sweep)
+        refused: list = []
+        configs = expand_sweep(sweep, refused)
     except ValidationError as exc:
         raise ConfigError(f"invalid sweep config {args.config}: "
                           + "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}"
                                       for e in exc.errors(include_url=False))) from None
+    for name, _, msg in refused:  # the scene cannot serve these points: said, not run
+        print(f"refused before the run: {name}: {msg}")
     if args.dry_run:
         for c in configs:
             print(c.out_dir)

@@ -31,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from forte_torch.control.config import ControllerConfig, MPPIConfig
 from forte_torch.estimation.config import EstimatorConfig
-from forte_torch.exceptions import ConfigError, ForteError, did_you_mean
+from forte_torch.exceptions import ConfigError, ForteError, SceneRefusal, did_you_mean
 from forte_torch.planning.factory import PlannerConfig
 from forte_torch.planning.monitor import MonitorConfig
 from forte_torch.runner.inputs import field_types, number_problems
@@ -117,7 +117,7 @@ class EpisodeConfig(BaseModel):
         try:
             super().__init__(**data)
         except ValidationError as exc:
-            raise ConfigError(explain_validation_error(exc, type(self))) from None
+            raise _config_error(exc, type(self)) from None
 
     @classmethod
     def model_validate(cls, obj: Any, *args: Any, **kwargs: Any) -> EpisodeConfig:  # type: ignore[override]
@@ -131,7 +131,7 @@ class EpisodeConfig(BaseModel):
         try:
             return super().model_validate(obj, *args, **kwargs)
         except ValidationError as exc:
-            raise ConfigError(explain_validation_error(exc, cls)) from None
+            raise _config_error(exc, cls) from None
 
     @field_validator("name")
     @classmethod
@@ -153,10 +153,14 @@ class EpisodeConfig(BaseModel):
 
         try:
             facts = scene_facts(self.scene, **self.scene_params)
+        except SceneRefusal as exc:  # kept as the type: a sweep records it as a refused point
+            raise SceneRefusal(f"scene_params: {exc}") from None
         except ForteError as exc:
             raise ValueError(f"scene_params: {exc}") from None
         try:
             family_of_scene(self.scene).check_plant(facts, self.plant)
+        except SceneRefusal as exc:
+            raise SceneRefusal(f"scene_params with plant: {exc}") from None
         except ForteError as exc:
             raise ValueError(f"scene_params with plant: {exc}") from None
         for (section, key), source in _DERIVED.items():
@@ -251,6 +255,13 @@ def _walk(model: type, loc: tuple[Any, ...]) -> tuple[list[str], Any]:
                 path.append(str(part))
         # anything else is a union tag or a validator name: not part of the path
     return path, tp
+
+
+def _config_error(exc: ValidationError, model: type) -> ConfigError:
+    """The one-line error of a failed validation: a :class:`SceneRefusal` where the scene
+    refused its parameters (what a sweep records), else a :class:`ConfigError`."""
+    refused = any(isinstance((e.get("ctx") or {}).get("error"), SceneRefusal) for e in exc.errors())
+    return (SceneRefusal if refused else ConfigError)(explain_validation_error(exc, model))
 
 
 def explain_validation_error(exc: ValidationError, model: type) -> str:

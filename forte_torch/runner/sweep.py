@@ -39,7 +39,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from forte_torch._safe_io import check_output_dir
-from forte_torch.exceptions import ConfigError, SummaryError
+from forte_torch.exceptions import ConfigError, SceneRefusal, SummaryError
 from forte_torch.runner.config import EpisodeConfig, check_run_name, set_path
 from forte_torch.runner.loop import run_episode, run_episodes
 from forte_torch.runner.records import (
@@ -105,8 +105,14 @@ def _label(key: str, value: Any) -> str:
     return re.sub(r"[^A-Za-z0-9_.=+-]", "-", label)
 
 
-def expand_sweep(sweep: SweepConfig) -> list[EpisodeConfig]:
-    """Every run of the sweep as a validated :class:`EpisodeConfig` with its ``out_dir``."""
+def expand_sweep(sweep: SweepConfig, refused: list[tuple[str, dict[str, Any], str]] | None = None,
+                 ) -> list[EpisodeConfig]:
+    """Every run of the sweep as a validated :class:`EpisodeConfig` with its ``out_dir``.
+
+    ``refused``: where given, a grid point the scene refuses
+    (:class:`~forte_torch.exceptions.SceneRefusal`: a foam too soft for its band, a spring
+    too stiff for the arm's push) is appended to it as ``(name, config dict, message)`` and
+    left out, instead of raising; any other invalid point still raises."""
     out: list[EpisodeConfig] = []
     keys = list(sweep.grid)
     combos = list(itertools.product(*(sweep.grid[k] for k in keys))) if keys else [()]
@@ -130,7 +136,12 @@ def expand_sweep(sweep: SweepConfig) -> list[EpisodeConfig]:
         seen.add(name)
         d["name"] = name
         d["out_dir"] = str(Path(sweep.out_dir) / name)
-        out.append(EpisodeConfig.model_validate(d))
+        try:
+            out.append(EpisodeConfig.model_validate(d))
+        except SceneRefusal as exc:
+            if refused is None:
+                raise
+            refused.append((name, d, str(exc)))
     return out
 
 

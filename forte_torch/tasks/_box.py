@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from forte_torch.exceptions import SceneError
+from forte_torch.exceptions import SceneError, SceneRefusal
 from forte_torch.planning.monitor import Metrics
 from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
@@ -112,7 +112,7 @@ def box_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -
         reach = p["k_eff"] * FOAM_TRAVEL_M
         top = p["force_band"][1]
         if reach < top:
-            raise SceneError(
+            raise SceneRefusal(
                 f"k_eff={p['k_eff']:g} N/m with force_band top {top:g} N: the foam's "
                 f"{100 * FOAM_TRAVEL_M:g} cm travel gives at most {reach:g} N before its rigid stop, "
                 f"below the band top; use k_eff >= {top / FOAM_TRAVEL_M:g} N/m or a band top <= {reach:g} N")

@@ -19,7 +19,11 @@ a body lighter than 1e-15 kg, and a lighter cap only lowers the stable k below),
 in [0, 1000] N*s/m, ``d_target`` in (0, 0.06) m, and ``k`` bounded twice: by the plan schema
 (the band top 1.3 k d* stays within 100 N) and by itself, ``k <= max_stable_k(cap_mass,
 damping)`` (20000 N/m with the defaults), the stiffest spring the plant simulates stably at
-its 0.002 s timestep (see :func:`max_stable_k` for the measurement).
+its 0.002 s timestep (see :func:`max_stable_k` for the measurement). With the plant, a k
+whose band floor ``max(0.5, 0.7 k d*)`` lies beyond the push the arm can make along the
+press axis at the pressing pose (:func:`press_capacity`: 35.4 N upright with the default
+OSC, so k <= 2526 N/m at d* = 2 cm; 14.2, 11.2 and 8.9 N on the tilted cap at 20, 30 and
+45 degrees) is refused before the run (:class:`~forte_torch.exceptions.SceneRefusal`).
 
 Evaluation (the paper's): the task band is [0.7 F*, 1.3 F*] with F* = k d*; a step is in
 band in a phase after the first, in contact, with F_n in the band and F_n >= 0.25 N.
@@ -34,12 +38,13 @@ press axis (see :class:`~forte_torch.planning.ValidatorConfig`); ``paper`` leave
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from forte_torch.exceptions import ConfigError, SceneError
+from forte_torch.exceptions import ConfigError, SceneError, SceneRefusal
 from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
     PlanEditor,
@@ -54,6 +59,7 @@ from forte_torch.sim.config import PlantConfig
 from forte_torch.sim.scenes import (
     GRAVITY,
     HAND_BODIES,
+    HOME_QPOS,
     NOMINAL_FORCE_BUDGET,
     SceneSpec,
     floor_xml,
@@ -112,6 +118,39 @@ def max_stable_k(cap_mass: float, damping: float, timestep: float = PlantConfig.
     lowers the limit as 1 / dt^2; the scene check assumes the default.
     """
     return STABLE_K_MARGIN * (4.0 * cap_mass + 2.0 * damping * timestep) / timestep**2
+
+
+@functools.lru_cache(maxsize=64)
+def press_capacity(top: tuple[float, float, float], axis: tuple[float, float, float], depth: float,
+                   kp: float, max_offset: float) -> float:
+    """The force [N] the arm can push along the press ``axis`` at the pressing pose, rounded
+    to 0.01 N.
+
+    The pose: the EE site ``depth`` (d*) past the cap's top ``top`` along ``axis``, with the
+    scenes' start orientation, by IK on the robot model alone (no button). The capacity is
+    :func:`forte_torch.sim.reach.force_capacity`'s: the least of the push the action box
+    allows (``max_offset / max_i |(K_c^-1 n)_i|``, the limit: the OSC's K_c couples the
+    axes, so a straight push saturates one axis of the offset first) and the motors'
+    torques. Measured against the loop: at k = 3000 (band [42, 78] N) the straight push
+    tops out at about 39 N, and this gives 35.37 N; the tilted cap at 45 degrees gives
+    8.95 N against k = 800's 11.2 N floor.
+    """
+    import mujoco
+    import numpy as np
+
+    from forte_torch.sim.reach import capacity_data, force_capacity, solve_ik
+    from forte_torch.tasks._box import _robot_model
+
+    m = _robot_model()
+    d = mujoco.MjData(m)
+    d.qpos[:7] = HOME_QPOS
+    mujoco.mj_kinematics(m, d)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee_site")
+    rot = d.site_xmat[sid].reshape(3, 3).copy()
+    target = np.asarray(top, dtype=np.float64) + depth * np.asarray(axis, dtype=np.float64)
+    q, _ = solve_ik(m, "ee_site", target, rot, np.asarray(HOME_QPOS, dtype=np.float64))
+    cap = force_capacity(capacity_data(m, q, "ee_site", kp=kp), axis, max_offset=max_offset)
+    return round(float(cap.available_n), 2)
 
 
 # --------------------------------------------------------------------------- scenes
@@ -403,15 +442,31 @@ class SpringFamily(TaskFamily):
         return SpringValidator(config=config)
 
     def check_plant(self, facts: SceneFacts, plant: Any) -> None:
-        """k within :func:`max_stable_k` at the plant's own timestep (the scene check
-        assumes the default 0.002 s; the limit falls as 1 / dt^2)."""
+        """Refuse a k the plant cannot serve (:class:`~forte_torch.exceptions.SceneRefusal`).
+
+        * The band's floor against the push the arm can make (:func:`press_capacity`): a k
+          whose ``max(0.5, 0.7 k d*)`` lies beyond it cannot be held in band by any plan.
+        * k within :func:`max_stable_k` at the plant's own timestep (the scene check
+          assumes the default 0.002 s; the limit falls as 1 / dt^2).
+        """
         k, dt = facts.declared_stiffness, float(plant.timestep)
+        if facts.target_force is not None and facts.target_depth:
+            lo = spring_band(facts.target_force)[0]
+            cap = press_capacity(tuple(facts.contact_point), tuple(facts.press_axis), float(facts.target_depth),
+                                 float(plant.osc.kp), float(plant.osc.max_offset))
+            if lo > cap:
+                k_top = cap / (ValidatorConfig().band_lo_frac * float(facts.target_depth))
+                raise SceneRefusal(
+                    f"k={k:g} N/m puts the band's floor at {lo:g} N (0.7 k d*), beyond the {cap:g} N the "
+                    f"arm can push along the press axis at the pressing pose (the OSC's action box, "
+                    f"plant.osc.max_offset={plant.osc.max_offset:g} m with kp={plant.osc.kp:g}); use "
+                    f"k <= {math.floor(k_top)} N/m, a smaller d_target or a larger max_offset")
         if k is None or dt == PlantConfig.timestep:
             return
         m, c = float(facts.extra["cap_mass"]), float(facts.extra["damping"])
         k_top = max_stable_k(m, c, dt)
         if k > k_top:
-            raise ConfigError(
+            raise SceneRefusal(
                 f"k={k:g} N/m is stiffer than the plant simulates stably with cap_mass={m:g} kg "
                 f"and damping={c:g} N*s/m at plant.timestep={dt:g} s; use k <= {math.floor(k_top)} "
                 "N/m or a smaller timestep (0.8 (4 m + 2 c dt) / dt^2)")

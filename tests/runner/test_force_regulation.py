@@ -49,17 +49,28 @@ def test_the_hand_holds_the_band_after_success() -> None:
     assert abs(s.sigma_press_rel_error) <= 0.10, s.sigma_press_rel_error
 
 
+def test_k_3000_is_refused_before_the_run() -> None:
+    """``forte run spring_button --k 3000`` reported success with Sigma_hat -87.2 % and F_n up
+    to 72.7 N against a [42, 78] N band. No plan can hold that band: the arm pushes at most
+    about 35 N along the press axis at the pressing pose (the OSC's action box binds first,
+    through K_c's coupling; the loop's straight push topped out at 39 N). The scene now
+    refuses the k before anything runs, naming both forces and the stiffest k it serves."""
+    from forte_torch.exceptions import ConfigError, SceneRefusal
+    from forte_torch.runner import EpisodeConfig
+
+    with pytest.raises(SceneRefusal, match=r"band's floor at 42 N .* beyond the 3\d\.\d+ N the arm can push") as e:
+        EpisodeConfig.model_validate({"scene": "spring_button", "scene_params": {"k": 3000.0}})
+    assert isinstance(e.value, ConfigError) and "use k <= 2" in str(e.value)
+
+
 @pytest.mark.slow
-def test_no_success_is_reported_with_a_wrong_estimate_at_k_3000() -> None:
-    """k = 3000 reported success with Sigma_hat -87.2 % and F_n up to 72.7 N. The straight
-    push is now bounded by the action box (about 45 N at this pose, under the band's
-    F_min + margin), so the run ends at budget; what it must not do is succeed on a wrong
-    estimate or overshoot the bound."""
-    s = _run(3000.0)
+def test_a_wider_action_box_serves_k_3000_without_a_false_success() -> None:
+    """With ``plant.osc.max_offset = 0.1`` the scene accepts k = 3000 (the push doubles); the
+    run must not report success on a wrong estimate, nor overshoot the bound."""
+    s = _run(3000.0, plant={"osc": {"max_offset": 0.1}})
     assert s.max_force_n <= 1.5 * s.band[1]
     if s.success:
-        assert abs(s.sigma_press_rel_error_at_success) <= 0.10
-    assert abs(s.sigma_press_rel_error) <= 0.15, s.sigma_press_rel_error
+        assert abs(s.sigma_press_rel_error_at_success) <= 0.10, s.sigma_press_rel_error_at_success
 
 
 def test_the_cap_meets_the_hand_with_its_own_contact_softness() -> None:
