@@ -44,7 +44,7 @@ OFF: dict[str, dict[str, Any]] = {
     "per-axis clip": {"control": {"push_fit": "clip"}},
     "no tangent hold": {"control": {"tangent_gain": 0.0}},
     "no tangent ramp": {"control": {"tangent_ramp_steps": 0}},
-    "hold the goal's line": {"control": {"tangent_target": "goal"}},
+    "hold toward the goal line": {"control": {"tangent_target": "goal"}},
     "constant estimator gain": {"estimator": {"gain_decay": 0.0}},
     "no face gate": {"control": {"face_gate": False}},
 }

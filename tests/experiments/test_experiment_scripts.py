@@ -130,7 +130,7 @@ def test_force_loop_ablation_tiny(tmp_path):
     assert_files(tmp_path / "abl", "ablation.md", "ablation.csv")
     md = (tmp_path / "abl" / "ablation.md").read_text(encoding="utf-8")
     for variant in ("default", "no pushes in contact", "per-axis clip", "no tangent hold", "no tangent ramp",
-                    "hold the goal's line", "constant estimator gain", "no face gate", "before issue 21"):
+                    "hold toward the goal line", "constant estimator gain", "no face gate", "before issue 21"):
         assert f"| {variant} " in md, variant
     assert "27 run" in out
 

@@ -170,7 +170,7 @@ def test_the_press_succeeds_under_half_a_newton_of_sensor_noise() -> None:
     """The fault table's force-noise row at k = 50 (band [0.7, 1.3] N, N = 128, seeds 0-4):
     0 of 5 succeeded on 08342c5 (a reading with sigma = 0.5 N lands in the band with
     probability 0.45), now 5 of 5 with the force filter (``control.force_filter``). Over
-    the five success windows the ground-truth force is in band on 85 of 100 steps."""
+    the five success windows the ground-truth force is in band on 87 of 100 steps."""
     ok = 0
     for seed in range(5):
         s = _run(50.0, seed=seed, mppi={"num_samples": 128}, plant={"faults": {"force_noise_std": 0.5}})
