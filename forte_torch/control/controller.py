@@ -28,9 +28,8 @@ knows the robot only through K_c = Lambda*Kp (:func:`~forte_torch.control.task_s
 
 from __future__ import annotations
 
-from collections import deque
-
 import dataclasses
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -228,8 +227,8 @@ class ForceController:
         The sensor's noise variance R is measured where the true force is known to be
         zero: on the readings with the hand at least ``control.noise_clearance_m`` clear of
         the surface (``clear``), over the last :data:`_NOISE_WINDOW` of them
-        (:func:`noise_variance`). While R is zero (a noiseless sensor, as in every scene without the fault) the reading passes through
-        unchanged. Otherwise a scalar Kalman filter tracks F_n: the prediction adds
+        (:func:`noise_variance`). While R is zero (a noiseless sensor, as in every scene
+        without the fault) the reading passes through unchanged. Otherwise a scalar Kalman filter tracks F_n: the prediction adds
         ``n^T Sigma_hat n`` times the change in penetration past the surface, with a
         process noise of ``force_filter_q`` [N] per step plus ``force_filter_rel`` of the
         predicted change (the estimate's error).

@@ -36,7 +36,7 @@ import numpy as np
 from forte_torch.control.osc import task_stiffness_numpy
 from forte_torch.exceptions import ConfigError
 
-__all__ = ["ForceCapacity", "capacity_data", "force_capacity", "hand_support", "solve_ik"]
+__all__ = ["ForceCapacity", "capacity_data", "force_capacity", "hand_support", "site_rotation", "solve_ik"]
 
 #: Bodies whose geoms make up the hand (fingers included).
 HAND_BODY_NAMES = ("hand", "left_finger", "right_finger")
@@ -47,6 +47,15 @@ def _site_id(model: mujoco.MjModel, site: str) -> int:
     if sid < 0:
         raise ConfigError(f"no site {site!r} in the model")
     return sid
+
+
+def site_rotation(model: mujoco.MjModel, q, site: str) -> np.ndarray:
+    """(3, 3) world rotation of ``site`` with the first 7 joints at ``q`` (a scene's start
+    orientation, from its home configuration), by forward kinematics alone."""
+    d = mujoco.MjData(model)
+    d.qpos[:7] = np.asarray(q, dtype=np.float64)[:7]
+    mujoco.mj_kinematics(model, d)
+    return d.site_xmat[_site_id(model, site)].reshape(3, 3).copy()
 
 
 def solve_ik(model: mujoco.MjModel, site: str, target_pos, target_rot, q0, *,

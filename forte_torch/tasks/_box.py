@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from forte_torch.exceptions import SceneError, SceneRefusal
+from forte_torch.exceptions import SceneRefusal
 from forte_torch.planning.monitor import Metrics
 from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
@@ -240,17 +240,12 @@ def robot_capacity(contact: tuple[float, float, float], rise: float, kp: float,
     residual with :func:`forte_torch.sim.reach.capacity_data` (K_c, J_p^T, gravity torques,
     motor limits), as lists (JSON-ready); :func:`capacity_along` reads them.
     """
-    import mujoco
     import numpy as np
 
-    from forte_torch.sim.reach import capacity_data, solve_ik
+    from forte_torch.sim.reach import capacity_data, site_rotation, solve_ik
 
     m = _robot_model()
-    d = mujoco.MjData(m)
-    d.qpos[:7] = BOX_HOME_QPOS
-    mujoco.mj_kinematics(m, d)
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee_site")
-    rot = d.site_xmat[sid].reshape(3, 3).copy()
+    rot = site_rotation(m, BOX_HOME_QPOS, "ee_site")
     poses = []
     q = np.asarray(BOX_HOME_QPOS, dtype=np.float64)
     for dz in (0.0, rise):

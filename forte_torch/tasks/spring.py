@@ -44,7 +44,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from forte_torch.exceptions import ConfigError, SceneError, SceneRefusal
+from forte_torch.exceptions import SceneError, SceneRefusal
 from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
     PlanEditor,
@@ -135,18 +135,13 @@ def press_capacity(top: tuple[float, float, float], axis: tuple[float, float, fl
     tops out at about 39 N, and this gives 35.37 N; the tilted cap at 45 degrees gives
     8.95 N against k = 800's 11.2 N floor.
     """
-    import mujoco
     import numpy as np
 
-    from forte_torch.sim.reach import capacity_data, force_capacity, solve_ik
+    from forte_torch.sim.reach import capacity_data, force_capacity, site_rotation, solve_ik
     from forte_torch.tasks._box import _robot_model
 
     m = _robot_model()
-    d = mujoco.MjData(m)
-    d.qpos[:7] = HOME_QPOS
-    mujoco.mj_kinematics(m, d)
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee_site")
-    rot = d.site_xmat[sid].reshape(3, 3).copy()
+    rot = site_rotation(m, HOME_QPOS, "ee_site")
     target = np.asarray(top, dtype=np.float64) + depth * np.asarray(axis, dtype=np.float64)
     q, _ = solve_ik(m, "ee_site", target, rot, np.asarray(HOME_QPOS, dtype=np.float64))
     cap = force_capacity(capacity_data(m, q, "ee_site", kp=kp), axis, max_offset=max_offset)
