@@ -323,6 +323,23 @@ def _check_address(engine: str, address: str | None) -> None:
         raise ConfigError(f"--address joins a Ray cluster; it needs --engine ray (got engine {engine!r})")
 
 
+def _check_configs(configs: Sequence[EpisodeConfig]) -> None:
+    """Before anything runs: every config validates as the workers will read it (one edited
+    past validation, e.g. by ``model_copy``, would otherwise fail inside a worker mid-sweep),
+    and the run names are unique."""
+    for c in configs:
+        try:
+            EpisodeConfig.model_validate(c.resolved())
+        except ConfigError as exc:
+            raise ConfigError(f"sweep run {c.run_name!r} is not a valid episode config (nothing was run): "
+                              f"{exc}") from None
+    seen = Counter(c.run_name for c in configs)
+    dupes = sorted(name for name, n in seen.items() if n > 1)
+    if dupes:
+        raise ConfigError(f"run names must be unique within a sweep; repeated: {', '.join(dupes[:5])}"
+                          + (" ..." if len(dupes) > 5 else ""))
+
+
 def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, progress: bool = True,
               on_result: Callable[[EpisodeSummary], None] | None = None,
               results_dir: str | Path | None = None, write_table: bool = True,
@@ -358,11 +375,7 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
     _check_address(engine, address)
     if not isinstance(batch, int) or batch < 1:
         raise ConfigError(f"batch must be an integer >= 1 (runs stepped together), got {batch!r}")
-    seen = Counter(c.run_name for c in configs)
-    dupes = sorted(name for name, n in seen.items() if n > 1)
-    if dupes:
-        raise ConfigError(f"run names must be unique within a sweep; repeated: {', '.join(dupes[:5])}"
-                          + (" ..." if len(dupes) > 5 else ""))
+    _check_configs(configs)
     _check_folders(configs, results_dir if write_table else None)
     summaries, todo, skipped, reasons = _split_finished(configs)
     damaged = list(reasons)

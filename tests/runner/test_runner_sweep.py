@@ -28,6 +28,17 @@ def test_expand_sweep_names_and_validates(tmp_path):
         expand_sweep(SweepConfig(out_dir="x", base={"steps": -1}))
 
 
+def test_a_config_edited_past_validation_is_refused_before_any_run(tmp_path):
+    """``model_copy`` skips validation: a run name with an apostrophe (the force-loop
+    ablation's first variant name) used to fail inside a worker and take the whole sweep
+    down mid-way. The sweep now checks every config first and runs nothing."""
+    good, other = expand_sweep(_sweep(tmp_path, seed=[0, 1]))
+    bad = other.model_copy(update={"name": "hold the goal's line"})
+    with pytest.raises(ConfigError, match=r"sweep run \"hold the goal's line\" is not a valid episode config"):
+        run_sweep([good, bad], workers=2, progress=False)
+    assert not (tmp_path / "sweep" / good.run_name / "summary.json").exists()
+
+
 def test_interrupted_sweep_resumes_without_rerunning(tmp_path, monkeypatch):
     cfgs = expand_sweep(_sweep(tmp_path))
     calls: list[str] = []
