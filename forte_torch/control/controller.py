@@ -228,10 +228,10 @@ class ForceController:
         zero: on the readings with the hand at least ``control.noise_clearance_m`` clear of
         the surface (``clear``), over the last :data:`_NOISE_WINDOW` of them
         (:func:`noise_variance`). While R is zero (a noiseless sensor, as in every scene
-        without the fault) the reading passes through unchanged. Otherwise a scalar Kalman filter tracks F_n: the prediction adds
-        ``n^T Sigma_hat n`` times the change in penetration past the surface, with a
-        process noise of ``force_filter_q`` [N] per step plus ``force_filter_rel`` of the
-        predicted change (the estimate's error).
+        without the fault) the reading passes through unchanged. Otherwise a scalar Kalman
+        filter tracks F_n: the prediction adds ``n^T Sigma_hat n`` times the change in
+        penetration past the surface, with a process noise of ``force_filter_q`` [N] per
+        step plus ``force_filter_rel`` of the predicted change (the estimate's error).
         """
         c = self.config
         if clear:
