@@ -327,6 +327,17 @@ class ControllerConfig:
         force_filter_rel: the process noise's share of that predicted change, in [0, 10].
         noise_clearance_m: readings with the hand at least this far clear of the surface
             [m], in [0, 0.1], are the free-hand readings the noise is measured on.
+        noise_band_share: in contact (a row planning in pushes), the MPPI's exploration noise
+            is scaled down so that the normal force one sample's noise moves in one control
+            step is at most this share of the phase band's width, in [0, 10] (see
+            :meth:`~forte_torch.control.ForceController._noise_scale`). It acts on stiff
+            contact only: on rigid contact an offset is ``K_c`` times itself in force at
+            once, so the default 10 mm noise is about 8 N per sample against the foam
+            wall's 5 N band. 0: the configured noise everywhere (the loop before).
+        face_stick: how stiffly a contact set's face holds the hand along its plane, as a
+            share in [0, 1] of its stiffness along n, in the rollout model (1: the hand
+            sticks, as the pad's friction holds it on the box faces; 0: a frictionless face,
+            the loop before). See :func:`~forte_torch.control.contact_cost.face_state`.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -335,7 +346,7 @@ class ControllerConfig:
     band_margin: float = 0.25
     kc_every: int = 1
     contact_set: bool = True
-    contact_depth_m: float = 1e-3
+    contact_depth_m: float = 2e-4
     contact_force_N: float = 0.5
     update_on_prediction: bool = True
     safety: bool = True
@@ -354,6 +365,8 @@ class ControllerConfig:
     force_filter_q: float = 0.03
     force_filter_rel: float = 0.25
     noise_clearance_m: float = 0.005
+    noise_band_share: float = 0.25
+    face_stick: float = 1.0
 
     def __post_init__(self) -> None:
         own = "control."
@@ -368,6 +381,8 @@ class ControllerConfig:
         _finite("force_filter_q", self.force_filter_q, 0.0, 10.0, owner=own)
         _finite("force_filter_rel", self.force_filter_rel, 0.0, 10.0, lo_open=False, owner=own)
         _finite("noise_clearance_m", self.noise_clearance_m, 0.0, 0.1, lo_open=False, owner=own)
+        _finite("noise_band_share", self.noise_band_share, 0.0, 10.0, lo_open=False, owner=own)
+        _finite("face_stick", self.face_stick, 0.0, 1.0, lo_open=False, owner=own)
         if not isinstance(self.force_filter, bool):
             raise ConfigError(f"{own}force_filter must be true or false, got {self.force_filter!r}")
         if not isinstance(self.tangent_ramp_steps, int) or not 0 <= self.tangent_ramp_steps <= 1000:

@@ -37,14 +37,25 @@ def sample_cost(state: ContactState, params: CostParams, actions: torch.Tensor) 
 
 def face_state(state: ContactState, params: CostParams) -> ContactState:
     """The state a contact set's face sees: where the set has an extent (a face, not a
-    point), the environment pushes back along the face normal only, with the stiffness
-    ``n^T Sigma_hat n`` (Sigma_hat -> (n^T Sigma_hat n) n n^T), so sliding along the face
-    neither predicts force nor stores energy. A zero-size set keeps the full Sigma_hat (a
-    point target's)."""
+    point), the environment pushes back with the stiffness ``k = n^T Sigma_hat n`` along the
+    face normal and ``face_stick * k`` along the face's plane:
+    ``Sigma_hat -> k (n n^T + s (I - n n^T))``.
+
+    ``s = 0`` is a frictionless face: sliding along it neither predicts force nor stores
+    energy. ``s = 1`` is a hand that sticks: on the box faces the pad's friction holds the
+    hand, and the box is held by the floor and the wall, so a push along the face moves
+    neither. Under a coupled K_c a frictionless face makes a push along the face change the
+    predicted normal force (the hand would slide and K_c's coupling would turn the slide
+    into a normal force), which the stuck hand never shows: on a rigid wall the MPPI then
+    leans the push 40 degrees downward to hold a normal force the plant does not feel. A
+    zero-size set keeps the full Sigma_hat (a point target's)."""
     b = state.batch_size
     n = params.normal.expand(b, 3).to(state.sigma_hat.dtype)
     k_n = torch.einsum("bi,bij,bj->b", n, state.sigma_hat, n)
-    along = k_n.reshape(b, 1, 1) * n.unsqueeze(-1) * n.unsqueeze(-2)
+    nn = n.unsqueeze(-1) * n.unsqueeze(-2)
+    stick = params.face_stick.expand(b).to(nn.dtype).reshape(b, 1, 1)
+    eye = torch.eye(3, dtype=nn.dtype, device=nn.device)
+    along = k_n.reshape(b, 1, 1) * (nn + stick * (eye - nn))
     extent = (params.range_hi - params.range_lo).expand(b, 2).abs().sum(-1) > 0
     sigma = torch.where(extent.reshape(b, 1, 1), along, state.sigma_hat)
     return ContactState(x_ee=state.x_ee, x_contact=state.x_contact, sigma_hat=sigma,

@@ -379,6 +379,38 @@ class ForceController:
         out = np.where(capped[:, None], action - (u_n - cap)[:, None] * normal, action)
         return out, capped
 
+    def _noise_scale(self, idx: Any, normal: torch.Tensor, pushing: np.ndarray) -> np.ndarray | None:
+        """The factor (R,) on the exploration noise of rows ``idx``, or None where it is 1 on
+        every row (``control.noise_band_share``).
+
+        A sample's offset noise ``L eps`` moves the normal force within one control step by
+        about ``alpha_c k_s / k_n n^T K_c L eps``: ``k_s`` is the series stiffness of the
+        estimate ``k = n^T Sigma_hat n`` and the controller's ``k_n = n^T K_c n`` (the
+        force once the hand settles), and ``alpha_c = 1 - (1 - alpha)^(1 + k / k_n)`` the
+        share of that settling done in one step (the surface's spring beside the
+        controller's speeds the OSC's first-order rate ``Kp / Kd`` by ``(k_n + k) / k_n``).
+        On a soft spring the offset noise is a small and slow force noise; on rigid contact
+        (``k >> k_n``) it is ``K_c`` times the offset at once, several newtons per sample
+        against a band a few newtons wide. A pushing row's noise is scaled down so that this
+        one-step force noise per sample is at most ``noise_band_share`` of the phase band's
+        width; on the spring buttons (band width ``0.6 k d*``) the factor stays 1."""
+        share = self.config.noise_band_share
+        if share <= 0 or not pushing.any():
+            return None
+        lo, hi = self._band[idx, 0], self._band[idx, 1]
+        kc = self._kc[idx]
+        n = normal.reshape(-1, 3).expand(kc.shape[0], 3)
+        k_n = np.maximum(_quad(n, kc).numpy(), 1e-9)
+        k = np.maximum(_quad(n, self.sigma[idx].to(torch.float64)).numpy(), 0.0)
+        k_s = k * k_n / (k + k_n)
+        settle = 1.0 - (1.0 - float(self.alpha)) ** (1.0 + k / k_n)
+        spread = torch.linalg.norm(self.mppi.noise_factor.to(torch.float64).T @ (kc @ n.unsqueeze(-1)), dim=-2)
+        sigma_f = settle * k_s / k_n * spread.reshape(-1).numpy()
+        width = hi - lo
+        ok = pushing & (hi > 0) & (width > 0) & (sigma_f > 0)
+        scale = np.where(ok, np.minimum(1.0, share * width / np.where(sigma_f > 0, sigma_f, 1.0)), 1.0)
+        return None if bool((scale >= 1.0).all()) else scale
+
     def _hold_tangent(self, action: np.ndarray, goal: torch.Tensor, x_ee: torch.Tensor,
                       normal: np.ndarray, push_steps: np.ndarray) -> np.ndarray:
         """``action`` (R, 3) plus ``tangent_gain`` times the offset of ``goal`` (R, 3) or (3,)
@@ -490,9 +522,13 @@ class ForceController:
         state = ContactState.create(x_ee=x_ee, x_contact=x_contact, sigma_hat=self.sigma[idx],
                                     k_c=self._kc[idx], alpha=torch.full((len(rows),), float(self.alpha),
                                                                         dtype=torch.float64), dtype=dt)
+        scale = self._noise_scale(idx, normal, pushing)
+        noise_l = None
+        if scale is not None:
+            noise_l = (torch.from_numpy(scale).reshape(-1, 1, 1) * self.mppi.noise_factor).to(dt)
         result = self.mppi.step(rows, state, self.apply_weights(p), prior.to(dt),
                                 action_map=None if amap is None else amap.to(dt),
-                                map_fit=self.config.push_fit, map_mask=mask)
+                                map_fit=self.config.push_fit, map_mask=mask, noise_l=noise_l)
         weighted = {name: (result.weights * term).sum(-1).tolist()
                     for name, term in result.cost_terms.named().items()}
         expected, ess = result.expected_cost.tolist(), result.ess.tolist()

@@ -87,7 +87,7 @@ class CostTerms(NamedTuple):
 
 
 #: The optional contact-set fields of :class:`CostParams`.
-_SET_FIELDS = ("face_axes", "range_lo", "range_hi", "cone_tan", "cone_weight")
+_SET_FIELDS = ("face_axes", "range_lo", "range_hi", "cone_tan", "cone_weight", "face_stick")
 
 
 def _as_batched(value, trailing: tuple[int, ...], name: str,
@@ -133,6 +133,10 @@ class CostParams:
             it (``lo == hi == 0`` is exactly the point target).
         cone_tan: ``(B,)`` tangent of the push cone's half-angle; cone_weight ``(B,)`` its
             weight [1/N^2] (0: no cone term). See :func:`push_cone_cost`.
+        face_stick: ``(B,)`` in [0, 1]: how stiffly the face holds the hand along its plane,
+            as a share of its stiffness along n (0: a frictionless face the hand slides on;
+            1: the hand sticks, the face resists along its plane as along n). See
+            :func:`forte_torch.control.contact_cost.face_state`.
     """
 
     q: torch.Tensor
@@ -148,6 +152,7 @@ class CostParams:
     range_hi: torch.Tensor | None = None
     cone_tan: torch.Tensor | None = None
     cone_weight: torch.Tensor | None = None
+    face_stick: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         b = self.q.shape[0]
@@ -181,6 +186,8 @@ class CostParams:
                                       f"lo={self.range_lo.tolist()}, hi={self.range_hi.tolist()}")
                 if bool((self.cone_weight < 0).any()) or bool((self.cone_tan < 0).any()):
                     raise ConfigError("CostParams.cone_tan and cone_weight must be >= 0")
+                if bool(((self.face_stick < 0) | (self.face_stick > 1)).any()):
+                    raise ConfigError(f"CostParams.face_stick must lie in [0, 1], got {self.face_stick.tolist()}")
 
     @property
     def has_set(self) -> bool:
@@ -204,6 +211,7 @@ class CostParams:
         range_hi=None,
         cone_tan=None,
         cone_weight=None,
+        face_stick=None,
         dtype: torch.dtype | None = None,
         device: torch.device | str | None = None,
     ) -> CostParams:
@@ -213,7 +221,7 @@ class CostParams:
         and ``goal`` are ``(3,)`` or ``(B, 3)``; the scalar weights are scalars or ``(B,)``.
         The contact set (optional): ``face_axes`` ``(2, 3)`` or ``(B, 2, 3)``, ``range_lo``
         and ``range_hi`` ``(2,)`` or ``(B, 2)``, ``cone_tan`` and ``cone_weight`` scalars or
-        ``(B,)`` (the last two default to 0).
+        ``(B,)`` (the last two default to 0), ``face_stick`` a scalar or ``(B,)`` (default 0).
         Any field of batch 1 broadcasts to the largest B. ``dtype``/``device`` default to
         those of the first tensor argument, else float32 / CPU.
         """
@@ -243,8 +251,10 @@ class CostParams:
             out["cone_tan"] = _as_batched(0.0 if cone_tan is None else cone_tan, (), "cone_tan", dtype, device)
             out["cone_weight"] = _as_batched(0.0 if cone_weight is None else cone_weight, (),
                                              "cone_weight", dtype, device)
-        elif any(v is not None for v in (range_lo, range_hi, cone_tan, cone_weight)):
-            raise ConfigError("CostParams.create: range_lo, range_hi, cone_tan and cone_weight "
+            out["face_stick"] = _as_batched(0.0 if face_stick is None else face_stick, (),
+                                            "face_stick", dtype, device)
+        elif any(v is not None for v in (range_lo, range_hi, cone_tan, cone_weight, face_stick)):
+            raise ConfigError("CostParams.create: range_lo, range_hi, cone_tan, cone_weight and face_stick "
                               "need face_axes (the contact set's in-plane axes)")
         b = max(t.shape[0] for t in out.values())
         for name, t in out.items():
@@ -275,7 +285,7 @@ class CostParams:
         zeros = torch.zeros(b, dtype=dt, device=dev)
         return CostParams(**{f.name: getattr(self, f.name) for f in fields(self) if f.name not in _SET_FIELDS},
                           face_axes=axes, range_lo=zeros2, range_hi=zeros2.clone(), cone_tan=zeros,
-                          cone_weight=zeros.clone())
+                          cone_weight=zeros.clone(), face_stick=zeros.clone())
 
     @staticmethod
     def stack(items: list[CostParams]) -> CostParams:

@@ -145,7 +145,8 @@ def mppi_step(
             ``action_prior`` (B, D), ``max_offset`` (D,)), e.g. a pendulum's torque.
         action_prior: ``(B, 3)`` the phase's action prior [m per step].
         state, params: rollout inputs and eq. (3) weights (batch B).
-        noise_l: ``(3, 3)`` factor of the noise covariance (``L L^T = Sigma_u``) [m].
+        noise_l: ``(3, 3)`` factor of the noise covariance (``L L^T = Sigma_u``) [m], or
+            ``(B, 3, 3)``: one factor per problem.
         max_offset: ``(3,)`` action bound [m].
         num_samples, num_warm: N and how many of them are centred on ``plan``.
         temperature: lambda > 0: a float, or ``(B,)`` one per problem.
@@ -168,8 +169,9 @@ def mppi_step(
     """
     b, h, d = plan.shape
     dt, dev = plan.dtype, plan.device
-    if noise_l.shape != (d, d):
-        raise ShapeError(f"noise_l must be ({d}, {d}) for plans of action dim D={d}, got {tuple(noise_l.shape)}")
+    if noise_l.shape != (d, d) and noise_l.shape != (b, d, d):
+        raise ShapeError(f"noise_l must be ({d}, {d}) or ({b}, {d}, {d}) for {b} plans of action dim D={d}, "
+                         f"got {tuple(noise_l.shape)}")
     if noise is None:
         eps = torch.randn((b, num_samples, h, d), generator=generator, dtype=dt, device=dev)
     elif noise.shape != (b, num_samples, h, d):
@@ -177,7 +179,10 @@ def mppi_step(
     else:
         eps = noise.to(dtype=dt, device=dev)
     # (B, N, H, D), a fresh tensor; one flat mm (a broadcast matmul would batch DxD products)
-    eps = torch.mm(eps.reshape(-1, d), noise_l.to(dtype=dt, device=dev).T).reshape(b, num_samples, h, d)
+    if noise_l.ndim == 2:
+        eps = torch.mm(eps.reshape(-1, d), noise_l.to(dtype=dt, device=dev).T).reshape(b, num_samples, h, d)
+    else:  # one factor per problem
+        eps = torch.einsum("bij,bnhj->bnhi", noise_l.to(dtype=dt, device=dev), eps)
     rows_mask = None if map_mask is None else map_mask.to(device=dev).reshape(b, 1, 1, 1)
     if action_map is not None:  # the noise stays an offset noise: v-noise = M^-1 (L eps)
         inv = torch.linalg.inv(action_map.to(dtype=dt, device=dev))
@@ -637,11 +642,12 @@ class MPPIRows:
 
     def step(self, rows: Sequence[int], state: ContactState, params: CostParams, prior: torch.Tensor, *,
              action_map: torch.Tensor | None = None, map_fit: str = "clip",
-             map_mask: torch.Tensor | None = None) -> MPPIResult:
+             map_mask: torch.Tensor | None = None, noise_l: torch.Tensor | None = None) -> MPPIResult:
         """One MPPI step of ``rows`` (R of them): ``state`` and ``params`` of batch R,
         ``prior`` (R, 3) [m per step], ``action_map`` (R, 3, 3) or None (see
-        :func:`mppi_step`). Returns the batched result (R rows) and keeps each row's plan
-        and next temperature."""
+        :func:`mppi_step`); ``noise_l`` (R, 3, 3) one noise factor per row (None: the
+        configured one). Returns the batched result (R rows) and keeps each row's plan and
+        next temperature."""
         cfg = self.config
         r = len(rows)
         if state.batch_size != r or params.batch_size != r or prior.shape != (r, 3):
@@ -658,7 +664,8 @@ class MPPIRows:
         result = None
         for _ in range(cfg.iterations):
             noise = torch.cat([torch.randn(shape, generator=self._generators[i], dtype=dt) for i in rows])
-            result = mppi_step(plan, prior, state, params, noise_l=self.noise_factor, max_offset=bound,
+            result = mppi_step(plan, prior, state, params, max_offset=bound,
+                               noise_l=self.noise_factor if noise_l is None else noise_l,
                                num_samples=cfg.num_samples, num_warm=cfg.num_warm, temperature=temperature,
                                include_nominal=cfg.include_nominal, cost_fn=self._shell._cost_fn,
                                noise=noise, action_map=action_map, map_fit=map_fit,

@@ -176,3 +176,24 @@ def test_the_press_succeeds_under_half_a_newton_of_sensor_noise() -> None:
         s = _run(50.0, seed=seed, mppi={"num_samples": 128}, plant={"faults": {"force_noise_std": 0.5}})
         ok += s.success
     assert ok >= 4, ok
+
+
+@pytest.mark.slow
+def test_the_force_hold_on_a_rigid_wall() -> None:
+    """Rigid contact: the box pushed against a wall of k_eff = 1e5 N/m, stiffer than any foam
+    (the hand feels its pad, about 9000 N/m in series; Sigma_hat rises to about 1e4). On
+    08342c5 none of seeds 0-3 succeeded: the force chattered between about 2 and 30 N and
+    tripped 20-23 back-offs a run. Three changes carry the fix (ablated in the note): the
+    contact gate at 0.2 mm (the pad deflects under 1 mm at these forces, so the 1 mm gate
+    never opened), the rollout's face that holds the hand along its plane
+    (``control.face_stick``), and the exploration noise sized to the band on stiff contact
+    (``control.noise_band_share``). Now 4 of 4, with 1-2 back-offs a run."""
+    backoffs = []
+    ok = 0
+    for seed in range(4):
+        s = run_episode({"scene": "foam_wall", "seed": seed, "scene_params": {"k_eff": 1e5},
+                         "control": {"contact_set": True}, "threads": 1, "plots": False})
+        ok += s.success
+        backoffs.append(s.events.get("safety_backoff", 0))
+    assert ok >= 3, ok
+    assert max(backoffs) <= 5, backoffs
