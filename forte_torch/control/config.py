@@ -338,6 +338,10 @@ class ControllerConfig:
             share in [0, 1] of its stiffness along n, in the rollout model (1: the hand
             sticks, as the pad's friction holds it on the box faces; 0: a frictionless face,
             the loop before). See :func:`~forte_torch.control.contact_cost.face_state`.
+        push_cone: how a contact set's push-cone term judges a sample: ``mean``, its push held
+            over the horizon (a pad slips under a sustained lean); ``step``, every step's push
+            (the loop before: the exploration noise alone then made the term twice the
+            band's on the tilted cap). See :func:`~forte_torch.control.cost.push_cone_cost`.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -367,6 +371,7 @@ class ControllerConfig:
     noise_clearance_m: float = 0.005
     noise_band_share: float = 0.25
     face_stick: float = 1.0
+    push_cone: str = "mean"
 
     def __post_init__(self) -> None:
         own = "control."
@@ -383,6 +388,8 @@ class ControllerConfig:
         _finite("noise_clearance_m", self.noise_clearance_m, 0.0, 0.1, lo_open=False, owner=own)
         _finite("noise_band_share", self.noise_band_share, 0.0, 10.0, lo_open=False, owner=own)
         _finite("face_stick", self.face_stick, 0.0, 1.0, lo_open=False, owner=own)
+        if self.push_cone not in ("mean", "step"):
+            raise ConfigError(f"{own}push_cone must be 'mean' or 'step', got {self.push_cone!r}")
         if not isinstance(self.force_filter, bool):
             raise ConfigError(f"{own}force_filter must be true or false, got {self.force_filter!r}")
         if not isinstance(self.tangent_ramp_steps, int) or not 0 <= self.tangent_ramp_steps <= 1000:

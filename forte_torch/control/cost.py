@@ -87,7 +87,7 @@ class CostTerms(NamedTuple):
 
 
 #: The optional contact-set fields of :class:`CostParams`.
-_SET_FIELDS = ("face_axes", "range_lo", "range_hi", "cone_tan", "cone_weight", "face_stick")
+_SET_FIELDS = ("face_axes", "range_lo", "range_hi", "cone_tan", "cone_weight", "face_stick", "cone_mean")
 
 
 def _as_batched(value, trailing: tuple[int, ...], name: str,
@@ -137,6 +137,8 @@ class CostParams:
             as a share of its stiffness along n (0: a frictionless face the hand slides on;
             1: the hand sticks, the face resists along its plane as along n). See
             :func:`forte_torch.control.contact_cost.face_state`.
+        cone_mean: ``(B,)``: > 0 judges the push cone on each sample's push held over the
+            horizon, 0 step by step (see :func:`push_cone_cost`).
     """
 
     q: torch.Tensor
@@ -153,6 +155,7 @@ class CostParams:
     cone_tan: torch.Tensor | None = None
     cone_weight: torch.Tensor | None = None
     face_stick: torch.Tensor | None = None
+    cone_mean: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         b = self.q.shape[0]
@@ -212,6 +215,7 @@ class CostParams:
         cone_tan=None,
         cone_weight=None,
         face_stick=None,
+        cone_mean=None,
         dtype: torch.dtype | None = None,
         device: torch.device | str | None = None,
     ) -> CostParams:
@@ -221,7 +225,7 @@ class CostParams:
         and ``goal`` are ``(3,)`` or ``(B, 3)``; the scalar weights are scalars or ``(B,)``.
         The contact set (optional): ``face_axes`` ``(2, 3)`` or ``(B, 2, 3)``, ``range_lo``
         and ``range_hi`` ``(2,)`` or ``(B, 2)``, ``cone_tan`` and ``cone_weight`` scalars or
-        ``(B,)`` (the last two default to 0), ``face_stick`` a scalar or ``(B,)`` (default 0).
+        ``(B,)`` (the last two default to 0), ``face_stick`` and ``cone_mean`` scalars or ``(B,)`` (default 0).
         Any field of batch 1 broadcasts to the largest B. ``dtype``/``device`` default to
         those of the first tensor argument, else float32 / CPU.
         """
@@ -253,8 +257,10 @@ class CostParams:
                                              "cone_weight", dtype, device)
             out["face_stick"] = _as_batched(0.0 if face_stick is None else face_stick, (),
                                             "face_stick", dtype, device)
-        elif any(v is not None for v in (range_lo, range_hi, cone_tan, cone_weight, face_stick)):
-            raise ConfigError("CostParams.create: range_lo, range_hi, cone_tan, cone_weight and face_stick "
+            out["cone_mean"] = _as_batched(0.0 if cone_mean is None else cone_mean, (),
+                                           "cone_mean", dtype, device)
+        elif any(v is not None for v in (range_lo, range_hi, cone_tan, cone_weight, face_stick, cone_mean)):
+            raise ConfigError("CostParams.create: range_lo, range_hi, cone_tan, cone_weight, face_stick and cone_mean "
                               "need face_axes (the contact set's in-plane axes)")
         b = max(t.shape[0] for t in out.values())
         for name, t in out.items():
@@ -285,7 +291,7 @@ class CostParams:
         zeros = torch.zeros(b, dtype=dt, device=dev)
         return CostParams(**{f.name: getattr(self, f.name) for f in fields(self) if f.name not in _SET_FIELDS},
                           face_axes=axes, range_lo=zeros2, range_hi=zeros2.clone(), cone_tan=zeros,
-                          cone_weight=zeros.clone(), face_stick=zeros.clone())
+                          cone_weight=zeros.clone(), face_stick=zeros.clone(), cone_mean=zeros.clone())
 
     @staticmethod
     def stack(items: list[CostParams]) -> CostParams:
@@ -424,15 +430,30 @@ def push_cone_cost(actions: torch.Tensor, rel: torch.Tensor, params: CostParams,
     ``(B, H, N, 3)``; ``actions`` ``(B, N, H, 3)``). A push along the normal costs nothing;
     one leaning past the cone (e.g. beyond the hand's friction cone, where the pad slips)
     costs as much as a force above F_max by the same amount.
+
+    With ``cone_mean`` (the loop's default, ``control.push_cone="mean"``) the cone judges
+    each sample's push held over the horizon, the mean of ``f`` over its in-contact steps,
+    counted once per such step: a pad slips under a sustained lean, not under one step's
+    exploration noise. Judged step by step, the noise alone (about 6 N across the normal
+    per sample at the tilted cap, against a 15 degree cone that allows 2 N) made the term
+    about 40 000 on every press step, twice the band's, and the hand never pushed into the
+    band (``forte run tilted_spring --k 400 --set scene_params.tilt_deg=30``).
     """
     b = actions.shape[0]
     nrm = params.normal.expand(b, 3)
     f = torch.einsum("bij,bnhj->bhni", k_c.expand(b, 3, 3).to(actions.dtype), actions)  # (B, H, N, 3)
+    inside = (torch.einsum("bhni,bi->bhn", rel, nrm) > 0).to(actions.dtype)
+    tan = params.cone_tan.expand(b).reshape(b, 1, 1)
     fn = torch.einsum("bhni,bi->bhn", f, nrm)
     ft = (f - fn.unsqueeze(-1) * nrm.reshape(b, 1, 1, 3)).norm(dim=-1)
-    viol = torch.relu(ft - params.cone_tan.expand(b).reshape(b, 1, 1) * fn)
-    inside = (torch.einsum("bhni,bi->bhn", rel, nrm) > 0).to(actions.dtype)
-    return params.cone_weight.expand(b).reshape(b, 1) * (inside * viol.square()).sum(1)
+    per_step = (inside * torch.relu(ft - tan * fn).square()).sum(1)                  # (B, N)
+    count = inside.sum(1)                                                           # (B, N)
+    mean = (inside.unsqueeze(-1) * f).sum(1) / count.clamp_min(1.0).unsqueeze(-1)   # (B, N, 3)
+    mn = torch.einsum("bni,bi->bn", mean, nrm)
+    mt = (mean - mn.unsqueeze(-1) * nrm.reshape(b, 1, 3)).norm(dim=-1)
+    sustained = count * torch.relu(mt - tan[:, 0] * mn).square()                    # (B, N)
+    on_mean = params.cone_mean.expand(b).reshape(b, 1) > 0
+    return params.cone_weight.expand(b).reshape(b, 1) * torch.where(on_mean, sustained, per_step)
 
 
 def set_horizon_cost_terms(rel: torch.Tensor, actions: torch.Tensor, params: CostParams,

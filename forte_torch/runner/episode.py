@@ -340,7 +340,8 @@ class Episode:
         memo = self._params_memo
         if memo is None or memo[0] is not phase or memo[1] is not face or memo[2] != dtype:
             params = phase_cost_params(phase, face, self.cfg.control.band_margin, dtype,
-                                       stick=self.cfg.control.face_stick)
+                                       stick=self.cfg.control.face_stick,
+                                       cone_mean=self.cfg.control.push_cone == "mean")
             prior = torch.tensor([float(v) for v in phase.action_prior], dtype=dtype)
             memo = self._params_memo = (phase, face, dtype, params, prior)
         return memo[3], memo[4]

@@ -143,3 +143,37 @@ def test_a_row_out_of_contact_keeps_its_noise() -> None:
     ctl = _controller(9000.0)
     ctl.guard([0], [0.0], [-0.05], [(3.0, 8.0)])
     assert ctl._noise_scale([0], N.reshape(1, 3), np.array([False])) is None
+
+
+def _cone_params(mean: float) -> CostParams:
+    return CostParams.create(q=0.0, lambda_e=1.0, rho=50.0, gamma=50.0, f_min=4.0, f_max=8.0, normal=N,
+                             goal=torch.zeros(3, dtype=D), face_axes=[[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                             cone_tan=0.27, cone_weight=50.0, cone_mean=mean, dtype=D)
+
+
+def test_the_push_cone_judges_the_push_held_over_the_horizon() -> None:
+    """A push along n with exploration noise across it (zero mean over the horizon) leaves
+    the cone step by step but not on average; a sustained lean costs the same both ways."""
+    from forte_torch.control.cost import push_cone_cost
+
+    h = 24
+    eye = torch.eye(3, dtype=D)
+    gen = torch.Generator().manual_seed(0)
+    noise = torch.randn(h, 2, generator=gen, dtype=D)
+    noise = noise - noise.mean(0)
+    steady = torch.tensor([0.008, 0.0, 0.0], dtype=D).expand(h, 3)
+    noisy = steady + 0.006 * torch.cat([torch.zeros(h, 1, dtype=D), noise], -1)
+    lean = torch.tensor([0.008, 0.0, 0.006], dtype=D).expand(h, 3)
+    acts = torch.stack([noisy, lean]).unsqueeze(0)                                   # (1, 2, H, 3)
+    rel = torch.full((1, h, 2, 3), 0.001, dtype=D)                                   # in contact
+    step = push_cone_cost(acts, rel, _cone_params(0.0), 1000.0 * eye.unsqueeze(0))[0]
+    held = push_cone_cost(acts, rel, _cone_params(1.0), 1000.0 * eye.unsqueeze(0))[0]
+    assert float(step[0]) > 1000.0 and float(held[0]) < 1e-9, (step, held)
+    assert_close(held[1], step[1])
+    # the held lean: 24 steps of (6 N - 0.27 x 8 N)^2 at weight 50
+    assert_close(held[1], torch.tensor(50.0 * h * (6.0 - 0.27 * 8.0) ** 2, dtype=D))
+
+
+def test_push_cone_outside_its_options_is_refused() -> None:
+    with pytest.raises(ConfigError, match="push_cone"):
+        ControllerConfig(push_cone="sometimes")

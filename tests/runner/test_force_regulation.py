@@ -197,3 +197,17 @@ def test_the_force_hold_on_a_rigid_wall() -> None:
         backoffs.append(s.events.get("safety_backoff", 0))
     assert ok >= 3, ok
     assert max(backoffs) <= 5, backoffs
+
+
+@pytest.mark.slow
+def test_the_tilted_cap_is_pressed_into_the_band() -> None:
+    """``forte run tilted_spring --k 400 --set scene_params.tilt_deg=30``: on 08342c5 the run
+    ended at budget with F_n never above 3.4 N against a [5.6, 10.4] N band; the push-cone
+    term, judged on every step's push, was about 40 000 on every press step (set by the
+    exploration noise), twice the band's. With the cone judged on the push held over the
+    horizon (``control.push_cone="mean"``) seeds 0-2 succeed (5 of 5 over seeds 0-4)."""
+    for seed in range(3):
+        s = run_episode({"scene": "tilted_spring", "seed": seed, "scene_params": {"k": 400.0, "tilt_deg": 30.0},
+                         "threads": 1, "plots": False})
+        assert s.status == "success", (seed, s.status, s.max_force_n)
+        assert s.max_force_n_true <= 1.5 * s.band[1]
