@@ -9,12 +9,15 @@ Variants (each one switch of the episode config):
 - ``no tangent ramp``: ``control.tangent_ramp_steps=0`` (the full hold from the first step);
 - ``constant estimator gain``: ``estimator.gain_decay=0``;
 - ``no face gate``: ``control.face_gate=false``;
-- ``before issue 21``: pushes, the scale fit, the tangent hold, the gain schedule and the
-  face gate off together.
+- ``sliding face``: ``control.face_stick=0`` (the rollout's contact-set face is frictionless);
+- ``fixed exploration noise``: ``control.noise_band_share=0``;
+- ``1 mm contact gate``: ``control.contact_depth_m=0.001`` (the authors' gate);
+- ``cone step by step``: ``control.push_cone=step``;
+- ``before issue 21``: all of the above off together.
 
 Grids: the spring button at k in {25, 100, 400, 800, 1600} x seeds 0-4, N = 128, each
-run holding 100 steps after success; the tilted spring (30 degrees) and the foam wall
-(k_eff 400) at seeds 0-4. The cap's own contact softness (tasks/spring.py) is part of the
+run holding 100 steps after success; the tilted spring (30 degrees, k = 200 and the issue's
+k = 400) and the foam wall (k_eff 400, and 1e5: rigid contact) at seeds 0-4. The cap's own contact softness (tasks/spring.py) is part of the
 scene in every variant.
 
 Writes ``ablation.md`` / ``.csv`` (per variant and scene: success, Sigma_hat within 10 % at
@@ -47,8 +50,13 @@ OFF: dict[str, dict[str, Any]] = {
     "hold toward the goal line": {"control": {"tangent_target": "goal"}},
     "constant estimator gain": {"estimator": {"gain_decay": 0.0}},
     "no face gate": {"control": {"face_gate": False}},
+    "sliding face": {"control": {"face_stick": 0.0}},
+    "fixed exploration noise": {"control": {"noise_band_share": 0.0}},
+    "1 mm contact gate": {"control": {"contact_depth_m": 1e-3}},
+    "cone step by step": {"control": {"push_cone": "step"}},
 }
-BEFORE = {"control": {"push_in_contact": False, "push_fit": "clip", "tangent_gain": 0.0, "face_gate": False},
+BEFORE = {"control": {"push_in_contact": False, "push_fit": "clip", "tangent_gain": 0.0, "face_gate": False,
+                      "face_stick": 0.0, "noise_band_share": 0.0, "contact_depth_m": 1e-3, "push_cone": "step"},
           "estimator": {"gain_decay": 0.0}}
 VARIANTS: dict[str, dict[str, Any]] = {"default": {}, **OFF, "before issue 21": BEFORE}
 KS = (25.0, 100.0, 400.0, 800.0, 1600.0)
@@ -62,10 +70,13 @@ def _grids(tiny: bool) -> dict[str, tuple[dict[str, Any], dict[str, list[Any]]]]
                "hold_after_success": 100 if not tiny else 10},
               {"scene_params.k": list(KS if not tiny else (200.0,)), "seed": seeds})
     tilted = ({**base, "scene": "tilted_spring", "steps": 200 if not tiny else 40},
-              {"scene_params.tilt_deg": [30.0], "seed": seeds})
+              {"scene_params.tilt_deg": [30.0], "scene_params.k": [200.0, 400.0] if not tiny else [200.0],
+               "seed": seeds})
     foam = ({**base, "scene": "foam_wall", "steps": 200 if not tiny else 40},
             {"scene_params.k_eff": [400.0], "seed": seeds})
-    return {"spring": spring, "tilted 30°": tilted, "foam 400": foam}
+    rigid = ({**base, "scene": "foam_wall", "steps": 200 if not tiny else 40},
+             {"scene_params.k_eff": [1e5], "seed": seeds})
+    return {"spring": spring, "tilted 30°": tilted, "foam 400": foam, "rigid wall": rigid}
 
 
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:

@@ -7,7 +7,8 @@ Grids (full):
   0-9, the riemannian estimator (``--estimators`` adds euclidean_clipped and diagonal),
   each run holding 100 steps after success (``hold_after_success``; budget 300 steps);
 - tilted: the tilted spring at tilt 20, 30, 45 degrees x k in {50, 200, 800} x seeds 0-4;
-- foam: the foam wall at k_eff in {200, 400, 800} N/m x seeds 0-9;
+- foam: the foam wall at k_eff in {200, 400, 800, 3000, 1e5} N/m x seeds 0-9 (the last two
+  rigid contact: the hand feels its pad);
 - faults: k in {50, 200, 800}, seeds 0-4, N = 128, riemannian, each fault class: NaN
   readings (5 % and 30 %), force noise 0.5 N, 2-step force and pose latency, 5 mm pose
   noise, a NaN joint state and an absurd joint velocity at step 30, and a 10 N m torque
@@ -48,7 +49,9 @@ HOLD_STEPS = 100
 TILTS = (20.0, 30.0, 45.0)
 TILTED_KS = (50.0, 200.0, 800.0)
 TILTED_SEEDS = (0, 1, 2, 3, 4)
-FOAM_KS = (200.0, 400.0, 800.0)
+#: the foam's three targets, and two walls past any foam: 3000 N/m and 1e5 N/m, where the hand
+#: feels its pad (about 9000 N/m in series): rigid contact.
+FOAM_KS = (200.0, 400.0, 800.0, 3000.0, 100000.0)
 FOAM_SEEDS = tuple(range(10))
 #: the fault sweep's seeds (and FAULT_KS its k)
 SEEDS = (0, 1, 2, 3, 4)

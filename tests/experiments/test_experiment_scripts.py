@@ -130,9 +130,11 @@ def test_force_loop_ablation_tiny(tmp_path):
     assert_files(tmp_path / "abl", "ablation.md", "ablation.csv")
     md = (tmp_path / "abl" / "ablation.md").read_text(encoding="utf-8")
     for variant in ("default", "no pushes in contact", "per-axis clip", "no tangent hold", "no tangent ramp",
-                    "hold toward the goal line", "constant estimator gain", "no face gate", "before issue 21"):
+                    "hold toward the goal line", "constant estimator gain", "no face gate", "sliding face",
+                    "fixed exploration noise", "1 mm contact gate", "cone step by step", "before issue 21"):
         assert f"| {variant} " in md, variant
-    assert "27 run" in out
+    assert "| rigid wall " in md
+    assert "48 run" in out
 
 
 @pytest.mark.slow

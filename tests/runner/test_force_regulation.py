@@ -149,8 +149,8 @@ def test_a_hand_that_lands_off_the_axis_is_not_pulled_off_the_cap() -> None:
 def test_the_force_hold_estimate_along_the_wall_normal() -> None:
     """Table III's force-hold row (foam k_eff = 200 N/m, contact-set arm, scripted, seeds
     0-9): Sigma_hat along the wall normal was within +-15 % of k_eff in 4 of 9 successes
-    (from -22.4 % to +29.0 %; median |error| 19.1 %). Now 8 of 10 seeds succeed and all
-    8 are within +-15 % (worst -14.9 %, median |error| 8.9 %). The floor's friction
+    (from -22.4 % to +29.0 %; median |error| 19.1 %). Now 10 of 10 seeds succeed and all
+    10 are within +-15 % (worst +13.0 %, median |error| 7.5 %). The floor's friction
     (about 2.8 N against a [3, 8] N band) still biases single runs; the assertion is on
     the row, with a margin of one run."""
     errors = []
