@@ -134,7 +134,7 @@ def test_force_loop_ablation_tiny(tmp_path):
                     "fixed exploration noise", "1 mm contact gate", "cone step by step", "before issue 21"):
         assert f"| {variant} " in md, variant
     assert "| rigid wall " in md
-    assert "48 run" in out
+    assert "52 run" in out
 
 
 @pytest.mark.slow
