@@ -86,6 +86,12 @@ class MonitorConfig:
         max_model_revisions: accepted model revisions before rule edits take over (5).
         max_failures: failed model calls before rule edits take over (3).
         rule_edit_min_N, rule_edit_max_N: a rule edit moves the band by this much [N].
+        rule_band_min_share: a rule edit never leaves a phase's band narrower than this share
+            of its width in the last validated plan, in (0, 1] (0.5): raising F_min after
+            drops no longer squeezes the band to a point ([8, 8] N on the foam wall).
+        rule_restore_steps: after this many consecutive in-band steps with no drop, lost
+            contact or stall, a lower edge that rule edits raised above the validated plan's
+            comes back down by ``rule_edit_min_N`` (0: never; 10).
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = {"extra": "forbid"}
@@ -104,10 +110,13 @@ class MonitorConfig:
     max_failures: int = 3
     rule_edit_min_N: float = 0.5
     rule_edit_max_N: float = 1.0
+    rule_band_min_share: float = 0.5
+    rule_restore_steps: int = 10
 
     def __post_init__(self) -> None:
         for name in ("in_band_min_force_N", "drop_jump_N", "contact_lost_frac", "over_force_factor",
-                     "stall_tol_m", "drop_height_m", "rule_edit_min_N", "rule_edit_max_N"):
+                     "stall_tol_m", "drop_height_m", "rule_edit_min_N", "rule_edit_max_N",
+                     "rule_band_min_share"):
             v = getattr(self, name)  # NaN passes every comparison below and switches a check off
             if isinstance(v, bool) or not (isinstance(v, int | float) and math.isfinite(v)):
                 raise ConfigError(f"monitor.{name} must be a finite number, got {v!r}")
@@ -129,6 +138,11 @@ class MonitorConfig:
         for name in ("max_model_revisions", "max_failures"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
                 raise ConfigError(f"MonitorConfig.{name} must be an int >= 0")
+        if not 0 < self.rule_band_min_share <= 1:
+            raise ConfigError(f"monitor.rule_band_min_share must lie in (0, 1], got {self.rule_band_min_share!r}")
+        if not isinstance(self.rule_restore_steps, int) or isinstance(self.rule_restore_steps, bool) \
+                or not 0 <= self.rule_restore_steps <= 10000:
+            raise ConfigError(f"monitor.rule_restore_steps must be an int in [0, 10000], got {self.rule_restore_steps!r}")
         if not 0 < self.rule_edit_min_N <= self.rule_edit_max_N:
             raise ConfigError(
                 "need 0 < rule_edit_min_N <= rule_edit_max_N, got "
@@ -219,6 +233,7 @@ class MonitorState:
     model_revisions: int = 0
     failures: int = 0
     rule_edits: int = 0
+    clear_steps: int = 0
 
 
 def initial_state(start_step: int = 0) -> MonitorState:
@@ -313,8 +328,10 @@ def monitor_step(state: MonitorState, plan: PhasePlan, m: Metrics,
     mode = None
     if due:
         mode = RevisionMode.MODEL if _model_allowed(s, cfg) else RevisionMode.RULE
+    low = {MonitorEvent.DROP, MonitorEvent.CONTACT_LOST, MonitorEvent.STALL}
+    clear = 0 if advanced or not in_band or low & set(events) else s.clear_steps + 1
     new_state = dataclasses.replace(
-        s, phase_index=idx, prev_force=F, over_count=over_count,
+        s, phase_index=idx, prev_force=F, over_count=over_count, clear_steps=clear,
         contact_established=established, contact_lost_active=lost_now, off_face_active=off_now,
         stall_active=stall_active, drop_active=drop_active, heights=heights, best_height=best,
         last_revision_step=m.step if due else s.last_revision_step,
@@ -337,27 +354,37 @@ def resume_index(new_plan: PhasePlan, phase_name: str, phase_index: int) -> int:
 
 
 def rule_edit(plan: PhasePlan, phase_index: int, events: Sequence[MonitorEvent | str],
-              force_n: float, cfg: MonitorConfig) -> tuple[PhasePlan, tuple[Repair, ...]]:
+              force_n: float, cfg: MonitorConfig, *, base: Phase | None = None,
+              cap_n: float | None = None) -> tuple[PhasePlan, tuple[Repair, ...]]:
     """The bounded rule edit used once the model budget is spent.
 
     Over-force lowers the active F_max; drop, contact-lost and stall raise F_min. The move is
-    the force error clipped to [rule_edit_min_N, rule_edit_max_N] (never past the other
-    bound), so the band stays inside a validated one. A periodic revision with
-    no event changes nothing. The caller re-runs the validator on the result.
+    the force error clipped to [rule_edit_min_N, rule_edit_max_N], and the band keeps at
+    least ``rule_band_min_share`` of the width it had in ``base`` (the phase as last
+    validated; the phase itself without one). A raised F_min also stays at least that width
+    below ``cap_n``, the force the robot can exert (None: no cap), unless it already was
+    above it. A periodic revision with no event changes nothing. The caller re-runs the
+    validator on the result.
     """
     valid = {e.value for e in MonitorEvent}
     names = {str(getattr(e, "value", e)) for e in events} & valid
     ph = plan.phases[phase_index]
     lo, hi = sorted((ph.f_min, ph.f_max))
+    b_lo, b_hi = sorted(((base or ph).f_min, (base or ph).f_max))
+    width = cfg.rule_band_min_share * (b_hi - b_lo)
     if "over_force" in names:
         # Lower F_max towards the measured excess.
         shift = min(max(force_n - hi, cfg.rule_edit_min_N), cfg.rule_edit_max_N)
-        new_lo, new_hi = lo, max(hi - shift, lo)
+        new_lo, new_hi = lo, max(hi - shift, lo + width)
+        new_hi = min(new_hi, hi)
     elif names & {"drop", "contact_lost", "stall"}:
         # Raise F_min by the shortfall.
         shift = min(max(lo - force_n, cfg.rule_edit_min_N), cfg.rule_edit_max_N)
-        new_lo, new_hi = min(lo + shift, hi), hi
-        shift = -shift
+        top = hi - width
+        if cap_n is not None:
+            top = min(top, cap_n - width)
+        new_lo, new_hi = max(min(lo + shift, top), lo), hi
+        shift = -(new_lo - lo)
     else:
         return plan, ()
     new_lo, new_hi = round(new_lo, 6), round(new_hi, 6)
@@ -373,6 +400,27 @@ def rule_edit(plan: PhasePlan, phase_index: int, events: Sequence[MonitorEvent |
                              f"{'F_max' if shift > 0 else 'F_min'} moved by {abs(shift):.2f} N"),)
 
 
+def restore_band(plan: PhasePlan, phase_index: int, base: Phase | None,
+                 cfg: MonitorConfig) -> tuple[PhasePlan, tuple[Repair, ...]]:
+    """Lower a phase's F_min that rule edits raised above ``base`` (the phase as last
+    validated) by ``rule_edit_min_N``, not below base's; unchanged when it is not raised."""
+    ph = plan.phases[phase_index]
+    if base is None or base.name != ph.name:
+        return plan, ()
+    lo, hi = sorted((ph.f_min, ph.f_max))
+    b_lo = min(base.f_min, base.f_max)
+    if lo <= b_lo + 1e-9:
+        return plan, ()
+    new_lo = round(max(lo - cfg.rule_edit_min_N, b_lo), 6)
+    phases = list(plan.phases)
+    phases[phase_index] = ph.model_copy(update={"force_band": [new_lo, hi]})
+    new_plan = PhasePlan.model_validate(
+        {**plan.model_dump(mode="json"), "phases": [p.model_dump(mode="json") for p in phases]})
+    return new_plan, (Repair(field=f"phases.{phase_index}.force_band", old=[ph.f_min, ph.f_max],
+                             new=[new_lo, hi], reason=f"band restore: the drop cleared for "
+                             f"{cfg.rule_restore_steps} in-band steps; F_min moved back by {lo - new_lo:.2f} N"),)
+
+
 @dataclass
 class SemanticMonitor:
     """Stateful shell over :func:`monitor_step` holding the plan and the revision counts.
@@ -386,9 +434,35 @@ class SemanticMonitor:
     config: MonitorConfig = field(default_factory=MonitorConfig)
     state: MonitorState = field(default_factory=MonitorState)
     log: list[dict] = field(default_factory=list)
+    #: the force the robot can exert [N] (None: unknown): a rule edit never raises F_min past it
+    force_cap_n: float | None = None
+    #: the plan as last validated (the first plan, then each accepted model revision): what
+    #: rule edits are bounded by and what a raised lower edge comes back down to
+    validated: PhasePlan | None = None
+    #: the band restores made (:func:`restore_band`)
+    restores: int = 0
+
+    def __post_init__(self) -> None:
+        if self.validated is None:
+            self.validated = self.plan
+
+    def _base(self) -> Phase | None:
+        """The active phase as last validated (by name; None when it is not there)."""
+        assert self.validated is not None
+        idx = self.validated.phase_index(self.phase.name)
+        return None if idx is None else self.validated.phases[idx]
 
     def step(self, metrics: Metrics) -> MonitorStepResult:
         self.state, result = monitor_step(self.state, self.plan, metrics, self.config)
+        n = self.config.rule_restore_steps
+        if n > 0 and self.state.clear_steps >= n:
+            new_plan, repairs = restore_band(self.plan, self.state.phase_index, self._base(), self.config)
+            self.state = dataclasses.replace(self.state, clear_steps=0)
+            if repairs:
+                self.plan = new_plan
+                self.restores += 1
+                self.log.append({"kind": "band_restore", "step": metrics.step,
+                                 "repairs": [r.to_dict() for r in repairs]})
         return result
 
     @property
@@ -405,6 +479,7 @@ class SemanticMonitor:
         self.log.append({"kind": "model_revision", "from_phase": self.phase.name,
                          "to_index": idx, "repairs": [r.to_dict() for r in repairs]})
         self.plan = new_plan
+        self.validated = new_plan
         self.state = dataclasses.replace(self.state, phase_index=idx,
                                          model_revisions=self.state.model_revisions + 1)
         return idx
@@ -417,7 +492,7 @@ class SemanticMonitor:
     def apply_rule_edit(self, result: MonitorStepResult, force_n: float) -> tuple[Repair, ...]:
         """Apply the bounded rule edit for this step's events; returns its repairs."""
         new_plan, repairs = rule_edit(self.plan, self.state.phase_index, result.events,
-                                      force_n, self.config)
+                                      force_n, self.config, base=self._base(), cap_n=self.force_cap_n)
         if repairs:
             self.plan = new_plan
             self.state = dataclasses.replace(self.state, rule_edits=self.state.rule_edits + 1)

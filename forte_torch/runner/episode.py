@@ -189,6 +189,8 @@ class Episode:
         # a plan no validator saw
         self.feasibility = (first.feasibility if first.feasibility is not None
                             else _feasibility(self.family, self.facts, first.plan))
+        if self.feasibility is not None and self.plans.monitor is not None:  # rule edits stay under it
+            self.plans.monitor.force_cap_n = float(self.feasibility.budget_N)
         if self.cfg.estimator.prior is None:
             sigma0 = self._prior(first.plan.stiffness_prior)
         self.topology = tuple(lvl.value for lvl in first.plan.stiffness_prior)
@@ -293,7 +295,10 @@ class Episode:
                                    eval_force=self.family.evaluation_force(task_gt, reading.f_n),
                                    task=task_gt, on_face=on_face, clear=reading.clear)
         task = self.family.metrics(step_reading, obs, self.geometry, face, plan, phase_idx)
+        restores = plans.monitor.restores if plans.monitor is not None else 0
         mres = plans.observe(task.monitor) if valid else plans.hold(t)
+        if plans.monitor is not None and plans.monitor.restores > restores:
+            self.counts["band_restore"] += 1
         for e in mres.events:
             self.counts[e.value] += 1
         # ---- plan / revise + validate
