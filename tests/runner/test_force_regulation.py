@@ -96,12 +96,17 @@ def test_the_cap_meets_the_hand_with_its_own_contact_softness() -> None:
 @pytest.mark.slow
 def test_the_estimate_at_success_is_within_ten_percent_at_k_25() -> None:
     """k = 25, N = 64, seed 2: the constant gain ended -17.1 % at success (the worst of
-    that row of the sweep); the gain schedule ends at +1.4 %, and holds 99 % in band."""
+    that row of the sweep); now +0.7 %. Two changes each bring it within 10 %: the gain
+    schedule (``estimator.gain_decay``) and the band-sized exploration noise
+    (``control.noise_band_share``; the noise is sized to the 200 N/m prior until Sigma_hat
+    learns the 25 N/m spring). With the constant gain alone off it ends -4.1 %; with both
+    off, -11.5 %."""
     s = _run(25.0, seed=2, mppi={"num_samples": 64})
     assert s.status == "success"
     assert abs(s.sigma_press_rel_error_at_success) <= 0.10, s.sigma_press_rel_error_at_success
-    off = _run(25.0, seed=2, mppi={"num_samples": 64}, estimator={"gain_decay": 0})
-    assert abs(off.sigma_press_rel_error_at_success) > 0.10, "the ablation: a constant gain"
+    off = _run(25.0, seed=2, mppi={"num_samples": 64}, estimator={"gain_decay": 0},
+               control={"noise_band_share": 0.0})
+    assert abs(off.sigma_press_rel_error_at_success) > 0.10, "the ablation: a constant gain, fixed noise"
 
 
 def test_only_the_upright_cap_takes_its_own_contact_softness() -> None:
