@@ -332,7 +332,7 @@ class ControllerConfig:
             step is at most this share of the phase band's width, in [0, 10] (see
             :meth:`~forte_torch.control.ForceController._noise_scale`). It acts on stiff
             contact only: on rigid contact an offset is ``K_c`` times itself in force at
-            once, so the default 10 mm noise is about 8 N per sample against the foam
+            once, so the default 10 mm noise is about 9 N per sample against the foam
             wall's 5 N band. 0: the configured noise everywhere (the loop before).
         face_stick: how stiffly a contact set's face holds the hand along its plane, as a
             share in [0, 1] of its stiffness along n, in the rollout model (1: the hand

@@ -444,16 +444,21 @@ def push_cone_cost(actions: torch.Tensor, rel: torch.Tensor, params: CostParams,
     f = torch.einsum("bij,bnhj->bhni", k_c.expand(b, 3, 3).to(actions.dtype), actions)  # (B, H, N, 3)
     inside = (torch.einsum("bhni,bi->bhn", rel, nrm) > 0).to(actions.dtype)
     tan = params.cone_tan.expand(b).reshape(b, 1, 1)
+    on_mean = (params.cone_mean.expand(b) > 0).reshape(b, 1)
+    weight = params.cone_weight.expand(b).reshape(b, 1)
+    sustained = per_step = None
+    if bool(on_mean.any()):  # each sample's push held over its in-contact steps
+        count = inside.sum(1)                                                       # (B, N)
+        mean = (inside.unsqueeze(-1) * f).sum(1) / count.clamp_min(1.0).unsqueeze(-1)  # (B, N, 3)
+        mn = torch.einsum("bni,bi->bn", mean, nrm)
+        mt = (mean - mn.unsqueeze(-1) * nrm.reshape(b, 1, 3)).norm(dim=-1)
+        sustained = count * torch.relu(mt - tan[:, 0] * mn).square()                # (B, N)
+        if bool(on_mean.all()):
+            return weight * sustained
     fn = torch.einsum("bhni,bi->bhn", f, nrm)
     ft = (f - fn.unsqueeze(-1) * nrm.reshape(b, 1, 1, 3)).norm(dim=-1)
     per_step = (inside * torch.relu(ft - tan * fn).square()).sum(1)                  # (B, N)
-    count = inside.sum(1)                                                           # (B, N)
-    mean = (inside.unsqueeze(-1) * f).sum(1) / count.clamp_min(1.0).unsqueeze(-1)   # (B, N, 3)
-    mn = torch.einsum("bni,bi->bn", mean, nrm)
-    mt = (mean - mn.unsqueeze(-1) * nrm.reshape(b, 1, 3)).norm(dim=-1)
-    sustained = count * torch.relu(mt - tan[:, 0] * mn).square()                    # (B, N)
-    on_mean = params.cone_mean.expand(b).reshape(b, 1) > 0
-    return params.cone_weight.expand(b).reshape(b, 1) * torch.where(on_mean, sustained, per_step)
+    return weight * (per_step if sustained is None else torch.where(on_mean, sustained, per_step))
 
 
 def set_horizon_cost_terms(rel: torch.Tensor, actions: torch.Tensor, params: CostParams,

@@ -172,6 +172,12 @@ def test_the_push_cone_judges_the_push_held_over_the_horizon() -> None:
     assert_close(held[1], step[1])
     # the held lean: 24 steps of (6 N - 0.27 x 8 N)^2 at weight 50
     assert_close(held[1], torch.tensor(50.0 * h * (6.0 - 0.27 * 8.0) ** 2, dtype=D))
+    # a batch with a row of each kind gives each row its own
+    both = CostParams.stack([_cone_params(0.0), _cone_params(1.0)])
+    mixed = push_cone_cost(torch.cat([acts, acts]), torch.cat([rel, rel]), both,
+                           1000.0 * eye.expand(2, 3, 3))
+    assert_close(mixed[0], step)
+    assert_close(mixed[1], held)
 
 
 def test_push_cone_outside_its_options_is_refused() -> None:
