@@ -393,7 +393,8 @@ class ForceController:
         (``k >> k_n``) it is ``K_c`` times the offset at once, several newtons per sample
         against a band a few newtons wide. A pushing row's noise is scaled down so that this
         one-step force noise per sample is at most ``noise_band_share`` of the phase band's
-        width; on the spring buttons (band width ``0.6 k d*``) the factor stays 1."""
+        width. On the spring buttons (band width ``0.6 k d*``) the factor is 1 once Sigma_hat
+        has learned k; on a soft spring still read with a stiffer prior it is below 1."""
         share = self.config.noise_band_share
         if share <= 0 or not pushing.any():
             return None
