@@ -189,7 +189,10 @@ class Episode:
         # a plan no validator saw
         self.feasibility = (first.feasibility if first.feasibility is not None
                             else _feasibility(self.family, self.facts, first.plan))
-        if self.feasibility is not None and self.plans.monitor is not None:  # rule edits stay under it
+        if self.feasibility is not None and self.feasibility.feasible and self.plans.monitor is not None:
+            # rule edits stay under the force the check trusts; where its verdict is
+            # infeasible and the run goes on (a forced run, or the spring's nominal 7.5 N
+            # budget against a k = 1600 band), its figure is no limit of the plant
             self.plans.monitor.force_cap_n = float(self.feasibility.budget_N)
         if self.cfg.estimator.prior is None:
             sigma0 = self._prior(first.plan.stiffness_prior)

@@ -151,14 +151,18 @@ def test_5_a_run_that_raises_becomes_an_error_status_and_the_sweep_goes_on(tmp_p
 @pytest.mark.slow
 def test_6_the_safety_layer_arrests_the_over_force_runaway(tmp_path):
     # An over-force case of the loop before issue 21's force changes (pushes, the tangent
-    # hold, the gain schedule and the face gate off): at k = 1600, seed 0, N = 256 the hand
+    # hold, the gain schedule, the face gate, the 0.2 mm contact gate and the band-sized
+    # noise off): at k = 1600, seed 0, N = 256 the hand
     # slides onto the cap's rim and F_n passes 1.2 F_max in 16 steps without the safety
     # layer and 9 with it (9 back-offs). The old k = 800 runaway no longer over-forces,
     # even in that loop, since the cap's contact uses its own softness; with the force
     # changes on, neither case does.
-    old = {"push_in_contact": False, "push_fit": "clip", "tangent_gain": 0.0, "face_gate": False}
+    old = {"push_in_contact": False, "push_fit": "clip", "tangent_gain": 0.0, "face_gate": False,
+           "contact_depth_m": 1e-3, "noise_band_share": 0.0}
     cfg = {"scene_params": {"k": 1600}, "seed": 0, "mppi": {"num_samples": 256}, "threads": 1,
-           "plots": False, "estimator": {"gain_decay": 0.0}}
+           "plots": False, "estimator": {"gain_decay": 0.0},
+           # and the rule edits as they were before issue 22's band rule
+           "monitor": {"rule_band_min_share": 1e-6, "rule_restore_steps": 0}}
     counts = {}
     for safety in (False, True):
         out = tmp_path / f"safety={safety}"
