@@ -38,6 +38,17 @@ def _band(plan: PhasePlan, idx: int) -> tuple[float, float]:
     return lo, hi
 
 
+def _hold_monitor() -> tuple[SemanticMonitor, int, float, float]:
+    """A monitor on the foam plan, in its hold phase, with the model budget spent; the
+    phase index and its validated band."""
+    plan = _foam_plan()
+    idx = _hold(plan)
+    lo0, hi0 = _band(plan, idx)
+    mon = SemanticMonitor(plan, MonitorConfig(revision_period=10_000, max_model_revisions=0))
+    mon.state = mon.state.__class__(phase_index=idx)
+    return mon, idx, lo0, hi0
+
+
 def _m(step: int, force: float) -> Metrics:
     return Metrics(step=step, ee_to_contact_m=0.0, force_n=force, in_contact=True)
 
@@ -52,11 +63,7 @@ def test_drops_never_squeeze_the_band_to_a_point() -> None:
     """On the foam wall the rule edits after each drop raised F_min from 3 to 8 N: the band
     [8, 8] that no force can be held in. Twenty drop edits now stop at half the validated
     width (through the monitor, as the plan manager applies them)."""
-    plan = _foam_plan()
-    idx = _hold(plan)
-    lo0, hi0 = _band(plan, idx)
-    mon = SemanticMonitor(plan, MonitorConfig(revision_period=10_000, max_model_revisions=0))
-    mon.state = mon.state.__class__(phase_index=idx)
+    mon, idx, lo0, hi0 = _hold_monitor()
     for t in range(20):
         res = dataclasses.replace(mon.step(_m(t, 0.0)), events=(MonitorEvent.DROP,))
         mon.apply_rule_edit(res, 0.0)
@@ -93,11 +100,7 @@ def test_a_raised_floor_stays_under_what_the_robot_can_push() -> None:
 
 
 def test_a_raised_floor_comes_back_down_when_the_drops_clear() -> None:
-    plan = _foam_plan()
-    idx = _hold(plan)
-    lo0, hi0 = _band(plan, idx)
-    mon = SemanticMonitor(plan, MonitorConfig(revision_period=10_000, max_model_revisions=0))
-    mon.state = mon.state.__class__(phase_index=idx)
+    mon, idx, lo0, hi0 = _hold_monitor()
     for _ in range(3):  # three drop edits at 0 N: F_min +1 N each (the cap of one edit)
         _drop_edit(mon, 0, 0.0)
     raised = _band(mon.plan, idx)[0]
@@ -119,11 +122,7 @@ def test_a_raised_floor_comes_back_down_when_the_drops_clear() -> None:
 
 
 def test_a_drop_restarts_the_count() -> None:
-    plan = _foam_plan()
-    idx = _hold(plan)
-    _, hi0 = _band(plan, idx)
-    mon = SemanticMonitor(plan, MonitorConfig(revision_period=10_000, max_model_revisions=0))
-    mon.state = mon.state.__class__(phase_index=idx)
+    mon, idx, _, hi0 = _hold_monitor()
     _drop_edit(mon, 0, 0.0)
     raised = _band(mon.plan, idx)[0]
     f_in = 0.5 * (raised + hi0)
