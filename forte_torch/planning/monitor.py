@@ -353,6 +353,14 @@ def resume_index(new_plan: PhasePlan, phase_name: str, phase_index: int) -> int:
     return min(phase_index, len(new_plan.phases) - 1)
 
 
+def _with_band(plan: PhasePlan, phase_index: int, lo: float, hi: float) -> PhasePlan:
+    """``plan`` with phase ``phase_index``'s band set to ``[lo, hi]`` (validated)."""
+    phases = list(plan.phases)
+    phases[phase_index] = phases[phase_index].model_copy(update={"force_band": [lo, hi]})
+    return PhasePlan.model_validate(
+        {**plan.model_dump(mode="json"), "phases": [p.model_dump(mode="json") for p in phases]})
+
+
 def rule_edit(plan: PhasePlan, phase_index: int, events: Sequence[MonitorEvent | str],
               force_n: float, cfg: MonitorConfig, *, base: Phase | None = None,
               cap_n: float | None = None) -> tuple[PhasePlan, tuple[Repair, ...]]:
@@ -375,8 +383,7 @@ def rule_edit(plan: PhasePlan, phase_index: int, events: Sequence[MonitorEvent |
     if "over_force" in names:
         # Lower F_max towards the measured excess.
         shift = min(max(force_n - hi, cfg.rule_edit_min_N), cfg.rule_edit_max_N)
-        new_lo, new_hi = lo, max(hi - shift, lo + width)
-        new_hi = min(new_hi, hi)
+        new_lo, new_hi = lo, min(max(hi - shift, lo + width), hi)
     elif names & {"drop", "contact_lost", "stall"}:
         # Raise F_min by the shortfall.
         shift = min(max(lo - force_n, cfg.rule_edit_min_N), cfg.rule_edit_max_N)
@@ -390,10 +397,7 @@ def rule_edit(plan: PhasePlan, phase_index: int, events: Sequence[MonitorEvent |
     new_lo, new_hi = round(new_lo, 6), round(new_hi, 6)
     if [new_lo, new_hi] == [ph.f_min, ph.f_max]:
         return plan, ()
-    phases = list(plan.phases)
-    phases[phase_index] = ph.model_copy(update={"force_band": [new_lo, new_hi]})
-    new_plan = PhasePlan.model_validate(
-        {**plan.model_dump(mode="json"), "phases": [p.model_dump(mode="json") for p in phases]})
+    new_plan = _with_band(plan, phase_index, new_lo, new_hi)
     why = ", ".join(sorted(names))
     return new_plan, (Repair(field=f"phases.{phase_index}.force_band", old=[ph.f_min, ph.f_max],
                              new=[new_lo, new_hi], reason=f"rule edit on {why}: "
@@ -412,10 +416,7 @@ def restore_band(plan: PhasePlan, phase_index: int, base: Phase | None,
     if lo <= b_lo + 1e-9:
         return plan, ()
     new_lo = round(max(lo - cfg.rule_edit_min_N, b_lo), 6)
-    phases = list(plan.phases)
-    phases[phase_index] = ph.model_copy(update={"force_band": [new_lo, hi]})
-    new_plan = PhasePlan.model_validate(
-        {**plan.model_dump(mode="json"), "phases": [p.model_dump(mode="json") for p in phases]})
+    new_plan = _with_band(plan, phase_index, new_lo, hi)
     return new_plan, (Repair(field=f"phases.{phase_index}.force_band", old=[ph.f_min, ph.f_max],
                              new=[new_lo, hi], reason=f"band restore: the drop cleared for "
                              f"{cfg.rule_restore_steps} in-band steps; F_min moved back by {lo - new_lo:.2f} N"),)
