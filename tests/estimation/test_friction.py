@@ -1,0 +1,73 @@
+"""The online friction estimator (issue 22, item 5): slip readings measure, stick readings
+bound from below, bad readings change nothing."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from forte_torch.estimation.friction import FrictionConfig, FrictionEstimator
+from forte_torch.exceptions import ConfigError
+
+W = 0.09 * 9.81
+DT = 0.05
+
+
+def _run(est, steps, *, f_n, f_t, v_body, v_hand=None):
+    z_b = z_h = 0.0
+    v_hand = v_body if v_hand is None else v_hand
+    out = None
+    for _ in range(steps):
+        out = est.update(f_n=f_n, f_t=f_t, body_rise=z_b, hand_rise=z_h, weight=W, dt=DT)
+        z_b += v_body * DT
+        z_h += v_hand * DT
+    return out
+
+
+def test_a_sliding_box_measures_the_wall_friction_from_a_low_prior():
+    est = FrictionEstimator(0.25, 1.0)
+    true_mu = 0.5
+    f_n = 8.0
+    out = _run(est, 40, f_n=f_n, f_t=W + true_mu * f_n, v_body=0.02)
+    assert out.wall == "slip" and out.hand == "stick"
+    assert est.mu_wall == pytest.approx(true_mu, rel=1e-3)
+    assert est.counts()["wall_slip"] == 39      # the first step has no rate yet
+    # sticking under a load of 4.88 N at 8 N bounds the hand's friction below by 0.61
+    assert est.mu_hand == pytest.approx(1.0)
+
+
+def test_a_stuck_box_raises_a_low_estimate_to_the_median_bound():
+    est = FrictionEstimator(0.25, 1.0, FrictionConfig(window=5))
+    _run(est, 3, f_n=8.0, f_t=W + 0.4 * 8.0, v_body=0.0)
+    assert est.mu_wall == 0.25                   # fewer bounds than the window: no change yet
+    _run(est, 10, f_n=8.0, f_t=W + 0.4 * 8.0, v_body=0.0)
+    assert est.mu_wall == pytest.approx(0.4)
+    # a stick reading never lowers an estimate above it
+    _run(est, 10, f_n=8.0, f_t=W + 0.1 * 8.0, v_body=0.0)
+    assert est.mu_wall == pytest.approx(0.4)
+
+
+def test_a_hand_slipping_up_the_face_measures_the_hand_friction():
+    est = FrictionEstimator(0.5, 1.5)
+    _run(est, 30, f_n=6.0, f_t=0.7 * 6.0, v_body=0.0, v_hand=0.03)
+    assert est.mu_hand == pytest.approx(0.7, rel=1e-2)   # 29 readings at rate 0.2 from 1.5
+
+
+def test_bad_readings_change_nothing_and_are_counted():
+    est = FrictionEstimator(0.3, 1.0)
+    for bad in (math.nan, math.inf):
+        est.update(f_n=bad, f_t=3.0, body_rise=0.0, hand_rise=0.0, weight=W, dt=DT)
+    est.update(f_n=0.2, f_t=3.0, body_rise=0.0, hand_rise=0.0, weight=W, dt=DT)   # no contact
+    est.update(f_n=0.2, f_t=3.0, body_rise=0.01, hand_rise=0.01, weight=W, dt=DT)
+    assert (est.mu_wall, est.mu_hand) == (0.3, 1.0)
+    assert est.counts()["skipped"] == 2
+
+
+def test_bad_settings_are_refused_with_the_field_named():
+    with pytest.raises(ConfigError, match="rate"):
+        FrictionConfig(rate=0.0)
+    with pytest.raises(ConfigError, match="window"):
+        FrictionConfig(window=0)
+    with pytest.raises(ConfigError, match="prior mu_wall"):
+        FrictionEstimator(-0.1, 1.0)
