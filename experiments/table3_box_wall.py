@@ -4,7 +4,11 @@ against contact set, scripted plans against cached SmolLM2 plans.
 Rows:
   * force-hold: ``foam_wall`` (573 g box, k_eff = 200 N/m foam, band [3, 8] N on the
     wall-normal force);
-  * wall-lift 90 g: ``wall_lift`` with ``box_mass=0.09`` (mu = 0.5 box-wall, 1.0 pad);
+  * wall-lift 90 g: ``wall_lift`` with ``box_mass=0.09`` (mu = 0.5 box-wall, 1.0 pad), and
+    four variants of it (the contact-set arm, scripted): the rollout without the object
+    model (``control.object_model=false``), the MuJoCo rollouts (``mppi.rollout=mujoco``,
+    whose reduced scene has no box: the object model scores their predicted force), and the
+    friction estimated online from a prior half and twice the true mu_wall;
   * wall-lift 573 g: the force-budget verdict (both forces), and what a forced run does
     (``check_feasibility: false``);
   * tilted spring: ``tilted_spring`` at 30 degrees, k = 200 N/m.
@@ -17,7 +21,8 @@ episode seed picks plan ``seed mod n`` of the n cached for the scene, so the row
 many distinct plans there are; revisions miss the cache and fall to the rule edits).
 
 Columns: success, steps in band (wall-normal force for the box tasks, F_n for the spring),
-max wall-normal force, centre-of-mass lift, max tilt, Sigma_hat along the face normal
+max wall-normal force, centre-of-mass lift, max tilt, the step of success, the estimated
+mu_wall at the end (the friction rows), Sigma_hat along the face normal
 against k_eff (where one is declared), the tilted spring's press-column error
 ||Sigma_hat n - k n|| / k, and the medians over seeds. The paper's numbers are beside ours.
 
@@ -50,21 +55,46 @@ from forte_torch.runner import EpisodeSummary
 ROWS: tuple[tuple[str, str, dict[str, Any], str], ...] = (
     ("force_hold", "foam_wall", {}, "force-hold (573 g, foam k_eff 200 N/m, [3, 8] N)"),
     ("lift_90g", "wall_lift", {"box_mass": 0.09}, "wall-lift 90 g (mu 0.5)"),
+    ("lift_90g_contact", "wall_lift", {"box_mass": 0.09},
+     "wall-lift 90 g, rollout: contact model only (control.object_model=false)"),
+    ("lift_90g_mujoco", "wall_lift", {"box_mass": 0.09},
+     "wall-lift 90 g, rollout: MuJoCo (no box) + object model on its force"),
+    ("lift_90g_est", "wall_lift", {"box_mass": 0.09},
+     "wall-lift 90 g, friction estimated from mu_wall 0.25 (2x low)"),
+    ("lift_90g_est_hi", "wall_lift", {"box_mass": 0.09},
+     "wall-lift 90 g, friction estimated from mu_wall 1.0 (2x high)"),
     ("lift_573g", "wall_lift", {}, "wall-lift 573 g (mu 0.5), forced run"),
     ("tilted_spring", "tilted_spring", {"tilt_deg": 30.0}, "tilted spring 30 deg (k 200 N/m)"),
 )
+#: The rows that vary the lift's rollout model or friction: what they set, beside the row's
+#: scene; they run the contact-set arm with the scripted plan only.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "lift_90g_contact": {"control": {"object_model": False}},
+    "lift_90g_mujoco": {"mppi": {"rollout": "mujoco"}},
+    "lift_90g_est": {"control": {"friction": "estimated", "friction_prior": [0.25, 1.0]}},
+    "lift_90g_est_hi": {"control": {"friction": "estimated", "friction_prior": [1.0, 1.0]}},
+}
 ARMS = ("set", "point")
+
+
+def arms_of(row: str, planner: str) -> tuple[str, ...]:
+    """The arms a row runs under a planner (the variants: the contact set, scripted)."""
+    if row in VARIANTS:
+        return ("set",) if planner == "scripted" else ()
+    return ARMS
 #: The paper's §III-C numbers (RQ3) beside ours.
 PAPER: dict[str, str] = {
     "force_hold": "no success; 2 of 200 steps in band",
     "lift_90g": "no success; plateau at 2.6 cm (5.7 cm with a post-contact heuristic); tilt 21 deg (16 deg)",
+    "lift_90g_contact": "-", "lift_90g_mujoco": "(the paper's MPPI rolls out in MuJoCo)",
+    "lift_90g_est": "(friction declared in the paper)", "lift_90g_est_hi": "(friction declared in the paper)",
     "lift_573g": "infeasible: N >= m g / mu = 11.2 N > 7.5 N budget",
     "tilted_spring": "(not in the paper)",
 }
 HEADER = [
     "task", "arm", "planner", "success", "steps in band (median)", "max wall F [N] (median)",
-    "COM lift [cm] (median / max)", "max tilt [deg] (median)", "Σ̂_n vs k_eff (median err)",
-    "press-column err (median)", "plans", "paper",
+    "COM lift [cm] (median / max)", "max tilt [deg] (median)", "success step (median)",
+    "mu_wall at the end (range)", "Σ̂_n vs k_eff (median err)", "press-column err (median)", "plans", "paper",
 ]
 
 
@@ -84,7 +114,7 @@ def build_runs(seeds: int, planners: Sequence[str], *, tiny: bool, video: bool) 
         for planner in planners:
             if planner == "cache" and not plan_seeds:
                 continue
-            for arm in ARMS:
+            for arm in arms_of(row, planner):
                 for seed in range(seeds):
                     forced = row == "lift_573g"
                     if planner == "cache":
@@ -92,9 +122,10 @@ def build_runs(seeds: int, planners: Sequence[str], *, tiny: bool, video: bool) 
                                  "seed": plan_seeds[seed % len(plan_seeds)]}
                     else:
                         popts = C.planner_options(planner)
+                    variant = VARIANTS.get(row, {})
                     fields: dict[str, Any] = {
                         "scene": scene, "scene_params": params, "seed": seed, "planner": popts,
-                        "control": {"contact_set": arm == "set"},
+                        **variant, "control": {"contact_set": arm == "set", **variant.get("control", {})},
                     }
                     if forced:
                         fields["check_feasibility"] = False
@@ -115,6 +146,14 @@ def column_error(s: EpisodeSummary) -> float | None:
     return float(np.linalg.norm(sig @ n - s.k_true * n) / s.k_true)
 
 
+def mu_range(runs: list[EpisodeSummary]) -> str:
+    """The estimated box-wall friction at the end over the runs (min-max), beside the declared."""
+    est = [r.friction["mu_wall_est"] for r in runs if r.friction and "mu_wall_est" in r.friction]
+    if not est:
+        return "-"
+    return f"{min(est):.3f}-{max(est):.3f} (declared {runs[0].friction['mu_wall']:g})"
+
+
 def _median(xs: list[float]) -> float | None:
     xs = [x for x in xs if x is not None]
     return statistics.median(xs) if xs else None
@@ -124,7 +163,7 @@ def rows_of(summaries: dict[str, EpisodeSummary], seeds: int, planners: Sequence
     out = []
     for row, scene, params, label in ROWS:
         for planner in planners:
-            for arm in ARMS:
+            for arm in arms_of(row, planner):
                 runs = [summaries.get(run_name(row, arm, planner, s, row == "lift_573g")) for s in range(seeds)]
                 runs = [r for r in runs if r is not None]
                 if not runs:
@@ -140,6 +179,8 @@ def rows_of(summaries: dict[str, EpisodeSummary], seeds: int, planners: Sequence
                     (f"{C.fmt(100 * statistics.median(lifts), '.1f')} / {C.fmt(100 * max(lifts), '.1f')}"
                      if lifts else "-"),
                     C.fmt(_median([r.max_tilt_deg for r in runs]), ".1f"),
+                    C.fmt(_median([float(r.success_step) for r in runs if r.success_step is not None]), ".0f"),
+                    mu_range(runs),
                     C.pct(_median([C.press_error(r) for r in runs])) if runs[0].k_true else "-",
                     C.pct(_median([column_error(r) for r in runs])) if not box else "-",
                     plans, PAPER[row],
@@ -166,7 +207,7 @@ def plot_time_series(path: Path, summaries: dict[str, EpisodeSummary]) -> Path |
         plt = C.pyplot()
     except ImportError:
         return None
-    tasks = [r for r in ROWS if r[0] != "lift_573g"]
+    tasks = [r for r in ROWS if r[0] != "lift_573g" and r[0] not in VARIANTS]
     fig, axes = plt.subplots(3, len(tasks), figsize=(4.2 * len(tasks), 8), squeeze=False)
     for j, (row, scene, _, label) in enumerate(tasks):
         for arm, color in (("set", "tab:blue"), ("point", "tab:red")):
@@ -222,6 +263,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     fig = plot_time_series(args.out / "fig3_box_wall.png", summaries)
     if args.video:
         for row, *_ in ROWS:
+            if row in VARIANTS:
+                continue
             s = summaries.get(run_name(row, "set", "scripted", 0, row == "lift_573g"))
             if s is not None and s.run_dir is not None and (Path(s.run_dir) / "episode.mp4").is_file():
                 (args.out / "videos").mkdir(parents=True, exist_ok=True)

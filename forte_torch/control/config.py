@@ -29,6 +29,8 @@ _STRICT: dict[str, Any] = {"extra": "forbid"}
 
 #: Franka's documented joint torque limits [N m].
 PANDA_TORQUE_LIMITS: tuple[float, ...] = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+#: The paper's rotational OSC gain [1/s^2].
+PAPER_KP_ROT = 150.0
 
 
 def _finite(name: str, v: Any, lo: float, hi: float, *, lo_open: bool = True, owner: str = "") -> None:
@@ -53,7 +55,9 @@ class OSCConfig:
     Attributes:
         kp: translational stiffness gain [1/s^2] (paper: 150).
         damping_ratio: zeta of the translational axes (paper: 1).
-        kp_rot: rotational stiffness gain [1/s^2] (paper: 150).
+        kp_rot: rotational stiffness gain [1/s^2] (paper: 150); None (the default): the
+            scene's (:attr:`forte_torch.sim.scenes.Scene.kp_rot`: 150 but on the box scenes,
+            whose hand must hold its pitch under a push up the wall), and 150 outside a scene.
         damping_ratio_rot: zeta of the rotational axes.
         null_kp: posture gain of the null-space term [1/s^2].
         null_damping_ratio: zeta of the posture term.
@@ -67,7 +71,7 @@ class OSCConfig:
 
     kp: float = 150.0
     damping_ratio: float = 1.0
-    kp_rot: float = 150.0
+    kp_rot: float | None = None
     damping_ratio_rot: float = 1.0
     null_kp: float = 10.0
     null_damping_ratio: float = 1.0
@@ -79,6 +83,8 @@ class OSCConfig:
     def __post_init__(self) -> None:
         for name in ("kp", "kp_rot", "max_offset", "max_rot_error"):
             v = getattr(self, name)
+            if name == "kp_rot" and v is None:
+                continue
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"OSCConfig.{name} must be a finite number > 0, got {v!r}")
         for name in ("damping_ratio", "damping_ratio_rot", "null_kp", "null_damping_ratio"):
@@ -96,8 +102,13 @@ class OSCConfig:
         return 2.0 * self.damping_ratio * math.sqrt(self.kp)
 
     @property
+    def rot_gain(self) -> float:
+        """The rotational gain in force [1/s^2]: ``kp_rot``, or the paper's 150 where it is None."""
+        return PAPER_KP_ROT if self.kp_rot is None else float(self.kp_rot)
+
+    @property
     def kd_rot(self) -> float:
-        return 2.0 * self.damping_ratio_rot * math.sqrt(self.kp_rot)
+        return 2.0 * self.damping_ratio_rot * math.sqrt(self.rot_gain)
 
     @property
     def null_kd(self) -> float:
@@ -342,6 +353,17 @@ class ControllerConfig:
             over the horizon (a pad slips under a sustained lean); ``step``, every step's push
             (the loop before: the exploration noise alone then made the term twice the
             band's on the tilted cap). See :func:`~forte_torch.control.cost.push_cone_cost`.
+        object_model: where a phase states a motion goal for the body (a contact set's
+            ``motion``), the rollout predicts the body's slide and tilt with the quasi-static
+            object model and the cost adds the motion term
+            (:mod:`forte_torch.control.object_model`); False: the goal is ignored, the loop before.
+        motion_weight: the motion term's weight on the rise still to go [1/m^2].
+        tilt_weight: the motion term's weight on the predicted tilt [1/rad^2].
+        friction: what the object model and the validator's lift rules take for the body's
+            friction: ``declared`` (the scene facts' mu and mu_hand) or ``estimated`` (the
+            online estimate, from the prior the plan states;
+            :class:`~forte_torch.estimation.friction.FrictionEstimator`).
+        friction_prior: (mu_wall, mu_hand), the estimator's start; None: the declared ones.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -372,9 +394,26 @@ class ControllerConfig:
     noise_band_share: float = 0.25
     face_stick: float = 1.0
     push_cone: str = "mean"
+    object_model: bool = True
+    motion_weight: float = 2e4
+    tilt_weight: float = 1e3
+    friction: str = "declared"
+    friction_prior: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         own = "control."
+        if not isinstance(self.object_model, bool):
+            raise ConfigError(f"{own}object_model must be true or false, got {self.object_model!r}")
+        _finite("motion_weight", self.motion_weight, 0.0, 1e9, lo_open=False, owner=own)
+        _finite("tilt_weight", self.tilt_weight, 0.0, 1e9, lo_open=False, owner=own)
+        if self.friction not in ("declared", "estimated"):
+            raise ConfigError(f"{own}friction must be 'declared' or 'estimated', got {self.friction!r}")
+        if self.friction_prior is not None:
+            fp = tuple(self.friction_prior)
+            if len(fp) != 2 or not all(isinstance(v, int | float) and math.isfinite(v) and 0 <= v <= 5 for v in fp):
+                raise ConfigError(f"{own}friction_prior must be two numbers in [0, 5] (mu_wall, mu_hand), "
+                                  f"got {self.friction_prior!r}")
+            object.__setattr__(self, "friction_prior", tuple(float(v) for v in fp))
         if not isinstance(self.tangent_settle_steps, int) or not 0 <= self.tangent_settle_steps <= 10000:
             raise ConfigError(f"{own}tangent_settle_steps must be an int in [0, 10000], got "
                               f"{self.tangent_settle_steps!r}")

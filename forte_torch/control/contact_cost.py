@@ -20,17 +20,25 @@ from forte_torch.control.cost import (
     horizon_cost_terms,
     set_horizon_cost_terms,
 )
+from forte_torch.control.object_model import rollout_motion_cost
 from forte_torch.control.rollout import ContactState, rollout_relative
 
 __all__ = ["face_state", "sample_cost"]
 
 
 def sample_cost(state: ContactState, params: CostParams, actions: torch.Tensor) -> CostTerms:
-    """Roll ``actions`` ``(B, N, H, 3)`` out and return eq. (3) per sample, ``(B, N)`` per term."""
+    """Roll ``actions`` ``(B, N, H, 3)`` out and return eq. (3) per sample, ``(B, N)`` per term;
+    with a motion goal (``params.body``) also the object model's term
+    (:func:`forte_torch.control.object_model.rollout_motion_cost`)."""
     if params.has_set:
         state = face_state(state, params)
-        rel = rollout_relative(state, params.normal.expand(state.batch_size, 3), actions)
-        return set_horizon_cost_terms(rel, actions, params, state.x_contact, state.sigma_hat, state.k_c)
+        normal = params.normal.expand(state.batch_size, 3)
+        rel = rollout_relative(state, normal, actions)
+        terms = set_horizon_cost_terms(rel, actions, params, state.x_contact, state.sigma_hat, state.k_c)
+        if params.body is not None:  # the object model: the body's slide and tilt against its goal
+            terms = terms._replace(motion=rollout_motion_cost(rel, params.body, normal, state.sigma_hat,
+                                                              state.k_c, state.alpha))
+        return terms
     rel = rollout_relative(state, params.normal.expand(state.batch_size, 3), actions)
     return horizon_cost_terms(rel, params, state.x_contact, state.sigma_hat)
 

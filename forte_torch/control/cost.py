@@ -44,6 +44,7 @@ from forte_torch._tensor import check_trailing_shape
 from forte_torch.exceptions import ConfigError, ShapeError
 
 __all__ = [
+    "BodyParams",
     "CostParams",
     "CostTerms",
     "cost_terms",
@@ -62,7 +63,8 @@ class CostTerms(NamedTuple):
     ``CostTerms`` built by hand from four terms, which ``total`` reads as zero).
 
     Units: tracking [Q * m^2], energy [lambda_E * J*2], the force terms [rho or gamma * N^2],
-    push_cone [rho * N^2].
+    push_cone [rho * N^2], motion (the body's motion goal, :class:`BodyParams`; None
+    without one) [goal_weight * m^2 + tilt_weight * rad^2].
     """
 
     tracking: torch.Tensor
@@ -70,12 +72,16 @@ class CostTerms(NamedTuple):
     force_upper: torch.Tensor
     contact: torch.Tensor
     push_cone: torch.Tensor | None = None
+    motion: torch.Tensor | None = None
 
     @property
     def total(self) -> torch.Tensor:
         """The summed cost, same shape as each term."""
         total = self.tracking + self.energy + self.force_upper + self.contact
-        return total if self.push_cone is None else total + self.push_cone
+        for extra in (self.push_cone, self.motion):
+            if extra is not None:
+                total = total + extra
+        return total
 
     def sum_horizon(self) -> CostTerms:
         """Sum every ``(..., H)`` term over its last (horizon) dimension."""
@@ -106,6 +112,103 @@ def _as_batched(value, trailing: tuple[int, ...], name: str,
         if t.ndim != 1:
             raise ShapeError(f"{name} must be a scalar or of shape (B,), got {tuple(t.shape)}")
     return t
+
+
+#: The fields of :class:`BodyParams`, each ``(B,)`` but ``up`` ``(B, 3)``.
+_BODY_FIELDS = ("up", "weight", "mu_wall", "mu_hand", "lever", "half_height", "depth", "goal",
+                "goal_weight", "tilt_now", "tilt_max", "tilt_weight")
+
+
+@dataclass(frozen=True, kw_only=True)
+class BodyParams:
+    """The manipulated body of a phase with a motion goal, for the object model
+    (:mod:`forte_torch.control.object_model`), batched over B problems.
+
+    Attributes (each ``(B,)`` but ``up``):
+        up: ``(B, 3)`` unit direction the body is to move along the face (world +z to lift).
+        weight: the body's weight along ``-up`` [N]. mu_wall, mu_hand: the wall's and the
+            hand's friction on it.
+        lever: the contact's height on the pushed face, a fraction of ``half_height`` (-1
+            the lower edge). half_height: the face's half-extent along ``up`` [m]. depth: the
+            body's extent along the push normal [m].
+        goal: the rise still to go [m] (the goal's height minus the body's sensed rise).
+        goal_weight: [1/m^2]. tilt_now: the body's sensed tilt [rad]. tilt_max: the tilt
+            limit [rad]. tilt_weight: [1/rad^2].
+    """
+
+    up: torch.Tensor
+    weight: torch.Tensor
+    mu_wall: torch.Tensor
+    mu_hand: torch.Tensor
+    lever: torch.Tensor
+    half_height: torch.Tensor
+    depth: torch.Tensor
+    goal: torch.Tensor
+    goal_weight: torch.Tensor
+    tilt_now: torch.Tensor
+    tilt_max: torch.Tensor
+    tilt_weight: torch.Tensor
+
+    def __post_init__(self) -> None:
+        b = self.up.shape[0]
+        if self.up.ndim != 2 or self.up.shape[1] != 3:
+            raise ShapeError(f"BodyParams.up must be (B, 3), got {tuple(self.up.shape)}")
+        for name in _BODY_FIELDS[1:]:
+            t = getattr(self, name)
+            if not isinstance(t, torch.Tensor) or t.shape != (b,):
+                raise ShapeError(f"BodyParams.{name} must be a tensor of shape ({b},), got "
+                                 f"{getattr(t, 'shape', type(t).__name__)}; use BodyParams.create(...)")
+        with torch.no_grad():
+            for name in ("weight", "mu_wall", "mu_hand", "goal_weight", "tilt_max", "tilt_weight"):
+                t = getattr(self, name)
+                if bool((t < 0).any()) or not bool(torch.isfinite(t).all()):
+                    raise ConfigError(f"BodyParams.{name} must be finite and >= 0, got {t.tolist()}")
+            for name in ("half_height", "depth"):
+                if not bool((getattr(self, name) > 0).all()):
+                    raise ConfigError(f"BodyParams.{name} must be > 0 m, got {getattr(self, name).tolist()}")
+            if bool(((self.up.norm(dim=-1) - 1).abs() > 1e-4).any()):
+                raise ConfigError(f"BodyParams.up must be unit vectors, got {self.up.tolist()}")
+
+    @classmethod
+    def create(cls, *, dtype: torch.dtype = torch.float32, device=None, **values) -> BodyParams:
+        """Build from numbers or tensors (scalars broadcast to ``(1,)``, ``up`` ``(3,)`` to
+        ``(1, 3)``; batch-1 fields broadcast to the largest B). Every field is required."""
+        missing = [n for n in _BODY_FIELDS if n not in values]
+        unknown = sorted(set(values) - set(_BODY_FIELDS))
+        if missing or unknown:
+            raise ConfigError(f"BodyParams.create needs exactly {', '.join(_BODY_FIELDS)}; "
+                              f"missing {missing}, unknown {unknown}")
+        out = {"up": _as_batched(values["up"], (3,), "up", dtype, device)}
+        for n in _BODY_FIELDS[1:]:
+            out[n] = _as_batched(values[n], (), n, dtype, device)
+        b = max(t.shape[0] for t in out.values())
+        for n, t in out.items():
+            if t.shape[0] not in (1, b):
+                raise ShapeError(f"BodyParams.{n} has batch {t.shape[0]}, expected 1 or {b}")
+            out[n] = t.expand(b, *t.shape[1:])
+        return cls(**out)
+
+    @classmethod
+    def inert(cls, b: int, dtype: torch.dtype, device=None) -> BodyParams:
+        """B problems with no motion goal (zero weights: the term is zero), to stack with
+        problems that have one."""
+        z = torch.zeros(b, dtype=dtype, device=device)
+        up = torch.zeros(b, 3, dtype=dtype, device=device)
+        up[:, 2] = 1.0
+        one = torch.ones(b, dtype=dtype, device=device)
+        return cls(up=up, weight=z, mu_wall=z, mu_hand=z, lever=z, half_height=one, depth=one,
+                   goal=z, goal_weight=z, tilt_now=z, tilt_max=z, tilt_weight=z)
+
+    def index(self, sl: slice) -> BodyParams:
+        return BodyParams(**{n: getattr(self, n)[sl] for n in _BODY_FIELDS})
+
+    def to(self, dtype: torch.dtype | None = None, device=None) -> BodyParams:
+        return BodyParams(**{n: getattr(self, n).to(dtype=dtype, device=device) for n in _BODY_FIELDS})
+
+    @staticmethod
+    def cat(items: list[BodyParams]) -> BodyParams:
+        return BodyParams(**{n: torch.cat([getattr(p, n) for p in items], 0) for n in _BODY_FIELDS})
+
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -139,6 +242,8 @@ class CostParams:
             :func:`forte_torch.control.contact_cost.face_state`.
         cone_mean: ``(B,)``: > 0 judges the push cone on each sample's push held over the
             horizon, 0 step by step (see :func:`push_cone_cost`).
+        body: the manipulated body and its motion goal (:class:`BodyParams`; None: no
+            object model, the cost has no motion term). Needs the contact set.
     """
 
     q: torch.Tensor
@@ -156,16 +261,24 @@ class CostParams:
     cone_weight: torch.Tensor | None = None
     face_stick: torch.Tensor | None = None
     cone_mean: torch.Tensor | None = None
+    body: BodyParams | None = None
 
     def __post_init__(self) -> None:
         b = self.q.shape[0]
+        if self.body is not None:
+            if not isinstance(self.body, BodyParams):
+                raise ConfigError("CostParams.body must be a BodyParams (BodyParams.create(...)) or None")
+            if self.body.up.shape[0] != b:
+                raise ShapeError(f"CostParams.body has batch {self.body.up.shape[0]}, expected {b}")
+            if self.face_axes is None:
+                raise ConfigError("CostParams.body (a motion goal) needs the contact-set fields")
         set_fields = [getattr(self, n) is None for n in _SET_FIELDS]
         if any(set_fields) and not all(set_fields):
             raise ConfigError(f"CostParams: the contact-set fields {', '.join(_SET_FIELDS)} "
                               "are given together or not at all")
         for f in fields(self):
             t = getattr(self, f.name)
-            if t is None and f.name in _SET_FIELDS:
+            if f.name == "body" or (t is None and f.name in _SET_FIELDS):
                 continue
             if not isinstance(t, torch.Tensor):
                 raise ConfigError(f"CostParams.{f.name} must be a tensor; use CostParams.create(...)")
@@ -197,6 +310,11 @@ class CostParams:
         """Whether the contact-set terms are present (a rectangle or a cone)."""
         return self.face_axes is not None
 
+    @property
+    def has_body(self) -> bool:
+        """Whether the object model's motion term is present (:attr:`body`)."""
+        return self.body is not None
+
     @classmethod
     def create(
         cls,
@@ -216,6 +334,7 @@ class CostParams:
         cone_weight=None,
         face_stick=None,
         cone_mean=None,
+        body: BodyParams | None = None,
         dtype: torch.dtype | None = None,
         device: torch.device | str | None = None,
     ) -> CostParams:
@@ -268,7 +387,11 @@ class CostParams:
                 raise ShapeError(f"{name} has batch {t.shape[0]}, expected 1 or {b}")
             if t.shape[0] == 1 and b > 1:
                 out[name] = t.expand(b, *t.shape[1:])
-        return cls(**out)
+        if body is not None:
+            body = body.to(dtype=dtype, device=device)
+            if body.up.shape[0] == 1 and b > 1:
+                body = BodyParams.cat([body] * b)
+        return cls(**out, body=body)
 
     @property
     def batch_size(self) -> int:
@@ -277,7 +400,8 @@ class CostParams:
     def index(self, i: int | slice) -> CostParams:
         """The problems ``i`` of the batch (keeps the batch dim)."""
         sl = slice(i, i + 1) if isinstance(i, int) else i
-        return CostParams(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[sl]
+        return CostParams(**{f.name: None if getattr(self, f.name) is None
+                             else (self.body.index(sl) if f.name == "body" else getattr(self, f.name)[sl])
                              for f in fields(self)})
 
     def with_set(self) -> CostParams:
@@ -289,7 +413,8 @@ class CostParams:
         axes = torch.zeros(b, 2, 3, dtype=dt, device=dev)
         zeros2 = torch.zeros(b, 2, dtype=dt, device=dev)
         zeros = torch.zeros(b, dtype=dt, device=dev)
-        return CostParams(**{f.name: getattr(self, f.name) for f in fields(self) if f.name not in _SET_FIELDS},
+        return CostParams(**{f.name: getattr(self, f.name) for f in fields(self)
+                             if f.name not in _SET_FIELDS},
                           face_axes=axes, range_lo=zeros2, range_hi=zeros2.clone(), cone_tan=zeros,
                           cone_weight=zeros.clone(), face_stick=zeros.clone(), cone_mean=zeros.clone())
 
@@ -299,14 +424,18 @@ class CostParams:
         with contact sets becomes a zero-size set)."""
         if any(p.has_set for p in items) and not all(p.has_set for p in items):
             items = [p.with_set() for p in items]
+        body = None
+        if any(p.has_body for p in items):
+            body = BodyParams.cat([p.body if p.body is not None
+                                   else BodyParams.inert(p.batch_size, p.q.dtype, p.q.device) for p in items])
         return CostParams(**{f.name: None if getattr(items[0], f.name) is None
                              else torch.cat([getattr(p, f.name) for p in items], 0)
-                             for f in fields(CostParams)})
+                             for f in fields(CostParams) if f.name != "body"}, body=body)
 
     def to(self, dtype: torch.dtype | None = None, device=None) -> CostParams:
         return CostParams(**{f.name: None if getattr(self, f.name) is None
                              else getattr(self, f.name).to(dtype=dtype, device=device)
-                             for f in fields(self)})
+                             for f in fields(self)})  # BodyParams.to as well
 
 
 def penetration(positions: torch.Tensor, x_contact: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:

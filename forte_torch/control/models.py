@@ -63,6 +63,7 @@ from forte_torch.control.cost import (
     penetration,
     push_cone_cost,
 )
+from forte_torch.control.object_model import force_motion_cost
 from forte_torch.control.rollout import ContactState, contact_step_matrices, rollout_relative
 from forte_torch.exceptions import ConfigError, MissingDependencyError, ShapeError
 
@@ -130,7 +131,9 @@ def rollout_cost_terms(rollout: Rollout, actions: torch.Tensor, state: ContactSt
     normal (the cost module's definition); the energy is ``lambda_E delta . F`` (which is
     ``lambda_E delta^T Sigma_hat delta`` for the contact model) and ``F_pred = |n . F|``.
     With a contact set the tracking term is measured to its rectangle and the push-cone
-    term is added, as in :func:`forte_torch.control.contact_cost.sample_cost`.
+    term is added, as in :func:`forte_torch.control.contact_cost.sample_cost`; with a motion
+    goal (``params.body``) the object model's term, from the predicted force
+    (:func:`forte_torch.control.object_model.force_motion_cost`).
     """
     pos, force = rollout.positions, rollout.force
     b = pos.shape[0]
@@ -153,7 +156,10 @@ def rollout_cost_terms(rollout: Rollout, actions: torch.Tensor, state: ContactSt
         cone = push_cone_cost(actions, rel, params, state.k_c)
     else:
         cone = torch.zeros_like(tracking[..., 0])
-    return CostTerms(tracking.sum(-1), energy.sum(-1), upper.sum(-1), lower.sum(-1), cone)
+    motion = None
+    if params.body is not None:  # the object model, from the force this model predicts
+        motion = force_motion_cost(force, params.body, nrm, state.k_c, state.alpha)
+    return CostTerms(tracking.sum(-1), energy.sum(-1), upper.sum(-1), lower.sum(-1), cone, motion)
 
 
 class ContactRollout:

@@ -143,7 +143,7 @@ def osc_torque(
     MinvJt = Minv @ J.transpose(-1, -2)  # (..., 7, 6)
     Lam = torch.linalg.inv(J @ MinvJt)  # (..., 6, 6)
     acc = torch.cat([config.kp * e_pos - config.kd * xdot[..., :3],
-                     config.kp_rot * e_rot - config.kd_rot * xdot[..., 3:]], dim=-1)  # (..., 6)
+                     config.rot_gain * e_rot - config.kd_rot * xdot[..., 3:]], dim=-1)  # (..., 6)
     F = (Lam @ acc.unsqueeze(-1)).squeeze(-1)  # (..., 6)
     if config.force_limit is not None:
         F = torch.cat([F[..., :3].clamp(-config.force_limit, config.force_limit), F[..., 3:]], dim=-1)
@@ -251,7 +251,7 @@ def _osc_law(jacobian: np.ndarray, minv_jt: np.ndarray, mass_posture: np.ndarray
     xdot = (jacobian @ dq[..., None])[..., 0]
     acc = np.empty((*jacobian.shape[:-2], 6))
     acc[..., :3] = config.kp * (target_pos - pos) - config.kd * xdot[..., :3]
-    acc[..., 3:] = config.kp_rot * e_rot - config.kd_rot * xdot[..., 3:]
+    acc[..., 3:] = config.rot_gain * e_rot - config.kd_rot * xdot[..., 3:]
     lam = np.linalg.inv(jacobian @ minv_jt)
     force = (lam @ acc[..., None])[..., 0]
     if config.force_limit is not None:

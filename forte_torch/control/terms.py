@@ -31,8 +31,9 @@ from forte_torch.exceptions import ConfigError, ShapeError
 
 __all__ = ["EQ3_TERMS", "CostSum", "CostTerm", "make_cost_fn"]
 
-#: The names eq. (3) uses (and the contact set's push cone); a user term may not take one.
-EQ3_TERMS = ("tracking", "energy", "force_upper", "contact", "push_cone")
+#: The names eq. (3) uses (and the contact set's push cone, and the object model's motion
+#: term); a user term may not take one.
+EQ3_TERMS = ("tracking", "energy", "force_upper", "contact", "push_cone", "motion")
 
 
 class CostTerm(Protocol):
@@ -45,15 +46,15 @@ class CostTerm(Protocol):
 class CostSum(CostTerms):
     """:class:`CostTerms` (the eq. (3) terms) plus named user terms in ``extra``.
 
-    Iterating it gives the five eq. (3) fields only (so code that slices
+    Iterating it gives the six :class:`CostTerms` fields only (so code that slices
     :class:`CostTerms` field by field keeps working); ``total``, ``named()`` and
     ``sum_horizon()`` include the user terms. With ``eq3=False`` the eq. (3) fields are zeros
     and ``named()`` leaves them out.
     """
 
-    def __new__(cls, tracking, energy, force_upper, contact, push_cone=None, *,
+    def __new__(cls, tracking, energy, force_upper, contact, push_cone=None, motion=None, *,
                 extra: Mapping[str, torch.Tensor] | None = None, eq3: bool = True):
-        self = super().__new__(cls, tracking, energy, force_upper, contact, push_cone)
+        self = super().__new__(cls, tracking, energy, force_upper, contact, push_cone, motion)
         self.extra = dict(extra or {})
         self.eq3 = eq3
         return self

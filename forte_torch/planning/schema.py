@@ -16,7 +16,7 @@ import copy
 import json
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_serializer
 
 from forte_torch import _registry
 from forte_torch.exceptions import ConfigError
@@ -32,6 +32,7 @@ __all__ = [
     "ContactStrategy",
     "ForceThresholdTrigger",
     "InitialTrigger",
+    "MotionGoal",
     "Phase",
     "PhasePlan",
     "ProximityTrigger",
@@ -102,6 +103,17 @@ Fraction = Annotated[float, Field(ge=-1.0, le=1.0)]
 CONTACT_MODES = ("press", "squeeze", "edge_push")
 
 
+class MotionGoal(BaseModel):
+    """Where the manipulated body should go in a phase (beyond the paper): ``lift_m`` [m],
+    the rise of its centre above where it started, and ``tilt_max_deg``, the most it may
+    tilt. The MPPI's object model predicts the body's slide and tilt and the cost
+    penalises both against this goal (:mod:`forte_torch.control.object_model`)."""
+
+    model_config = _STRICT
+    lift_m: Annotated[float, Field(ge=0.0, le=0.5)]
+    tilt_max_deg: Annotated[float, Field(ge=0.0, le=90.0)]
+
+
 class ContactSet(BaseModel):
     """Where on the face the hand may push, and in which directions (beyond the paper).
 
@@ -117,7 +129,8 @@ class ContactSet(BaseModel):
     ``mode`` is how the push moves the body: ``press`` (push along the normal), ``squeeze``
     (press it against a wall and carry it by the hand's friction) or ``edge_push`` (push the
     lower edge with an upward component inside the cone). The force-budget check of the
-    family reads it.
+    family reads it. ``motion`` (optional; None: no motion goal) is where the body should
+    go (:class:`MotionGoal`); only the schema of the families that move a body shows it.
     """
 
     model_config = _STRICT
@@ -126,6 +139,16 @@ class ContactSet(BaseModel):
     range_v: Annotated[list[Fraction], Field(min_length=2, max_length=2)]
     cone_deg: Annotated[float, Field(ge=0.0, le=80.0)]
     mode: Literal["press", "squeeze", "edge_push"]
+    motion: MotionGoal | None = None
+
+    @model_serializer(mode="wrap")
+    def _drop_no_motion(self, handler: Any) -> dict[str, Any]:
+        # a set with no motion goal dumps as it did before the field existed (cached plans
+        # and their digests stay the same)
+        out = handler(self)
+        if out.get("motion", 0) is None:
+            out.pop("motion")
+        return out
 
     @property
     def is_point(self) -> bool:
@@ -251,7 +274,8 @@ class PhasePlan(BaseModel):
         }
 
 
-def plan_json_schema(n_phases: int | None = None, *, contact_set: bool = False) -> dict[str, Any]:
+def plan_json_schema(n_phases: int | None = None, *, contact_set: bool = False,
+                     motion: bool = False) -> dict[str, Any]:
     """JSON schema of :class:`PhasePlan`, as constrained decoding uses it.
 
     Args:
@@ -260,15 +284,23 @@ def plan_json_schema(n_phases: int | None = None, *, contact_set: bool = False) 
         contact_set: whether the phases' contact carries a :class:`ContactSet` (required
             then); without it the schema has no such field, so the prompts of families that
             use point targets are the ones they always were.
+        motion: whether the contact set carries a :class:`MotionGoal` (required then; only
+            with ``contact_set``); without it the schema has no such field.
     """
     schema = copy.deepcopy(PhasePlan.model_json_schema())
     defs = schema.get("$defs", {})
     props = defs["ContactStrategy"]["properties"]
     if contact_set:
         props["contact_set"] = {"$ref": "#/$defs/ContactSet"}
+        if motion:
+            defs["ContactSet"]["properties"]["motion"] = {"$ref": "#/$defs/MotionGoal"}
+        else:
+            defs["ContactSet"]["properties"].pop("motion", None)
+            defs.pop("MotionGoal", None)
     else:
         props.pop("contact_set", None)
         defs.pop("ContactSet", None)
+        defs.pop("MotionGoal", None)
     # The family is one of the registered ones (registration order), for decoding too.
     schema["properties"]["task_family"] = {"enum": list(_registry.family_names()), "type": "string"}
     if n_phases is not None:
@@ -305,6 +337,8 @@ def _tighten(node: Any) -> None:
             _tighten(item)
 
 
-def plan_json_schema_text(n_phases: int | None = None, *, contact_set: bool = False) -> str:
+def plan_json_schema_text(n_phases: int | None = None, *, contact_set: bool = False,
+                          motion: bool = False) -> str:
     """:func:`plan_json_schema` as compact JSON text."""
-    return json.dumps(plan_json_schema(n_phases, contact_set=contact_set), separators=(",", ":"))
+    return json.dumps(plan_json_schema(n_phases, contact_set=contact_set, motion=motion),
+                      separators=(",", ":"))

@@ -203,7 +203,8 @@ class PlanEditor:
         for k in keys[:-1]:
             node = node[int(k)] if k.isdigit() else node[k]
         last = keys[-1]
-        old = node[int(last)] if last.isdigit() else node[last]
+        # an optional field the plan left out (dumped without it) reads as None
+        old = node[int(last)] if last.isdigit() else node.get(last)
         if old == new:
             return
         if last.isdigit():
@@ -263,7 +264,7 @@ def clip_band(ed: PlanEditor, i: int, lo_b: float, hi_b: float, why: str) -> Non
 
 #: Bumped whenever a rule's output changes. Plan-cache entries record it (with the rule set),
 #: and ``forte cache verify`` re-validates every entry to catch a rule change it missed.
-VALIDATOR_VERSION = 2
+VALIDATOR_VERSION = 3
 
 #: Rule sets: ``full`` (ours, with the contact-target contract) and ``paper`` (the paper's
 #: rules only, for ablations).

@@ -17,6 +17,7 @@ model (J, M for the controller stiffness) and the scene's declared geometry; gro
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import Counter, deque
 from collections.abc import Generator, Mapping
@@ -28,11 +29,12 @@ import torch
 from forte_torch._safe_io import check_output_dir, make_output_dir, refuse_symlink
 from forte_torch.control.config import ControllerConfig
 from forte_torch.control.controller import ControllerRow
+from forte_torch.estimation.friction import FrictionEstimator
 from forte_torch.estimation.priors import prior_matrix
 from forte_torch.exceptions import ConfigError, PlantError
 from forte_torch.planning.manager import PlanManager
 from forte_torch.planning.results import Planner
-from forte_torch.planning.validators import PlanChecks
+from forte_torch.planning.validators import GRAVITY, PlanChecks
 from forte_torch.runner.config import EpisodeConfig
 from forte_torch.runner.records import (
     CONFIG_FILE,
@@ -163,6 +165,13 @@ class Episode:
         self.task_steps: list[dict[str, float]] = []
         self.feasibility: Any = None
         self._params_memo: tuple[Any, ...] | None = None
+        # the body's friction, identified online (control.friction=estimated, a family that lifts)
+        self.friction: FrictionEstimator | None = None
+        self.friction_reading: Any = None
+        if cfg.control.friction == "estimated" and self.family.lift:
+            prior = cfg.control.friction_prior or (float(self.facts.friction or 0.0),
+                                                   float(self.facts.extra.get("mu_hand", 1.0)))
+            self.friction = FrictionEstimator(*prior)
 
     def _prior(self, topology: Any) -> torch.Tensor:
         return prior_matrix(topology, self.cfg.estimator.levels, dtype=torch.float64)
@@ -285,8 +294,10 @@ class Episode:
         if not valid:  # a NaN reading: skipped and counted, never estimated or monitored
             reading = dataclasses.replace(reading, in_contact=False, gate=False)
             self.counts["nan_reading"] += 1
-        # ---- estimate (only in contact: measured, or predicted past the surface)
+        # ---- estimate (only in contact: measured, or predicted past the surface), and the
+        # body's friction where it is estimated
         est_updated = yield EstimateRequest(force, delta, reading)
+        self.friction_reading = self._sense_friction(reading, force, x_ee, valid)
         # ---- ground truth (logged and judged, never fed back)
         gt = self.plant.ground_truth()
         task_gt = self.family.ground_truth_metrics(gt, self.facts)
@@ -324,15 +335,7 @@ class Episode:
         done = ((self.stats.success_step is not None and self.cfg.stop_on_success
                  and t >= self.stats.success_step + self.cfg.hold_after_success) or t == self.cfg.steps)
         # ---- safety layer, then the MPPI with Sigma_hat (for all rows at once, by the loop)
-        band_phase = (phase.f_min, phase.f_max)
-        if done:
-            request = ActRequest(reading, band_phase, x_ee, x_c)
-        else:
-            params, prior = self._cost_params(phase, face, ctl.dtype)
-            # held by the contact (or carrying the body): plan in pushes (ForceController.push_map)
-            push = plans_in_pushes(self.family.push_prior, face, reading.in_contact, self.cfg.control,
-                                   self.site_is_contact or self.family.uses_hand_support)
-            request = ActRequest(reading, band_phase, x_ee, x_c, params, prior, push, self.site_is_contact)
+        request = self._act_request(done, reading, phase, face, x_ee, x_c, force if valid else None)
         self.action, mppi_log, engaged = yield request
         if engaged:
             self.counts["safety_backoff"] += 1
@@ -341,18 +344,78 @@ class Episode:
         self.timing["loop_s"] += time.perf_counter() - ts
         return done
 
-    def _cost_params(self, phase: Any, face: Any, dtype: torch.dtype) -> tuple[Any, torch.Tensor]:
+    def _act_request(self, done: bool, reading: Any, phase: Any, face: Any, x_ee: torch.Tensor,
+                     x_c: torch.Tensor, force: torch.Tensor | None) -> ActRequest:
+        """The step's :class:`ActRequest`: the safety layer's inputs, and unless the episode
+        ends the MPPI's (``force``: the sensed force, None on an invalid reading)."""
+        band_phase = (phase.f_min, phase.f_max)
+        if done:
+            return ActRequest(reading, band_phase, x_ee, x_c)
+        ctl = self.controller
+        assert ctl is not None
+        params, prior = self._cost_params(phase, face, ctl.dtype, x_ee)
+        if params.body is not None:
+            # the hand's load along the face as the rollout's start: the contact point moved
+            # back along the motion axis by F_t / k_n, so the face's predicted force Sigma e
+            # starts at the sensed one (the point under the EE would start it at zero)
+            up = params.body.up[0].to(torch.float64)
+            k_n = max(ctl.press_stiffness(face.normal), 1.0)
+            f_t = float(force.to(torch.float64) @ up) if force is not None else 0.0
+            x_c = x_c - up.to(x_c.dtype) * (f_t / k_n)
+        # held by the contact (or carrying the body): plan in pushes (ForceController.push_map)
+        push = plans_in_pushes(self.family.push_prior, face, reading.in_contact, self.cfg.control,
+                               self.site_is_contact or self.family.uses_hand_support)
+        return ActRequest(reading, band_phase, x_ee, x_c, params, prior, push, self.site_is_contact)
+
+    def _cost_params(self, phase: Any, face: Any, dtype: torch.dtype, x_ee: torch.Tensor,
+                     ) -> tuple[Any, torch.Tensor]:
         """The phase's eq. (3) parameters on ``face`` and its action prior, built again only
         when the phase or the face is a new object (a point target's face is cached by the
-        geometry; a contact set's moves with the sensed pose, a new face every step)."""
+        geometry; a contact set's moves with the sensed pose, a new face every step). With
+        ``control.object_model`` and a motion goal, the body for the object model."""
         memo = self._params_memo
         if memo is None or memo[0] is not phase or memo[1] is not face or memo[2] != dtype:
-            params = phase_cost_params(phase, face, self.cfg.control.band_margin, dtype,
-                                       stick=self.cfg.control.face_stick,
-                                       cone_mean=self.cfg.control.push_cone == "mean")
+            control = self.cfg.control
+            body = None
+            if control.object_model and face.is_set:
+                body = self.family.body_params(self.facts, phase, self.geometry, x_ee,
+                                               friction=self.friction_in_force(), control=control,
+                                               dtype=dtype)
+            params = phase_cost_params(phase, face, control.band_margin, dtype,
+                                       stick=control.face_stick, cone_mean=control.push_cone == "mean",
+                                       body=body)
             prior = torch.tensor([float(v) for v in phase.action_prior], dtype=dtype)
             memo = self._params_memo = (phase, face, dtype, params, prior)
         return memo[3], memo[4]
+
+    def friction_in_force(self) -> tuple[float, float] | None:
+        """(mu_wall, mu_hand) the object model takes: the online estimate with
+        ``control.friction=estimated``; None: the declared ones."""
+        est = self.friction
+        return None if est is None else (est.mu_wall, est.mu_hand)
+
+    def friction_summary(self) -> dict[str, Any] | None:
+        """The declared friction and, when estimated, the prior, the estimates and the
+        reading counts (``summary.json``'s ``friction``); None where no body is lifted."""
+        if not self.family.lift:
+            return None
+        out: dict[str, Any] = {"mode": self.cfg.control.friction, "mu_wall": float(self.facts.friction or 0.0),
+                               "mu_hand": float(self.facts.extra.get("mu_hand", 1.0))}
+        if self.friction is not None:
+            out.update(prior=list(self.friction.prior), mu_wall_est=round(self.friction.mu_wall, 6),
+                       mu_hand_est=round(self.friction.mu_hand, 6), readings=self.friction.counts())
+        return out
+
+    def _sense_friction(self, reading: Any, force: torch.Tensor, x_ee: torch.Tensor, valid: bool) -> Any:
+        """One step of the friction estimator (None without one): the hand's force split
+        along the push normal and world z, the box's sensed height and the hand's."""
+        est, centre = self.friction, self.geometry.now_pos
+        if est is None or centre is None:
+            return None
+        f_t = float(force[2]) if valid else math.nan
+        return est.update(f_n=float(reading.f_n) if valid else math.nan, f_t=f_t, body_rise=float(centre[2]),
+                          hand_rise=float(x_ee[2]), weight=float(self.facts.object_mass or 0.0) * GRAVITY,
+                          dt=1.0 / self.plant.config.control_hz)
 
     def _revise(self, mres: Any, metrics: Any, now_s: float) -> dict[str, Any] | None:
         """Hand a due revision to the plan manager (and land one in flight); adopt an
@@ -389,6 +452,7 @@ class Episode:
             "x_contact": x_c, "topology": list(self.topology), "band_phase": [phase.f_min, phase.f_max],
             "action": self.action, "ee_pos": obs.ee_pos, "ee_rot": obs.ee_rot,
             **({"f_n_raw": reading.f_raw} if reading.f_raw is not None else {}),
+            **({"friction": self.friction_reading.to_dict()} if self.friction_reading is not None else {}),
             "gt": {"ee_pos": gt.ee_pos, "contact_forces": {k: v.tolist() for k, v in gt.contact_forces.items()},
                    "joint_qpos": gt.joint_qpos, "f_n": f_true_n,
                    **({"task": dict(task_gt)} if task_gt else {})},

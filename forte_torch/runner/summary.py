@@ -80,6 +80,10 @@ class EpisodeSummary:
             families' ground truth over the episode (the largest and the final
             centre-of-mass rise [m], the largest tilt [deg], the largest wall-normal force
             [N], the final wall gap [m]); None for other families.
+        friction: the box-wall and hand-box friction where the episode lifts a body: the
+            declared ``mu_wall`` and ``mu_hand``, and with ``control.friction=estimated`` the
+            prior, the final estimates (``mu_wall_est``, ``mu_hand_est``) and the estimator's
+            reading counts; None elsewhere.
         log_lines, log_digest: the number of lines and the sha256 of ``steps.jsonl`` as
             written; a sweep counts a run as finished only when the log on disk matches.
         summary_digest: the sha256 of this summary's content (every field but ``run_dir``
@@ -142,6 +146,7 @@ class EpisodeSummary:
     max_tilt_deg: float | None = None
     max_wall_force_n: float | None = None
     final_wall_gap_m: float | None = None
+    friction: dict[str, Any] | None = None
     hold_steps: int = 0
     hold_in_band_steps: int = 0
     hold_in_band_ratio: float | None = None
@@ -394,6 +399,7 @@ def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
         required_force_n=round_value(float(feas.required_N)) if feas is not None else None,
         available_force_n=round_value(float(feas.budget_N)) if feas is not None else None,
         feasibility=feas.message if feas is not None else None, **task_fields,
+        friction=ep.friction_summary(),
         hold_steps=stats.hold_steps, hold_in_band_steps=stats.hold_in_band_steps,
         hold_in_band_ratio=round(stats.hold_in_band_steps / stats.hold_steps, 6) if stats.hold_steps else None,
         log_lines=ep.log.lines,

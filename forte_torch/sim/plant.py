@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import collections
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import mujoco
@@ -146,8 +146,10 @@ class Plant:
 
     def __init__(self, scene: Scene | str, config: PlantConfig | None = None) -> None:
         self.scene = make_scene(scene) if isinstance(scene, str) else scene
-        self.config = config if config is not None else PlantConfig()
-        cfg = self.config
+        cfg = config if config is not None else PlantConfig()
+        if cfg.osc.kp_rot is None:  # the scene's rotational gain
+            cfg = replace(cfg, osc=replace(cfg.osc, kp_rot=self.scene.kp_rot))
+        self.config = cfg
         self.model = mujoco.MjModel.from_xml_string(self.scene.xml)
         self.model.opt.timestep = cfg.timestep
         self.data = mujoco.MjData(self.model)

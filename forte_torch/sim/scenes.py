@@ -32,7 +32,7 @@ from typing import Any
 
 from forte_torch import _registry
 from forte_torch._paths import models_path
-from forte_torch.control.config import OSCConfig
+from forte_torch.control.config import PAPER_KP_ROT, OSCConfig
 from forte_torch.exceptions import SceneError
 from forte_torch.types import SceneFacts
 
@@ -80,6 +80,8 @@ class Scene:
             contact forces between groups (``"hand"`` is always present).
         contact_pairs: (label_a, label_b) group pairs whose contact force is logged as
             ground truth, e.g. ``("hand", "button")``.
+        kp_rot: the OSC's rotational gain [1/s^2] the scene runs with where the plant's
+            ``osc.kp_rot`` is None (its default).
     """
 
     name: str
@@ -91,6 +93,7 @@ class Scene:
     object_bodies: Mapping[str, str] = field(default_factory=dict)
     contact_groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     contact_pairs: tuple[tuple[str, str], ...] = ()
+    kp_rot: float = PAPER_KP_ROT
 
 
 # --------------------------------------------------------------------------- validation
@@ -214,6 +217,7 @@ class SceneSpec:
         contact_groups: label -> body names, for ground-truth contact forces.
         contact_pairs: group pairs whose contact force is logged as ground truth.
         home_qpos: (7,) arm configuration [rad] the plant resets to.
+        kp_rot: the OSC's rotational gain [1/s^2] of the scene (:attr:`Scene.kp_rot`).
     """
 
     defaults: dict[str, Any]
@@ -224,6 +228,7 @@ class SceneSpec:
     contact_groups: dict[str, tuple[str, ...]] = field(default_factory=dict)
     contact_pairs: tuple[tuple[str, str], ...] = ()
     home_qpos: tuple[float, ...] = HOME_QPOS
+    kp_rot: float = PAPER_KP_ROT
 
 
 def available_scenes() -> list[str]:
@@ -256,4 +261,5 @@ def make_scene(name: str, **params: Any) -> Scene:
         contact_groups=dict(spec.contact_groups),
         contact_pairs=spec.contact_pairs,
         home_qpos=tuple(spec.home_qpos),
+        kp_rot=float(spec.kp_rot),
     )

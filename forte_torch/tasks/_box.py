@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from forte_torch.sim.reach import ForceCapacity
     from forte_torch.tasks.geometry import Face, FaceGeometry
 
-__all__ = ["BOX_HALF", "BOX_HOME_QPOS", "BOX_XY", "WALL_HALF", "BoxWallFamily", "BoxWallValidator",
+__all__ = ["BOX_HALF", "BOX_HOME_QPOS", "BOX_XY", "GOAL_MARGIN_M", "LIFT_V", "TILT_MAX_DEG", "WALL_HALF", "BoxWallFamily", "BoxWallValidator",
            "box_wall_facts", "box_wall_spec", "capacity_along", "lift_requirement", "robot_capacity",
            "set_trims", "tilt_deg"]
 
@@ -67,6 +67,20 @@ BOX_HOME_QPOS: tuple[float, ...] = (0.0, -0.233498, 0.0, -2.93066, 0.0, 3.163961
 #: and noslip iterations, so that a box held by friction does not creep (the soft-contact
 #: default lets it slide slowly under any static load).
 BOX_OPTION = {"cone": "elliptic", "impratio": "20", "noslip_iterations": "8", "tolerance": "1e-10"}
+
+#: The OSC's rotational gain [1/s^2] of the box scenes. At the paper's 150 a push of 10 N up
+#: the wall at 36 degrees from the normal turned the hand 15 degrees in pitch (26.7 -> 11
+#: degrees from straight down) within 30 steps; its palm, flange and wrist then met the
+#: box's near face at v = 0.1 to 1.0 and tipped it about the wall's upper edge (92 degrees
+#: at the end of the run). At 600 and 1000 the same push keeps the fingertips the only
+#: contact, and the box lifts with under 1 degree of tilt.
+BOX_KP_ROT = 1000.0
+
+#: The motion goal a lifting phase gets where it states none (the template's too): the
+#: scene's lift target plus this [m], so that the target is met, and this tilt limit [deg]
+#: (the issue's target; the paper's box tilted 16-21 degrees).
+GOAL_MARGIN_M = 0.01
+TILT_MAX_DEG = 10.0
 
 OBJECT_BODIES = {"box": "box", "wall": "wall"}
 CONTACT_GROUPS = {"hand": HAND_BODIES, "box": ("box",), "wall": ("wall",), "floor": ("world",)}
@@ -216,7 +230,7 @@ def box_wall_spec(defaults: dict[str, Any], facts: Callable[[str, dict[str, Any]
 
     return SceneSpec(defaults=defaults, validate=box_params, facts=facts, xml=xml,
                      object_bodies=OBJECT_BODIES, contact_groups=CONTACT_GROUPS,
-                     contact_pairs=CONTACT_PAIRS, home_qpos=BOX_HOME_QPOS)
+                     contact_pairs=CONTACT_PAIRS, home_qpos=BOX_HOME_QPOS, kp_rot=BOX_KP_ROT)
 
 
 # --------------------------------------------------------------------------- robot capacity
@@ -268,33 +282,37 @@ def capacity_along(robot: Mapping[str, Any], direction) -> ForceCapacity:
 def lift_requirement(mode: str, *, mass: float, mu_wall: float, mu_hand: float,
                      cone_deg: float) -> tuple[float, float, str]:
     """The least hand force that slides the box up the wall in ``mode``, as (normal N [N],
-    upward T [N], how) (``inf`` where no force suffices).
+    upward T [N], how) (``inf`` where no force suffices), from the object model's slide
+    threshold ``R = m g + mu_wall N`` (:mod:`forte_torch.control.object_model`).
 
-    * ``squeeze``: the hand's friction carries the box: T <= mu_hand N and
-      T >= m g + mu_wall N, so N >= m g / (mu_hand - mu_wall); impossible when
-      mu_hand <= mu_wall.
-    * ``edge_push``: a push at angle theta (the cone) from the normal at the lower edge:
-      F sin(theta) >= m g + mu_wall F cos(theta), so F >= m g / (sin theta - mu_wall cos theta);
-      impossible when tan(theta) <= mu_wall.
+    * ``squeeze``: the hand's friction carries the box, ``T <= mu_hand N`` and ``T >= R``:
+      ``N >= m g / (mu_hand - mu_wall)`` (:func:`~forte_torch.control.object_model.min_lift_normal`);
+      impossible when mu_hand <= mu_wall.
+    * ``edge_push``: a push of size F at angle theta (the cone) from the normal at the lower
+      edge, ``T = F sin(theta) >= R`` at ``N = F cos(theta)``:
+      ``F >= m g / (sin theta - mu_wall cos theta)``; impossible when tan(theta) <= mu_wall.
     """
+    from forte_torch.control.object_model import min_lift_normal, slide_threshold
+
     w = mass * GRAVITY
     if mode == "edge_push":
         th = math.radians(cone_deg)
-        den = math.sin(th) - mu_wall * math.cos(th)
+        # T(F) - R(N(F)) is linear in F: its slope per newton of push
+        den = math.sin(th) - (float(slide_threshold(math.cos(th), w, mu_wall)) - w)
         if den <= 0:
             return math.inf, math.inf, (f"edge push at {cone_deg:g} deg: tan(theta) <= mu_wall "
                                         f"({mu_wall:g}), no force lifts the box")
         f = w / den
         return f * math.cos(th), f * math.sin(th), (
             f"edge push at {cone_deg:g} deg: F >= m g / (sin - mu_wall cos) = {f:.2f} N")
-    den = mu_hand - mu_wall
-    if den <= 0:
+    n = min_lift_normal(weight=w, mu_wall=mu_wall, mu_hand=mu_hand)
+    if not math.isfinite(n):
         return math.inf, math.inf, (f"friction squeeze: mu_hand {mu_hand:g} <= mu_wall {mu_wall:g}, "
                                     "the hand slips on the box at any normal force")
-    n = w / den
-    return n, w + mu_wall * n, (f"friction squeeze: N >= m g / (mu_hand - mu_wall) = {mass:.3f} * "
-                                f"{GRAVITY} / ({mu_hand:g} - {mu_wall:g}) = {n:.2f} N, with an upward "
-                                f"push T = m g + mu_wall N = {w + mu_wall * n:.2f} N")
+    t = float(slide_threshold(n, w, mu_wall))
+    return n, t, (f"friction squeeze: N >= m g / (mu_hand - mu_wall) = {mass:.3f} * "
+                  f"{GRAVITY} / ({mu_hand:g} - {mu_wall:g}) = {n:.2f} N, with an upward "
+                  f"push T = m g + mu_wall N = {t:.2f} N")
 
 
 #: Least height [m] of a contact above the floor: the fingertips' lowest corner is about
@@ -328,10 +346,13 @@ def set_trims(cs: Mapping[str, Any], *, facts: SceneFacts, band_lo: float, lifti
     mu_h = float(facts.extra.get("mu_hand", 1.0))
     mu_w = float(facts.friction or 0.0)
     if lifting and cs["mode"] == "squeeze" and facts.object_mass is not None and band_lo > 0:
-        # moments about the box centre, sliding up: N (z_w - z_h) = h (T + mu_w N), T = m g + mu_w N;
-        # the wall's reaction can act at most at the top edge (z_w <= h)
-        need = facts.object_mass * GRAVITY / band_lo + 2.0 * mu_w
-        v_max = round6(max(v_min, min(v_max, 1.0 - need)))
+        # the object model's moment balance: sliding up at the band's lower edge, the box
+        # does not tip about the wall's upper edge below v = 1 - m g / F_n - 2 mu_w
+        from forte_torch.control.object_model import max_lever
+
+        top = max_lever(band_lo, weight=facts.object_mass * GRAVITY, mu_wall=mu_w, half_height=half,
+                        depth=2 * half)
+        v_max = round6(max(v_min, min(v_max, top)))
         why_v.append(f"the contact is low enough for the wall to balance the moment at "
                      f"{band_lo:g} N (v <= {v_max:g})")
     new_u = [round6(min(max(x, -u_max), u_max)) for x in ru]
@@ -346,6 +367,24 @@ def set_trims(cs: Mapping[str, Any], *, facts: SceneFacts, band_lo: float, lifti
         out.append(("cone_deg", cone_max, f"cone {cs['cone_deg']:g} deg wider than the hand's "
                     f"friction cone atan({mu_h:g}) = {cone_max:g} deg (the pad would slip)"))
     return out
+
+
+def motion_trims(motion: Mapping[str, Any] | None, facts: SceneFacts) -> list[tuple[str, Any, str]]:
+    """The motion-goal repairs of a lifting phase as (key, new value, reason): a goal where
+    the phase states none (the scene's lift target plus :data:`GOAL_MARGIN_M`, and
+    :data:`TILT_MAX_DEG`), and a lift raised to the scene's target where it falls short."""
+    target = facts.extra.get("lift_target")
+    if target is None:
+        return []
+    goal = round6(float(target) + GOAL_MARGIN_M)
+    if motion is None:
+        return [("motion", {"lift_m": goal, "tilt_max_deg": TILT_MAX_DEG},
+                 f"a lifting phase states no motion goal: the scene asks for a lift of "
+                 f"{float(target) * 100:g} cm (goal {goal * 100:g} cm, tilt at most {TILT_MAX_DEG:g} deg)")]
+    if float(motion["lift_m"]) < float(target):
+        return [("motion.lift_m", goal, f"lift {float(motion['lift_m']):g} m short of the scene's "
+                 f"target {float(target):g} m")]
+    return []
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -411,9 +450,12 @@ class BoxWallValidator:
             cs = ed.data["phases"][i]["contact"].get("contact_set")
             if cs is not None:
                 band_lo = float(ed.data["phases"][i]["force_band"][0])
-                for key, value, why in set_trims(cs, facts=facts, band_lo=band_lo,
-                                                 lifting=self.band_floor_from_feasibility and _lifts(ph)):
+                lifting = self.band_floor_from_feasibility and _lifts(ph)
+                for key, value, why in set_trims(cs, facts=facts, band_lo=band_lo, lifting=lifting):
                     ed.set(f"phases.{i}.contact.contact_set.{key}", value, why)
+                if lifting and i > 0:
+                    for key, value, why in motion_trims(cs.get("motion"), facts):
+                        ed.set(f"phases.{i}.contact.contact_set.{key}", value, why)
         phases = ed.data["phases"]
         for i in range(len(phases) - 1):  # after the triggers are repaired
             nxt, standoff = phases[i + 1]["trigger"], phases[i]["contact"]["standoff_m"]
@@ -444,11 +486,30 @@ def plan_lift_mode(plan: PhasePlan | None) -> tuple[str, float]:
     return "squeeze", 0.0
 
 
+#: The template's contact height on the near face for a lift (fractions of the half-height).
+LIFT_V: tuple[float, float] = (-0.7, -0.5)
+
+
+def plan_lift_lever(plan: PhasePlan | None) -> float:
+    """The contact height ``v`` of the plan's lifting phase: the middle of its contact set's
+    ``range_v`` (the template's :data:`LIFT_V` without a plan or a set)."""
+    if plan is not None:
+        for ph in plan.phases[1:]:
+            cs = ph.contact.contact_set
+            if cs is not None and cs.mode in ("squeeze", "edge_push"):
+                return 0.5 * (float(cs.range_v[0]) + float(cs.range_v[1]))
+    return 0.5 * (LIFT_V[0] + LIFT_V[1])
+
+
 def set_dict(v: tuple[float, float], *, u: tuple[float, float] = (-0.25, 0.25), cone: float = 0.0,
-             mode: str = "press") -> dict[str, Any]:
-    """A contact set on the box's pushed face, as the JSON a model would write."""
-    return {"body": "box", "range_u": [u[0], u[1]], "range_v": [v[0], v[1]], "cone_deg": cone,
-            "mode": mode}
+             mode: str = "press", motion: tuple[float, float] | None = None) -> dict[str, Any]:
+    """A contact set on the box's pushed face, as the JSON a model would write; ``motion``:
+    (lift [m], tilt limit [deg]) of its motion goal."""
+    out: dict[str, Any] = {"body": "box", "range_u": [u[0], u[1]], "range_v": [v[0], v[1]],
+                           "cone_deg": cone, "mode": mode}
+    if motion is not None:
+        out["motion"] = {"lift_m": motion[0], "tilt_max_deg": motion[1]}
+    return out
 
 
 class BoxWallFamily(TaskFamily):
@@ -589,6 +650,31 @@ class BoxWallFamily(TaskFamily):
         wall_force = sum(float(a) * float(b) for a, b in zip(f_wall, press, strict=True)) if f_wall is not None else 0.0
         return {"lift_m": float(box[2]) - float(start[2]), "tilt_deg": tilt_deg(gt.object_quat["box"]),
                 "wall_gap_m": gap, "wall_force_n": max(wall_force, 0.0)}
+
+    def body_params(self, facts: SceneFacts, phase: Any, geometry: FaceGeometry, x_ee: Any, *,
+                    friction: tuple[float, float] | None, control: Any, dtype: Any) -> Any:
+        """The box for the object model where ``phase``'s contact set states a motion goal:
+        its weight, the wall's and the hand's friction (declared, or ``friction``), the
+        hand's height on the near face from the sensed poses, the rise still to go and the
+        sensed tilt (:class:`~forte_torch.control.cost.BodyParams`)."""
+        cs = phase.contact.contact_set
+        if (cs is None or cs.motion is None or facts.object_mass is None or geometry.now_pos is None
+                or geometry.center is None):
+            return None
+        from forte_torch.control.cost import BodyParams
+
+        mu_w, mu_h = friction if friction is not None else (float(facts.friction or 0.0),
+                                                            float(facts.extra.get("mu_hand", 1.0)))
+        centre, start = geometry.now_pos, geometry.center
+        rot = geometry.now_rot
+        tilt = math.acos(max(-1.0, min(1.0, float(rot[2, 2])))) if rot is not None else 0.0
+        lever = max(-1.0, min(1.0, (float(x_ee[2]) - float(centre[2])) / BOX_HALF))
+        return BodyParams.create(
+            up=(0.0, 0.0, 1.0), weight=facts.object_mass * GRAVITY, mu_wall=mu_w, mu_hand=mu_h,
+            lever=lever, half_height=BOX_HALF, depth=2 * BOX_HALF,
+            goal=float(cs.motion.lift_m) - (float(centre[2]) - float(start[2])),
+            goal_weight=control.motion_weight, tilt_now=tilt,
+            tilt_max=math.radians(cs.motion.tilt_max_deg), tilt_weight=control.tilt_weight, dtype=dtype)
 
     def evaluation_force(self, task: Mapping[str, float], f_n: float) -> float | None:
         return float(task["wall_force_n"]) if "wall_force_n" in task else None

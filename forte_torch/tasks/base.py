@@ -178,6 +178,14 @@ class TaskFamily:
         return FaceGeometry(facts, pos, rot, contact_set=contact_set, tool_offset=tool_offset,
                             label=label, face_radius=self.face_radius(facts))
 
+    def body_params(self, facts: SceneFacts, phase: Any, geometry: FaceGeometry, x_ee: Any, *,
+                    friction: tuple[float, float] | None, control: Any, dtype: Any) -> Any:
+        """The manipulated body for the object model in ``phase``
+        (:class:`~forte_torch.control.cost.BodyParams`), or None (the default: the family
+        moves no body, or the phase states no motion goal). ``friction``: (mu_wall, mu_hand)
+        in force, None for the declared ones."""
+        return None
+
     def face_radius(self, facts: SceneFacts) -> float | None:
         """How far [m] the EE site may be from the pressed face's centre line and still be
         over the face (:meth:`FaceGeometry.on_face`); None (the default): not judged."""
@@ -192,6 +200,9 @@ class TaskFamily:
         rot = quat_to_rot(obs.object_quat[label]) if label and label in obs.object_quat else None
         return pos, rot
 
+    #: Whether the family moves a body to a goal (the wall lift): its friction is reported,
+    #: and estimated with ``control.friction=estimated``.
+    lift: ClassVar[bool] = False
     #: Whether the goal and the surface are moved back by the hand's support along the
     #: press axis (the hand's leading point, not the fingertip site, meets the face).
     uses_hand_support: ClassVar[bool] = False

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import torch
 
-from forte_torch.control.cost import CostParams
+from forte_torch.control.cost import BodyParams, CostParams
 from forte_torch.planning.schema import Phase, PhasePlan, ProximityTrigger
 from forte_torch.types import SceneFacts
 
@@ -253,12 +253,15 @@ _PRESS_COS = math.cos(math.radians(25.0))
 
 
 def phase_cost_params(phase: Phase, face: Face, margin: float, dtype: torch.dtype, *,
-                      stick: float = 0.0, cone_mean: bool = False) -> CostParams:
+                      stick: float = 0.0, cone_mean: bool = False,
+                      body: BodyParams | None = None) -> CostParams:
     """The eq. (3) numbers of a phase: its weights, its band shrunk by ``margin`` of its width
     at each end, the face normal and the goal; with a contact set, its rectangle, its push
     cone (weighted like the force-upper-bound term, ``rho``) and how the face holds the hand
     along its plane (``stick``, :attr:`CostParams.face_stick`) and whether the cone judges the
-    push held over the horizon (``cone_mean``, :attr:`CostParams.cone_mean`)."""
+    push held over the horizon (``cone_mean``, :attr:`CostParams.cone_mean`); ``body``: the
+    manipulated body and its motion goal for the object model (:attr:`CostParams.body`,
+    only on a contact set)."""
     lo, hi = sorted((phase.f_min, phase.f_max))
     width = hi - lo
     extra = {}
@@ -266,7 +269,7 @@ def phase_cost_params(phase: Phase, face: Face, margin: float, dtype: torch.dtyp
         extra = dict(face_axes=face.axes, range_lo=face.range_lo, range_hi=face.range_hi,
                      cone_tan=face.cone_tan,
                      cone_weight=float(phase.rho) if face.cone_tan > 0 else 0.0, face_stick=stick,
-                     cone_mean=1.0 if cone_mean else 0.0)
+                     cone_mean=1.0 if cone_mean else 0.0, body=body)
     return CostParams.create(
         q=[float(v) for v in phase.Q], lambda_e=float(phase.lambda_E), rho=float(phase.rho),
         gamma=float(phase.gamma), f_min=lo + margin * width, f_max=hi - margin * width,

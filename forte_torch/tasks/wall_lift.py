@@ -12,16 +12,23 @@ and no band may fall below it. The monitor watches the box height (stall, drop).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
 from forte_torch.planning.schema import PhasePlan
+from forte_torch.planning.validators import GRAVITY
 from forte_torch.sim.scenes import SceneSpec
 from forte_torch.tasks._box import (
+    BOX_HALF,
+    GOAL_MARGIN_M,
+    LIFT_V,
+    TILT_MAX_DEG,
     BoxWallFamily,
     box_wall_facts,
     box_wall_spec,
     lift_requirement,
+    plan_lift_lever,
     plan_lift_mode,
     set_dict,
 )
@@ -61,11 +68,29 @@ class WallLiftFamily(BoxWallFamily):
     hold_phase = "lift"
 
     def required_force(self, facts: SceneFacts, plan: PhasePlan | None) -> dict[str, Any]:
-        """The least hand force of the plan's lifting mode (:func:`lift_requirement`)."""
+        """The least hand force that the object model says lifts the box without tipping it:
+        the plan's lifting mode (:func:`lift_requirement`: the hand's friction must carry
+        the wall's resistance), and at the plan's contact height the normal force at which
+        the wall still balances the moment
+        (:func:`~forte_torch.control.object_model.min_upright_normal`)."""
+        from forte_torch.control.object_model import min_upright_normal, slide_threshold
+
         mode, cone = plan_lift_mode(plan)
-        n, up, how = lift_requirement(mode, mass=float(facts.object_mass or 0.0),
-                                      mu_wall=float(facts.friction or 0.0),
+        mass, mu_w = float(facts.object_mass or 0.0), float(facts.friction or 0.0)
+        n, up, how = lift_requirement(mode, mass=mass, mu_wall=mu_w,
                                       mu_hand=float(facts.extra.get("mu_hand", 1.0)), cone_deg=cone)
+        lever = plan_lift_lever(plan)
+        upright = min_upright_normal(lever, weight=mass * GRAVITY, mu_wall=mu_w, half_height=BOX_HALF,
+                                     depth=2 * BOX_HALF)
+        if math.isfinite(n) and upright > n:
+            if not math.isfinite(upright):
+                n = up = math.inf
+                how += (f"; at the contact height v = {lever:g} the box tips about the wall's upper "
+                        f"edge at any normal force (mu_wall {mu_w:g})")
+            else:
+                n, up = upright, max(up, float(slide_threshold(upright, mass * GRAVITY, mu_w)))
+                how += (f"; at the contact height v = {lever:g} the box slides without tipping from "
+                        f"N = {upright:.2f} N (upward push {up:.2f} N)")
         return {"mode": mode, "normal_n": n, "up_n": up, "how": how}
 
     def success(self, consecutive_in_band: int, need: int, reading: StepReading | None = None,
@@ -85,7 +110,9 @@ class WallLiftFamily(BoxWallFamily):
         lo = round(min(max(1.3 * need, 2.0), 0.8 * budget), 3) if need == need and need != float("inf") \
             else round(0.5 * budget, 3)
         hi = round(budget, 3)
-        low = (-0.7, -0.5)
+        low = LIFT_V
+        # the goal: a centimetre past the scene's lift target, so that the target is met
+        goal = round(float(facts.extra.get("lift_target", 0.10)) + GOAL_MARGIN_M, 6)
         phases = [
             plan_phase("approach", [400.0, 400.0, 400.0], 0.0, 0.0, 0.0, [0.0, 1.0], "x", "-",
                        0.015, [0.0, 0.0, 0.0], {"kind": "initial"}, contact_set=set_dict(low)),
@@ -94,7 +121,8 @@ class WallLiftFamily(BoxWallFamily):
                        contact_set=set_dict(low)),
             plan_phase("lift", [100.0, 1000.0, 0.0], 1.0, 50.0, 50.0, [lo, hi], "x", "-", 0.0,
                        [0.006, 0.0, 0.0054], {"kind": "force_threshold", "target_N": lo},
-                       contact_set=set_dict(low, cone=0.0, mode="squeeze")),
+                       contact_set=set_dict(low, cone=0.0, mode="squeeze",
+                                            motion=(goal, TILT_MAX_DEG))),
         ]
         return plan_dict(self.name, [level, level, level], phases,
                          ["if the box tilts, push lower on the face", "keep pressing the wall"])

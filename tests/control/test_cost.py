@@ -78,11 +78,12 @@ def test_batched_shapes_and_per_problem_weights():
                 gamma=torch.tensor([0.0, 1.0, 5.0], dtype=torch.float64))
     xc = torch.zeros(b, 3, dtype=torch.float64)
     terms = cost_terms(pos, p, xc, sig)
-    for t in terms:
+    assert terms.motion is None                   # no motion goal
+    for t in terms[:5]:
         assert t.shape == (b, n, h)
     for i in range(b):
         single = cost_terms(pos[i:i + 1], p.index(i), xc[i], sig[i])
-        for tb, ts in zip(terms, single, strict=True):
+        for tb, ts in zip(terms[:5], single[:5], strict=True):
             assert_close(tb[i:i + 1], ts)
 
 

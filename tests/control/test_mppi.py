@@ -116,6 +116,9 @@ def test_batched_equals_loop_of_singles():
         assert_close(batched.weights[i:i + 1], single.weights)
         assert_close(batched.costs[i:i + 1], single.costs)
         for tb, ts in zip(batched.cost_terms, single.cost_terms, strict=True):
+            if tb is None:  # the motion term, absent without a motion goal
+                assert ts is None
+                continue
             assert_close(tb[i:i + 1], ts)
 
 

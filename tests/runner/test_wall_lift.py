@@ -1,0 +1,98 @@
+"""The wall lift (issue 22): the 90 g box at mu = 0.5 is carried 10 cm up the rigid wall
+with the object model, with the declared friction and with the friction estimated online.
+
+On 9f35cd3 (before the object model and the box scenes' rotational gain) every seed ended at
+``budget``: Table III's 0/10, the best lift 0.54 cm; ``forte run wall_lift --set
+scene_params.box_mass=0.09`` lifted 0.40 cm."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from forte_torch.planning.schema import ContactSet, plan_json_schema_text
+from forte_torch.planning.validators import ValidatorConfig
+from forte_torch.runner import run_episode
+from forte_torch.tasks import family_of_scene, planner_facts
+from forte_torch.tasks._box import set_trims
+from forte_torch.types import StiffnessLevel
+
+
+def _lift(seed: int, **control):
+    return run_episode({"scene": "wall_lift", "seed": seed, "scene_params": {"box_mass": 0.09},
+                        "threads": 1, "plots": False, "out_dir": None, "control": control})
+
+
+def test_the_wall_lift_carries_the_box_ten_centimetres_without_tilting_it():
+    s = _lift(0)
+    assert s.status == "success" and s.success_step <= 200
+    assert s.lift_m >= 0.10 and s.max_tilt_deg <= 10.0 and s.final_wall_gap_m <= 0.005
+    assert s.friction == {"mode": "declared", "mu_wall": 0.5, "mu_hand": 1.0}
+
+
+def test_the_wall_lift_with_friction_estimated_from_a_prior_half_the_true_one(tmp_path):
+    s = run_episode({"scene": "wall_lift", "seed": 0, "scene_params": {"box_mass": 0.09}, "threads": 1,
+                     "plots": False, "out_dir": str(tmp_path / "run"),
+                     "control": {"friction": "estimated", "friction_prior": [0.25, 1.0]}})
+    assert s.status == "success" and s.lift_m >= 0.10
+    est = s.friction
+    assert est["prior"] == [0.25, 1.0] and abs(est["mu_wall_est"] - 0.5) <= 0.1
+    assert est["readings"]["wall_slip"] > 10
+    steps = [json.loads(line) for line in (tmp_path / "run" / "steps.jsonl").read_text().splitlines()]
+    logged = [r["friction"]["mu_wall"] for r in steps if "friction" in r]
+    assert len(logged) == len(steps) and logged[0] == 0.25 and logged[-1] == pytest.approx(est["mu_wall_est"])
+
+
+@pytest.mark.slow
+def test_the_object_model_carries_the_lift_over_seeds():
+    """Seeds 0-4: with the object model every run lifts; without it (the motion goal ignored,
+    the same rotational gain) the runs succeed later, or not at all."""
+    on = [_lift(seed) for seed in range(5)]
+    assert all(s.status == "success" for s in on)
+    off = [_lift(seed, object_model=False) for seed in range(5)]
+    steps_on = sorted(s.success_step for s in on)
+    steps_off = sorted(s.success_step if s.success_step is not None else 10**6 for s in off)
+    assert steps_on[2] < steps_off[2]          # the median success comes earlier
+
+
+def test_a_lifting_phase_without_a_goal_gets_the_scene_s():
+    fam = family_of_scene("wall_lift")
+    facts = planner_facts("wall_lift", {"box_mass": 0.09})
+    d = fam.template(facts, StiffnessLevel.HIGH)
+    assert d["phases"][2]["contact"]["contact_set"]["motion"] == {"lift_m": 0.11, "tilt_max_deg": 10.0}
+    d["phases"][2]["contact"]["contact_set"].pop("motion")
+    from forte_torch.planning.schema import PhasePlan
+
+    res = fam.validator(ValidatorConfig())(PhasePlan.model_validate(d), facts)
+    assert res.plan.phases[2].contact.contact_set.motion.lift_m == pytest.approx(0.11)
+    assert res.repairs[-1].field == "phases.2.contact.contact_set.motion"
+    short = fam.template(facts, StiffnessLevel.HIGH)
+    short["phases"][2]["contact"]["contact_set"]["motion"]["lift_m"] = 0.03
+    res = fam.validator(ValidatorConfig())(PhasePlan.model_validate(short), facts)
+    assert res.plan.phases[2].contact.contact_set.motion.lift_m == pytest.approx(0.11)
+
+
+def test_the_contact_height_rule_is_the_object_model_s_moment_balance():
+    from forte_torch.control.object_model import lift_window
+
+    facts = planner_facts("wall_lift", {"box_mass": 0.09})
+    cs = {"body": "box", "range_u": [-0.2, 0.2], "range_v": [-0.5, 0.9], "cone_deg": 0.0, "mode": "squeeze"}
+    trims = dict((k, v) for k, v, _ in set_trims(cs, facts=facts, band_lo=3.0, lifting=True))
+    v_top = trims["range_v"][1]
+    w = 0.09 * 9.81
+    at_top = lift_window(3.0, weight=w, mu_wall=0.5, mu_hand=1.0, lever=v_top, half_height=0.08, depth=0.16)
+    # at the trimmed top the push that starts the slide is the one that starts the tip
+    assert at_top.hi_n == pytest.approx(at_top.lo_n, abs=1e-4)
+    above = lift_window(3.0, weight=w, mu_wall=0.5, mu_hand=1.0, lever=v_top + 0.05, half_height=0.08, depth=0.16)
+    assert not above.ok
+
+
+def test_the_motion_goal_is_in_the_schema_only_where_asked():
+    assert "motion" not in plan_json_schema_text(contact_set=True)
+    assert '"motion"' in plan_json_schema_text(contact_set=True, motion=True)
+    cs = ContactSet(body="box", range_u=[0, 0], range_v=[0, 0], cone_deg=0, mode="press")
+    assert "motion" not in cs.model_dump()       # a set with no goal dumps as before
+    assert math.isclose(ContactSet.model_validate({**cs.model_dump(), "motion": {"lift_m": 0.1, "tilt_max_deg": 5}})
+                        .motion.tilt_max_deg, 5.0)
