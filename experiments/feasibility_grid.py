@@ -1,13 +1,17 @@
 """The wall-lift force-budget check against the physics: its verdict over a grid of box
 mass x box-wall friction, beside forced runs (the check off, the episode run anyway).
 
-Each cell: the verdict of ``WallLiftFamily.feasibility`` for the scripted plan (a friction
-squeeze with the hand's pad friction ``mu_hand = 1``: N >= m g / (mu_hand - mu_wall) with
-an upward push m g + mu_wall N, against the robot's capacity along that push at the contact
-pose), and one forced closed-loop run (scripted plan, contact set, seed 0,
-``check_feasibility: false``). A forced run "lifts" when the box's centre of mass rises at
-least ``--lift-m`` (default 1 cm) with the box on the wall. The check agrees with the
-physics in a cell when feasible == lifts.
+Each cell: the verdict of ``WallLiftFamily.feasibility`` for the scripted plan, from the
+object model (:mod:`forte_torch.control.object_model`): the least normal force at which the
+hand's friction (``mu_hand = 1``) carries the wall's resistance, N >= m g / (mu_hand -
+mu_wall), raised where the box would tip about the wall's upper edge at the plan's contact
+height (the template's v = -0.6: N >= m g / (1 - 2 mu_wall - v), and no force where
+1 - 2 mu_wall <= v), with the upward push m g + mu_wall N, against the robot's capacity
+along that push at the contact pose; and one forced closed-loop run (scripted plan,
+contact set, seed 0, ``check_feasibility: false``). A forced run "lifts" when the box's
+centre of mass rises at least ``--lift-m`` (default 1 cm) with the box on the wall; the
+table also says whether it reached the scene's 10 cm target (success). The check agrees
+with the physics in a cell when feasible == lifts.
 
 Writes under --out: feasibility_grid.md, feasibility_grid.csv.
 
@@ -26,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C
 
 HEADER = ["box mass [kg]", "mu (box-wall)", "required [N]", "available [N]", "verdict",
-          "forced run: max lift [cm]", "lifts", "agrees"]
+          "forced run: max lift [cm]", "max tilt [deg]", "lifts", "10 cm (success)", "agrees"]
 
 
 def run_name(mass: float, mu: float) -> str:
@@ -55,7 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   scene_params={"box_mass": mass, "mu": mu}, seed=0,
                                   planner={"name": "scripted"}, check_feasibility=False))
     summaries = C.run_episodes(runs, args.out / "runs", workers=args.workers, fresh=args.fresh)
-    rows, agree = [], 0
+    rows, agree, confirmed, infeasible = [], 0, 0, 0
     for mass, mu, feas in cells:
         s = summaries[run_name(mass, mu)]
         lift = s.lift_m or 0.0
@@ -63,13 +67,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         lifts = lift >= args.lift_m and on_wall
         ok = lifts == feas.feasible
         agree += ok
+        infeasible += not feas.feasible
+        confirmed += (not feas.feasible) and not lifts
         rows.append([f"{mass:g}", f"{mu:g}", C.fmt(feas.required_N), C.fmt(feas.budget_N),
                      "feasible" if feas.feasible else "infeasible", C.fmt(100 * lift, ".1f"),
-                     C.fmt(lifts), C.fmt(ok)])
+                     C.fmt(s.max_tilt_deg, ".1f"), C.fmt(lifts), C.fmt(s.success), C.fmt(ok)])
     C.write_csv(args.out / "feasibility_grid.csv", HEADER, rows)
     md = ["# Wall-lift feasibility check against forced runs", "", C.markdown_table(HEADER, rows), "",
           f"agreement: {agree}/{len(cells)} cells (a lift is a centre-of-mass rise >= "
-          f"{100 * args.lift_m:g} cm with the box on the wall)", ""]
+          f"{100 * args.lift_m:g} cm with the box on the wall); infeasible verdicts confirmed by "
+          f"the forced run: {confirmed}/{infeasible}", ""]
     (args.out / "feasibility_grid.md").write_text("\n".join(md), encoding="utf-8")
     print("\n".join(md))
     return 0

@@ -35,7 +35,7 @@ from typing import Any
 
 from forte_torch import _registry
 from forte_torch.exceptions import ConfigError
-from forte_torch.planning.prompts import PlanContext, _revision_text, describe_scene
+from forte_torch.planning.prompts import PlanContext, _revision_text, describe_scene, schema_flags
 from forte_torch.planning.schema import NAME_PATTERN, TEXT_PATTERN, PhasePlan, plan_json_schema
 
 __all__ = [
@@ -83,6 +83,9 @@ COMPACT_KEYS: Mapping[str, str] = {
     "range_v": "v_pct",
     "cone_deg": "cone",
     "mode": "mode",
+    "motion": "mot",
+    "lift_m": "lift_mm",
+    "tilt_max_deg": "tilt",
     "kind": "k",
     "target_N": "fN",
     "distance_m": "d_mm",
@@ -93,7 +96,7 @@ COMPACT_KEYS: Mapping[str, str] = {
 UNITS: Mapping[str, int] = {
     "yaw_deg": 1, "Q": 1, "lambda_E": 1, "rho": 1, "gamma": 1, "force_band": 1, "target_N": 1,
     "cone_deg": 1, "standoff_m": 1000, "vertical_offset_m": 1000, "action_prior": 1000,
-    "distance_m": 1000, "range_u": 100, "range_v": 100,
+    "distance_m": 1000, "range_u": 100, "range_v": 100, "lift_m": 1000, "tilt_max_deg": 1,
 }
 #: Longest phase name and most / longest recovery hints a compact plan may hold.
 COMPACT_NAME_PATTERN = r"^[a-z][a-z0-9_]{0,11}$"
@@ -127,6 +130,11 @@ _SET_GLOSSARY = """
  (intervals [lo, hi] along the face's two in-plane axes, percent of the half-size from -100
  to 100; lo = hi is one point), cone (degrees the push may lean from the normal, 0 to 80),
  mode (press, squeeze or edge_push)."""
+
+_MOTION_GLOSSARY = """
+ c.cs.mot: where the object should go in a phase that moves it: lift_mm (how far its
+ centre should rise above where it started, millimetres) and tilt (the most it may tilt,
+ degrees); 0 and 0 in a phase that moves nothing."""
 
 
 def _integer_bounds(node: dict[str, Any], unit: int) -> dict[str, Any]:
@@ -169,11 +177,12 @@ def _compact_node(node: Any) -> Any:
     return copy.deepcopy(node)
 
 
-def compact_json_schema(n_phases: int | None = None, *, contact_set: bool = False) -> dict[str, Any]:
+def compact_json_schema(n_phases: int | None = None, *, contact_set: bool = False,
+                        motion: bool = False) -> dict[str, Any]:
     """:func:`~forte_torch.planning.schema.plan_json_schema` in compact form, for
     constrained decoding: the same objects, enums and required keys, short keys, integer
     numbers within the full bounds, names of at most 12 characters, at most 2 hints."""
-    schema = _compact_node(plan_json_schema(n_phases, contact_set=contact_set))
+    schema = _compact_node(plan_json_schema(n_phases, contact_set=contact_set, motion=motion))
     schema["properties"]["hints"]["maxItems"] = COMPACT_HINTS
     return schema
 
@@ -286,12 +295,13 @@ def _compact_view(plan: PhasePlan) -> Any:
 def build_compact_messages(ctx: PlanContext) -> list[dict[str, str]]:
     """Chat messages (system + user) in the compact style: the key glossary instead of the
     JSON schema text; the scene description is the default style's."""
-    with_set = _registry.get_family(ctx.facts.task_family).plans_contact_set(ctx.facts)
+    with_set, with_motion = schema_flags(ctx.facts)
     system = (
         "You are the phase planner of a robot arm with a force-aware controller. "
         "Reply with one compact JSON object using the keys below, and nothing else.\n"
         + _GLOSSARY.format(families=", ".join(_registry.family_names()))
         + (_SET_GLOSSARY if with_set else "")
+        + (_MOTION_GLOSSARY if with_motion else "")
         + f"\nUse exactly {ctx.n_phases} phases."
     )
     user = describe_scene(ctx.facts)

@@ -67,6 +67,22 @@ _SET_FIELD = """
   (push the lower edge with an upward component)."""
 
 
+_MOTION_FIELD = """
+- contact.contact_set.motion: where the object should go in this phase (a phase that moves
+  it): lift_m, how far its centre should rise above where it started, in metres, and
+  tilt_max_deg, the most it may tilt, in degrees. In other phases, leave it out: give
+  {"lift_m": 0, "tilt_max_deg": 0} only where the phase moves nothing."""
+
+
+def schema_flags(facts: SceneFacts) -> tuple[bool, bool]:
+    """(contact set, motion goal): which optional parts the plan schema of the facts'
+    family shows (:meth:`TaskFamily.plans_contact_set`, and a motion goal in the sets of a
+    family that moves a body, ``TaskFamily.lift``)."""
+    family = _registry.get_family(facts.task_family)
+    with_set = bool(family.plans_contact_set(facts))
+    return with_set, with_set and bool(getattr(family, "lift", False))
+
+
 @dataclass(frozen=True, kw_only=True)
 class PlanContext:
     """Everything a planner may read for one call.
@@ -179,14 +195,15 @@ def _revision_text(ctx: PlanContext) -> str:
 
 def build_messages(ctx: PlanContext) -> list[dict[str, str]]:
     """Chat messages (system + user) for one plan or revision request."""
-    with_set = _registry.get_family(ctx.facts.task_family).plans_contact_set(ctx.facts)
+    with_set, with_motion = schema_flags(ctx.facts)
     system = (
         "You are the phase planner of a robot arm with a force-aware controller. "
         "Reply with one JSON object that follows the schema below, and nothing else.\n"
         + _FIELDS.replace("{families}", ", ".join(_registry.family_names()))
         + (_SET_FIELD if with_set else "")
+        + (_MOTION_FIELD if with_motion else "")
         + f"\nUse exactly {ctx.n_phases} phases.\nJSON schema:\n"
-        + plan_json_schema_text(ctx.n_phases, contact_set=with_set)
+        + plan_json_schema_text(ctx.n_phases, contact_set=with_set, motion=with_motion)
     )
     user = describe_scene(ctx.facts)
     if ctx.is_revision:

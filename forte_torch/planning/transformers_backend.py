@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from forte_torch import _registry
 from forte_torch.exceptions import (
     ConfigError,
     ForteError,
@@ -38,7 +37,13 @@ from forte_torch.planning.compact import (
     compact_json_schema,
     expand_compact_text,
 )
-from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
+from forte_torch.planning.prompts import (
+    PlanContext,
+    build_messages,
+    prompt_hash,
+    render_messages,
+    schema_flags,
+)
 from forte_torch.planning.results import PlannerOutput, TextPlanner
 from forte_torch.planning.schema import plan_json_schema
 
@@ -436,9 +441,9 @@ class TransformersPlanner(TextPlanner):
         return {"do_sample": cfg.do_sample, "temperature": cfg.temperature, "top_p": cfg.top_p,
                 "max_new_tokens": cfg.max_new_tokens, "constrained": cfg.constrained}
 
-    def _grammar(self, n_phases: int, contact_set: bool = False) -> Any:
+    def _grammar(self, n_phases: int, contact_set: bool = False, motion: bool = False) -> Any:
         style = self.config.prompt_style
-        key = (n_phases, contact_set, style)
+        key = (n_phases, contact_set, motion, style)
         if key not in self._grammars:
             xgr = _require_xgrammar()
             lm = self.loaded
@@ -446,11 +451,11 @@ class TransformersPlanner(TextPlanner):
             compiler = xgr.GrammarCompiler(info)
             if style == "compact":  # no spaces after separators either
                 self._grammars[key] = compiler.compile_json_schema(
-                    json.dumps(compact_json_schema(n_phases, contact_set=contact_set)),
+                    json.dumps(compact_json_schema(n_phases, contact_set=contact_set, motion=motion)),
                     any_whitespace=False, separators=(",", ":"))
             else:
                 self._grammars[key] = compiler.compile_json_schema(
-                    json.dumps(plan_json_schema(n_phases, contact_set=contact_set)),
+                    json.dumps(plan_json_schema(n_phases, contact_set=contact_set, motion=motion)),
                     any_whitespace=False)
         return self._grammars[key]
 
@@ -469,7 +474,7 @@ class TransformersPlanner(TextPlanner):
         return lm.tokenizer.apply_chat_template(messages, add_generation_prompt=True,
                                                 return_tensors="pt", return_dict=True)
 
-    def _jump_forward(self, lm: LoadedModel, inputs: Any, n_phases: int, with_set: bool,
+    def _jump_forward(self, lm: LoadedModel, inputs: Any, n_phases: int, with_set: tuple[bool, bool],
                       meta: dict[str, Any]) -> Any:
         import torch
 
@@ -478,7 +483,7 @@ class TransformersPlanner(TextPlanner):
         cfg = self.config
         eos = lm.tokenizer.eos_token_id
         res = constrained_decode(
-            lm.model, dict(inputs), self._grammar(n_phases, with_set), _vocab_size(lm.model),
+            lm.model, dict(inputs), self._grammar(n_phases, *with_set), _vocab_size(lm.model),
             max_new_tokens=cfg.max_new_tokens, max_time=cfg.timeout_s, do_sample=cfg.do_sample,
             temperature=cfg.temperature, top_p=cfg.top_p, seed=cfg.seed,
             stop_token_ids=() if eos is None else (int(eos),), draft_tokens=cfg.draft_tokens)
@@ -532,15 +537,14 @@ class TransformersPlanner(TextPlanner):
             if cfg.do_sample:
                 kwargs.update(temperature=cfg.temperature, top_p=cfg.top_p, top_k=0)
             tok = lm.tokenizer
-            with_set = _registry.get_family(context.facts.task_family).plans_contact_set(
-                context.facts)
+            with_set = schema_flags(context.facts)  # (contact set, motion goal)
             if cfg.decoder == "jump_forward":
                 new = self._jump_forward(lm, inputs, context.n_phases, with_set, meta)
             else:
                 if cfg.constrained:
                     xgr = _require_xgrammar()
                     kwargs["logits_processor"] = [xgr.contrib.hf.LogitsProcessor(
-                        self._grammar(context.n_phases, with_set))]
+                        self._grammar(context.n_phases, *with_set))]
                 pad = tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id
                 n_in = int(inputs["input_ids"].shape[1])
                 with torch.random.fork_rng(devices=[]), torch.inference_mode():

@@ -456,6 +456,10 @@ class BoxWallValidator:
                 if lifting and i > 0:
                     for key, value, why in motion_trims(cs.get("motion"), facts):
                         ed.set(f"phases.{i}.contact.contact_set.{key}", value, why)
+                elif cs.get("motion") is not None:
+                    ed.set(f"phases.{i}.contact.contact_set.motion", None,
+                           "only a lifting phase after the approach moves the box: this one's "
+                           "motion goal is dropped")
         phases = ed.data["phases"]
         for i in range(len(phases) - 1):  # after the triggers are repaired
             nxt, standoff = phases[i + 1]["trigger"], phases[i]["contact"]["standoff_m"]

@@ -149,8 +149,12 @@ def test_table3_box_wall_tiny(tmp_path):
         assert label in md
     assert "2 of 200 steps in band" in md, "the paper's numbers sit beside ours"
     assert "required" in md and "available" in md, "the 573 g verdict states both forces"
+    for label in ("contact model only", "MuJoCo (no box)", "friction estimated from mu_wall 0.25"):
+        assert label in md, "the rollout-model and friction arms of the lift"
     data = json.loads((out / "table3.json").read_text(encoding="utf-8"))
-    assert len(data) == 8  # 4 rows x {set, point}, scripted, one seed
+    assert len(data) == 12  # 4 rows x {set, point} and 4 lift variants x {set}, scripted, one seed
+    est = data["lift_90g_est_set_scripted_seed=0"]["friction"]
+    assert est["mode"] == "estimated" and est["prior"] == [0.25, 1.0] and "mu_wall_est" in est
     lifts = [r for n, r in data.items() if n.startswith("lift_")]
     assert lifts and all(r["required_force_n"] is not None and r["available_force_n"] is not None
                          for r in lifts), "every wall-lift summary carries both forces"
@@ -173,6 +177,15 @@ def test_feasibility_grid_tiny(tmp_path):
     text = run_script("feasibility_grid.py", "--tiny", "--out", str(out), cwd=tmp_path)
     assert "agreement:" in text
     assert_files(out, "feasibility_grid.md", "feasibility_grid.csv")
+
+
+def test_object_model_check_tiny(tmp_path):
+    out = tmp_path / "omc"
+    text = run_script("object_model_check.py", "--tiny", "--out", str(out), cwd=tmp_path)
+    assert "lift within 20 % or 0.5 cm" in text
+    assert_files(out, "object_model_check.md", "object_model_check.csv")
+    rows = (out / "object_model_check.csv").read_text(encoding="utf-8").splitlines()
+    assert len(rows) == 3  # the header and two push angles
 
 
 def test_latency_sweep_tiny(tmp_path):

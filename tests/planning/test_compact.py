@@ -52,7 +52,7 @@ def _numbers(node, path=()):
 
 
 def test_key_table_is_a_bijection_over_every_plan_key():
-    keys = set(_keys(plan_json_schema(3, contact_set=True), {}))
+    keys = set(_keys(plan_json_schema(3, contact_set=True, motion=True), {}))
     assert keys == set(COMPACT_KEYS)
     assert len(set(COMPACT_KEYS.values())) == len(COMPACT_KEYS)
     assert {FULL_KEYS[v] for v in COMPACT_KEYS.values()} == keys

@@ -96,3 +96,48 @@ def test_the_motion_goal_is_in_the_schema_only_where_asked():
     assert "motion" not in cs.model_dump()       # a set with no goal dumps as before
     assert math.isclose(ContactSet.model_validate({**cs.model_dump(), "motion": {"lift_m": 0.1, "tilt_max_deg": 5}})
                         .motion.tilt_max_deg, 5.0)
+
+
+def test_the_lift_verdict_is_the_object_model_s():
+    fam = family_of_scene("wall_lift")
+    light = fam.feasibility(planner_facts("wall_lift", {"box_mass": 0.09}), None)
+    assert light.feasible and light.required_N == pytest.approx(math.hypot(0.09 * 9.81 / 0.5, 0.09 * 9.81 * 2))
+    # at mu_wall 0.8 the wall's friction turns the box about its upper edge before it slides,
+    # whatever the force, with the template's contact at v = -0.6 (1 - 2 mu_wall <= v)
+    sticky = fam.feasibility(planner_facts("wall_lift", {"box_mass": 0.05, "mu": 0.8}), None)
+    assert not sticky.feasible and "tips" in sticky.message
+    # 573 g at mu 0.5: the squeeze needs more than the arm has (the paper's verdict too)
+    heavy = fam.feasibility(planner_facts("wall_lift", {}), None)
+    assert not heavy.feasible and heavy.required_N == pytest.approx(15.9, abs=0.01)
+    # where the tip binds, the verdict raises the normal force to what keeps the box upright
+    d = fam.template(planner_facts("wall_lift", {"box_mass": 0.09, "mu": 0.2}), StiffnessLevel.HIGH)
+    from forte_torch.planning.schema import PhasePlan
+
+    for ph in d["phases"]:
+        ph["contact"]["contact_set"]["range_v"] = [0.1, 0.3]
+    high = fam.feasibility(planner_facts("wall_lift", {"box_mass": 0.09, "mu": 0.2}), PhasePlan.model_validate(d))
+    w = 0.09 * 9.81
+    assert high.details["normal_n"] == pytest.approx(w / (1 - 0.4 - 0.2))
+
+
+def test_the_lift_prompt_asks_for_the_motion_goal_in_both_styles():
+    from forte_torch.planning.compact import build_compact_messages, compact_json_schema, compact_plan, expand_compact
+    from forte_torch.planning.prompts import PlanContext, build_messages
+    from forte_torch.planning.schema import PhasePlan
+
+    for scene, shown in (("wall_lift", True), ("foam_wall", False), ("tilted_spring", False)):
+        ctx = PlanContext(facts=planner_facts(scene, {}), n_phases=3)
+        assert ('"lift_m"' in build_messages(ctx)[0]["content"]) is shown
+        assert ("lift_mm" in build_compact_messages(ctx)[0]["content"]) is shown
+    cs = compact_json_schema(3, contact_set=True, motion=True)["$defs"]["ContactSet"]["properties"]
+    assert cs["mot"] == {"$ref": "#/$defs/MotionGoal"}
+    facts = planner_facts("wall_lift", {"box_mass": 0.09})
+    d = family_of_scene("wall_lift").template(facts, StiffnessLevel.HIGH)
+    for ph in d["phases"][1:]:  # on the compact grid (whole newtons)
+        ph["force_band"] = [3.0, 13.0]
+    d["phases"][2]["trigger"]["target_N"] = 3.0
+    d["phases"][2]["action_prior"] = [0.006, 0.0, 0.005]
+    plan = PhasePlan.model_validate(d)
+    short = compact_plan(plan)
+    assert short["ph"][2]["c"]["cs"]["mot"] == {"lift_mm": 110, "tilt": 10}
+    assert PhasePlan.model_validate(expand_compact(short)) == plan
