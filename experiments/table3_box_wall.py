@@ -5,10 +5,12 @@ Rows:
   * force-hold: ``foam_wall`` (573 g box, k_eff = 200 N/m foam, band [3, 8] N on the
     wall-normal force);
   * wall-lift 90 g: ``wall_lift`` with ``box_mass=0.09`` (mu = 0.5 box-wall, 1.0 pad), and
-    four variants of it (the contact-set arm, scripted): the rollout without the object
+    five variants of it (the contact-set arm, scripted): the rollout without the object
     model (``control.object_model=false``), the MuJoCo rollouts (``mppi.rollout=mujoco``,
-    whose reduced scene has no box: the object model scores their predicted force), and the
-    friction estimated online from a prior half and twice the true mu_wall;
+    whose reduced scene has no box: the object model scores their predicted force), the
+    MuJoCo rollouts with the free box (``mppi.rollout=mujoco_body``: the simulated box's
+    rise and tilt are scored), and the friction estimated online from a prior half and
+    twice the true mu_wall;
   * wall-lift 573 g: the force-budget verdict (both forces), and what a forced run does
     (``check_feasibility: false``);
   * tilted spring: ``tilted_spring`` at 30 degrees, k = 200 N/m.
@@ -59,6 +61,8 @@ ROWS: tuple[tuple[str, str, dict[str, Any], str], ...] = (
      "wall-lift 90 g, rollout: contact model only (control.object_model=false)"),
     ("lift_90g_mujoco", "wall_lift", {"box_mass": 0.09},
      "wall-lift 90 g, rollout: MuJoCo (no box) + object model on its force"),
+    ("lift_90g_mujoco_body", "wall_lift", {"box_mass": 0.09},
+     "wall-lift 90 g, rollout: MuJoCo with the free box (mppi.rollout=mujoco_body)"),
     ("lift_90g_est", "wall_lift", {"box_mass": 0.09},
      "wall-lift 90 g, friction estimated from mu_wall 0.25 (2x low)"),
     ("lift_90g_est_hi", "wall_lift", {"box_mass": 0.09},
@@ -71,6 +75,7 @@ ROWS: tuple[tuple[str, str, dict[str, Any], str], ...] = (
 VARIANTS: dict[str, dict[str, Any]] = {
     "lift_90g_contact": {"control": {"object_model": False}},
     "lift_90g_mujoco": {"mppi": {"rollout": "mujoco"}},
+    "lift_90g_mujoco_body": {"mppi": {"rollout": "mujoco_body"}},
     "lift_90g_est": {"control": {"friction": "estimated", "friction_prior": [0.25, 1.0]}},
     "lift_90g_est_hi": {"control": {"friction": "estimated", "friction_prior": [1.0, 1.0]}},
 }
@@ -87,6 +92,7 @@ PAPER: dict[str, str] = {
     "force_hold": "no success; 2 of 200 steps in band",
     "lift_90g": "no success; plateau at 2.6 cm (5.7 cm with a post-contact heuristic); tilt 21 deg (16 deg)",
     "lift_90g_contact": "-", "lift_90g_mujoco": "(the paper's MPPI rolls out in MuJoCo)",
+    "lift_90g_mujoco_body": "(the paper's MPPI rolls out in MuJoCo)",
     "lift_90g_est": "(friction declared in the paper)", "lift_90g_est_hi": "(friction declared in the paper)",
     "lift_573g": "infeasible: N >= m g / mu = 11.2 N > 7.5 N budget",
     "tilted_spring": "(not in the paper)",

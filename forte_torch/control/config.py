@@ -125,6 +125,7 @@ class RolloutKind(OptionEnum):
 
     CONTACT = "contact"
     MUJOCO = "mujoco"
+    MUJOCO_BODY = "mujoco_body"
 
     @classmethod
     def option_name(cls) -> str:
@@ -176,7 +177,10 @@ class MPPIConfig:
         compile: wrap the rollout + cost in torch.compile (opt-in).
         rollout: ``contact`` (default): the task-space contact model in torch;
             ``mujoco``: simulator rollouts of a reduced scene through ``mujoco.rollout``
-            (:class:`~forte_torch.control.models.MujocoRollout`, with Sigma_hat and K_c).
+            (:class:`~forte_torch.control.models.MujocoRollout`, with Sigma_hat and K_c);
+            ``mujoco_body``: the same with the manipulated body as a free box against its
+            wall and floor where a phase has a motion goal
+            (:class:`~forte_torch.control.mujoco_body.MujocoBodyRollout`).
         sim_timestep: physics step [s] of the ``mujoco`` rollouts (<= dt).
     """
 

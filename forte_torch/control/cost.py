@@ -116,7 +116,7 @@ def _as_batched(value, trailing: tuple[int, ...], name: str,
 
 #: The fields of :class:`BodyParams`, each ``(B,)`` but ``up`` ``(B, 3)``.
 _BODY_FIELDS = ("up", "weight", "mu_wall", "mu_hand", "lever", "half_height", "depth", "goal",
-                "goal_weight", "tilt_now", "tilt_max", "tilt_weight")
+                "goal_weight", "tilt_now", "tilt_max", "tilt_weight", "rise")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -134,6 +134,8 @@ class BodyParams:
         goal: the rise still to go [m] (the goal's height minus the body's sensed rise).
         goal_weight: [1/m^2]. tilt_now: the body's sensed tilt [rad]. tilt_max: the tilt
             limit [rad]. tilt_weight: [1/rad^2].
+        rise: the body's sensed rise above where it started [m] (where the floor is, for a
+            rollout model that simulates the body; optional in :meth:`create`, default 0).
     """
 
     up: torch.Tensor
@@ -148,6 +150,7 @@ class BodyParams:
     tilt_now: torch.Tensor
     tilt_max: torch.Tensor
     tilt_weight: torch.Tensor
+    rise: torch.Tensor
 
     def __post_init__(self) -> None:
         b = self.up.shape[0]
@@ -173,6 +176,7 @@ class BodyParams:
     def create(cls, *, dtype: torch.dtype = torch.float32, device=None, **values) -> BodyParams:
         """Build from numbers or tensors (scalars broadcast to ``(1,)``, ``up`` ``(3,)`` to
         ``(1, 3)``; batch-1 fields broadcast to the largest B). Every field is required."""
+        values.setdefault("rise", 0.0)
         missing = [n for n in _BODY_FIELDS if n not in values]
         unknown = sorted(set(values) - set(_BODY_FIELDS))
         if missing or unknown:
@@ -197,7 +201,7 @@ class BodyParams:
         up[:, 2] = 1.0
         one = torch.ones(b, dtype=dtype, device=device)
         return cls(up=up, weight=z, mu_wall=z, mu_hand=z, lever=z, half_height=one, depth=one,
-                   goal=z, goal_weight=z, tilt_now=z, tilt_max=z, tilt_weight=z)
+                   goal=z, goal_weight=z, tilt_now=z, tilt_max=z, tilt_weight=z, rise=z)
 
     def index(self, sl: slice) -> BodyParams:
         return BodyParams(**{n: getattr(self, n)[sl] for n in _BODY_FIELDS})

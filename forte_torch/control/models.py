@@ -63,7 +63,7 @@ from forte_torch.control.cost import (
     penetration,
     push_cone_cost,
 )
-from forte_torch.control.object_model import force_motion_cost
+from forte_torch.control.object_model import body_cost, force_motion_cost
 from forte_torch.control.rollout import ContactState, contact_step_matrices, rollout_relative
 from forte_torch.exceptions import ConfigError, MissingDependencyError, ShapeError
 
@@ -88,10 +88,16 @@ class Rollout(NamedTuple):
         positions: ``(B, N, H, 3)`` EE position after each action [m], task frame.
         force: ``(B, N, H, 3)`` force the EE exerts on the environment there [N]
             (zeros out of contact).
+        body_rise, body_tilt: ``(B, N, H)`` the manipulated body's rise [m] and tilt [rad]
+            after each action, for a model that simulates the body
+            (:class:`~forte_torch.control.mujoco_body.MujocoBodyRollout`); None: the object
+            model predicts them from ``force``.
     """
 
     positions: torch.Tensor
     force: torch.Tensor
+    body_rise: torch.Tensor | None = None
+    body_tilt: torch.Tensor | None = None
 
 
 @runtime_checkable
@@ -157,7 +163,9 @@ def rollout_cost_terms(rollout: Rollout, actions: torch.Tensor, state: ContactSt
     else:
         cone = torch.zeros_like(tracking[..., 0])
     motion = None
-    if params.body is not None:  # the object model, from the force this model predicts
+    if params.body is not None and rollout.body_rise is not None:  # the model simulated the body
+        motion = body_cost(rollout.body_rise, rollout.body_tilt, params.body, dim=2)
+    elif params.body is not None:  # the object model, from the force this model predicts
         motion = force_motion_cost(force, params.body, nrm, state.k_c, state.alpha)
     return CostTerms(tracking.sum(-1), energy.sum(-1), upper.sum(-1), lower.sum(-1), cone, motion)
 
@@ -443,4 +451,9 @@ def make_rollout(config: MPPIConfig) -> RolloutModel | None:
     it picks from, so the MPPI itself knows only the protocol."""
     if config.rollout is RolloutKind.CONTACT:
         return None
-    return MujocoRollout(MujocoRolloutConfig(dt=config.dt, timestep=config.sim_timestep))
+    cfg = MujocoRolloutConfig(dt=config.dt, timestep=config.sim_timestep)
+    if config.rollout is RolloutKind.MUJOCO_BODY:
+        from forte_torch.control.mujoco_body import MujocoBodyRollout
+
+        return MujocoBodyRollout(cfg)
+    return MujocoRollout(cfg)

@@ -677,7 +677,7 @@ class BoxWallFamily(TaskFamily):
             up=(0.0, 0.0, 1.0), weight=facts.object_mass * GRAVITY, mu_wall=mu_w, mu_hand=mu_h,
             lever=lever, half_height=BOX_HALF, depth=2 * BOX_HALF,
             goal=float(cs.motion.lift_m) - (float(centre[2]) - float(start[2])),
-            goal_weight=control.motion_weight, tilt_now=tilt,
+            rise=float(centre[2]) - float(start[2]), goal_weight=control.motion_weight, tilt_now=tilt,
             tilt_max=math.radians(cs.motion.tilt_max_deg), tilt_weight=control.tilt_weight, dtype=dtype)
 
     def evaluation_force(self, task: Mapping[str, float], f_n: float) -> float | None:

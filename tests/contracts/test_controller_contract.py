@@ -78,10 +78,12 @@ def _rollout_models():
         MujocoRollout,
         MujocoRolloutConfig,
     )
+    from forte_torch.control.mujoco_body import MujocoBodyRollout
 
     return {
         "contact": ContactRollout,
         "mujoco": lambda: MujocoRollout(MujocoRolloutConfig(nthread=2)),
+        "mujoco_body": lambda: MujocoBodyRollout(MujocoRolloutConfig(nthread=2)),  # no body: the plain scene
         "module_contact_step": lambda: ModuleRollout(ContactStepModule()),
         "module_mlp": lambda: ModuleRollout(_mlp_module()),
     }

@@ -160,3 +160,37 @@ def test_rollout_motion_reads_the_hand_force_the_contact_model_predicts():
     # f_t = 4 N < R = 4.88 N: the box stays
     torch.testing.assert_close(rise, torch.zeros(1, 5, 1, dtype=torch.float64))
     assert bool((tilt == 0).all())
+
+
+def _pad_state():
+    from forte_torch.control.rollout import osc_settling_fraction
+
+    return ContactState.create(x_ee=torch.tensor([0.0005, 0.0, 0.0], dtype=torch.float64),
+                               x_contact=torch.zeros(3, dtype=torch.float64),
+                               sigma_hat=torch.eye(3, dtype=torch.float64) * 4000.0,
+                               k_c=torch.eye(3, dtype=torch.float64) * 150.0,
+                               alpha=osc_settling_fraction(0.05, kp=150.0), dtype=torch.float64)
+
+
+def test_the_mujoco_rollout_with_the_box_slides_it_where_the_object_model_does():
+    from forte_torch.control.mujoco_body import MujocoBodyRollout
+
+    model = MujocoBodyRollout()
+    params = _params(_body(goal_weight=0.0, tilt_weight=0.0))
+    pushes = []
+    for deg, force in ((50.0, 6.0), (20.0, 10.0)):
+        th = math.radians(deg)
+        pushes.append(torch.tensor([math.cos(th), 0.0, math.sin(th)], dtype=torch.float64) * force / 150.0)
+    acts = torch.stack(pushes).reshape(1, 2, 1, 3).expand(1, 2, 10, 3).contiguous()
+    ro = model(_pad_state(), params, acts)
+    assert ro.body_rise.shape == (1, 2, 10) and ro.body_tilt.shape == (1, 2, 10)
+    # 50 degrees slides the box (the forced-push check's MuJoCo pad: 3.2 cm), 20 degrees does not
+    assert 0.02 < float(ro.body_rise[0, 0, -1]) < 0.05
+    assert abs(float(ro.body_rise[0, 1, -1])) < 0.002
+    assert float(ro.body_tilt.max()) < math.radians(2.0)
+    # the motion term scores the simulated rise: the sliding push costs less
+    terms = rollout_cost_terms(ro, acts, _pad_state(), _params(_body()))
+    assert terms.motion[0, 0] < terms.motion[0, 1]
+    # without a motion goal it is the plain reduced scene (no body)
+    plain = model(_pad_state(), _params(), acts)
+    assert plain.body_rise is None and plain.force.shape == (1, 2, 10, 3)

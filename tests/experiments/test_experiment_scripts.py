@@ -152,7 +152,7 @@ def test_table3_box_wall_tiny(tmp_path):
     for label in ("contact model only", "MuJoCo (no box)", "friction estimated from mu_wall 0.25"):
         assert label in md, "the rollout-model and friction arms of the lift"
     data = json.loads((out / "table3.json").read_text(encoding="utf-8"))
-    assert len(data) == 12  # 4 rows x {set, point} and 4 lift variants x {set}, scripted, one seed
+    assert len(data) == 13  # 4 rows x {set, point} and 5 lift variants x {set}, scripted, one seed
     est = data["lift_90g_est_set_scripted_seed=0"]["friction"]
     assert est["mode"] == "estimated" and est["prior"] == [0.25, 1.0] and "mu_wall_est" in est
     lifts = [r for n, r in data.items() if n.startswith("lift_")]

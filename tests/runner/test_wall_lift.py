@@ -121,7 +121,12 @@ def test_the_lift_verdict_is_the_object_model_s():
 
 
 def test_the_lift_prompt_asks_for_the_motion_goal_in_both_styles():
-    from forte_torch.planning.compact import build_compact_messages, compact_json_schema, compact_plan, expand_compact
+    from forte_torch.planning.compact import (
+        build_compact_messages,
+        compact_json_schema,
+        compact_plan,
+        expand_compact,
+    )
     from forte_torch.planning.prompts import PlanContext, build_messages
     from forte_torch.planning.schema import PhasePlan
 
