@@ -33,6 +33,7 @@ if TYPE_CHECKING:  # the public names, for type checkers and IDEs; loaded lazily
         ContactRollout,
         ContactStepModule,
         ModuleRollout,
+        MujocoBodyRollout,
         MujocoRollout,
         MujocoRolloutConfig,
         Rollout,

@@ -180,7 +180,7 @@ class MPPIConfig:
             (:class:`~forte_torch.control.models.MujocoRollout`, with Sigma_hat and K_c);
             ``mujoco_body``: the same with the manipulated body as a free box against its
             wall and floor where a phase has a motion goal
-            (:class:`~forte_torch.control.mujoco_body.MujocoBodyRollout`).
+            (:class:`~forte_torch.control.models.MujocoBodyRollout`).
         sim_timestep: physics step [s] of the ``mujoco`` rollouts (<= dt).
     """
 

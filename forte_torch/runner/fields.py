@@ -59,6 +59,9 @@ STEP_FIELDS: dict[str, StepField] = {
               "where the sensor shows noise, else the raw reading (null: a NaN reading)"),
     "f_n_raw": _F("float", "N", "the raw n·force where the force filter changed it",
                   when="control.force_filter acted this step"),
+    "friction": _F("{mu_wall, mu_hand: float; wall, hand: str or null}", "-",
+                   "the friction estimator after this step: the estimates, and which reading each interface gave "
+                   "(slip, stick or null)", when="control.friction=estimated on a family that lifts a body"),
     "in_band": _F("bool", "-", "the step counts as in band for the evaluation (the family's band and predicate)"),
     "in_phase_band": _F("bool", "-", "the monitor saw F_n inside the active phase's band"),
     "consecutive": _F("int", "-", "current streak of in-band steps (success at success_consecutive)"),
@@ -94,6 +97,8 @@ STEP_FIELDS: dict[str, StepField] = {
     "cost_terms.contact": _F("float", "cost", "weighted eq. (3) contact (force-band) term", when="the MPPI ran"),
     "cost_terms.push_cone": _F("float", "cost", "weighted push-cone term of a contact set",
                                when="the phase's contact set has a push cone"),
+    "cost_terms.motion": _F("float", "cost", "weighted object-model term: the body's rise still to go and its predicted tilt",
+                            when="the phase's contact set states a motion goal (control.object_model)"),
     "expected_cost": _F("float", "cost", "sum_n w_n S_n, the MPPI's expected cost", when="the MPPI ran"),
     "ess": _F("float", "samples", "effective sample size 1 / sum_n w_n^2 of the MPPI weights", when="the MPPI ran"),
     "valid": _F("bool", "-", "some MPPI sample had a finite cost", when="the MPPI ran"),

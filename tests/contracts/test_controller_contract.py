@@ -78,7 +78,7 @@ def _rollout_models():
         MujocoRollout,
         MujocoRolloutConfig,
     )
-    from forte_torch.control.mujoco_body import MujocoBodyRollout
+    from forte_torch.control.models import MujocoBodyRollout
 
     return {
         "contact": ContactRollout,

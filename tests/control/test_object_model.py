@@ -106,7 +106,7 @@ def test_body_params_refuse_bad_values_with_the_field_named():
     with pytest.raises(ShapeError):
         BodyParams(**{**{n: getattr(_body(), n) for n in ("up", "weight", "mu_wall", "mu_hand", "lever",
                                                          "half_height", "depth", "goal", "goal_weight", "tilt_now",
-                                                         "tilt_max")}, "tilt_weight": torch.zeros(2)})
+                                                         "tilt_max", "rise")}, "tilt_weight": torch.zeros(2)})
 
 
 def _state(b=1):
@@ -173,7 +173,7 @@ def _pad_state():
 
 
 def test_the_mujoco_rollout_with_the_box_slides_it_where_the_object_model_does():
-    from forte_torch.control.mujoco_body import MujocoBodyRollout
+    from forte_torch.control.models import MujocoBodyRollout
 
     model = MujocoBodyRollout()
     params = _params(_body(goal_weight=0.0, tilt_weight=0.0))
