@@ -363,11 +363,14 @@ class ControllerConfig:
             (:mod:`forte_torch.control.object_model`); False: the goal is ignored, the loop before.
         motion_weight: the motion term's weight on the rise still to go [1/m^2].
         tilt_weight: the motion term's weight on the predicted tilt [1/rad^2].
-        friction: what the object model and the validator's lift rules take for the body's
-            friction: ``declared`` (the scene facts' mu and mu_hand) or ``estimated`` (the
-            online estimate, from the prior the plan states;
-            :class:`~forte_torch.estimation.friction.FrictionEstimator`).
-        friction_prior: (mu_wall, mu_hand), the estimator's start; None: the declared ones.
+        friction: what the object model takes for the body's friction: ``declared`` (the
+            scene facts' mu and mu_hand) or ``estimated`` (the online estimate, from the prior
+            the plan states or ``friction_prior``;
+            :class:`~forte_torch.estimation.friction.FrictionEstimator`). The validator's lift
+            rules keep the declared values: they judge a plan before any reading, and the
+            revisions' validation does not take the estimate yet.
+        friction_prior: (mu_wall, mu_hand), the estimator's start; None: the prior the plan's
+            motion goal states (``contact_set.motion.friction``), else the declared ones.
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT

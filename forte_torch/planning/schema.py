@@ -107,11 +107,25 @@ class MotionGoal(BaseModel):
     """Where the manipulated body should go in a phase (beyond the paper): ``lift_m`` [m],
     the rise of its centre above where it started, and ``tilt_max_deg``, the most it may
     tilt. The MPPI's object model predicts the body's slide and tilt and the cost
-    penalises both against this goal (:mod:`forte_torch.control.object_model`)."""
+    penalises both against this goal (:mod:`forte_torch.control.object_model`).
+
+    ``friction`` (optional; None: the scene's declared values) is the plan's prior
+    ``[mu_wall, mu_hand]`` for the friction estimator (``control.friction=estimated``). The
+    model's schema does not show it (it would lengthen every plan; the 573 g wall-lift plan
+    already reaches the 1024-token limit); a plan file or a template may state it.
+    """
 
     model_config = _STRICT
     lift_m: Annotated[float, Field(ge=0.0, le=0.5)]
     tilt_max_deg: Annotated[float, Field(ge=0.0, le=90.0)]
+    friction: Annotated[list[Annotated[float, Field(ge=0.0, le=5.0)]], Field(min_length=2, max_length=2)] | None = None
+
+    @model_serializer(mode="wrap")
+    def _drop_no_friction(self, handler: Any) -> dict[str, Any]:
+        out = handler(self)
+        if out.get("friction", 0) is None:
+            out.pop("friction")
+        return out
 
 
 class ContactSet(BaseModel):
@@ -294,6 +308,7 @@ def plan_json_schema(n_phases: int | None = None, *, contact_set: bool = False,
         props["contact_set"] = {"$ref": "#/$defs/ContactSet"}
         if motion:
             defs["ContactSet"]["properties"]["motion"] = {"$ref": "#/$defs/MotionGoal"}
+            defs["MotionGoal"]["properties"].pop("friction", None)  # a prior the model does not write
         else:
             defs["ContactSet"]["properties"].pop("motion", None)
             defs.pop("MotionGoal", None)

@@ -168,10 +168,7 @@ class Episode:
         # the body's friction, identified online (control.friction=estimated, a family that lifts)
         self.friction: FrictionEstimator | None = None
         self.friction_reading: Any = None
-        if cfg.control.friction == "estimated" and self.family.lift:
-            prior = cfg.control.friction_prior or (float(self.facts.friction or 0.0),
-                                                   float(self.facts.extra.get("mu_hand", 1.0)))
-            self.friction = FrictionEstimator(*prior)
+        self._friction_wanted = cfg.control.friction == "estimated" and self.family.lift
 
     def _prior(self, topology: Any) -> torch.Tensor:
         return prior_matrix(topology, self.cfg.estimator.levels, dtype=torch.float64)
@@ -203,6 +200,8 @@ class Episode:
             # infeasible and the run goes on (a forced run, or the spring's nominal 7.5 N
             # budget against a k = 1600 band), its figure is no limit of the plant
             self.plans.monitor.force_cap_n = float(self.feasibility.budget_N)
+        if self._friction_wanted:
+            self.friction = FrictionEstimator(*self._friction_prior(first.plan))
         if self.cfg.estimator.prior is None:
             sigma0 = self._prior(first.plan.stiffness_prior)
         self.topology = tuple(lvl.value for lvl in first.plan.stiffness_prior)
@@ -393,6 +392,17 @@ class Episode:
         ``control.friction=estimated``; None: the declared ones."""
         est = self.friction
         return None if est is None else (est.mu_wall, est.mu_hand)
+
+    def _friction_prior(self, plan: Any) -> tuple[float, float]:
+        """The friction estimator's start: ``control.friction_prior``, else the prior the
+        plan's first motion goal states (``motion.friction``), else the declared values."""
+        if self.cfg.control.friction_prior is not None:
+            return self.cfg.control.friction_prior
+        for ph in plan.phases:
+            cs = ph.contact.contact_set
+            if cs is not None and cs.motion is not None and cs.motion.friction is not None:
+                return float(cs.motion.friction[0]), float(cs.motion.friction[1])
+        return float(self.facts.friction or 0.0), float(self.facts.extra.get("mu_hand", 1.0))
 
     def friction_summary(self) -> dict[str, Any] | None:
         """The declared friction and, when estimated, the prior, the estimates and the

@@ -146,3 +146,24 @@ def test_the_lift_prompt_asks_for_the_motion_goal_in_both_styles():
     short = compact_plan(plan)
     assert short["ph"][2]["c"]["cs"]["mot"] == {"lift_mm": 110, "tilt": 10}
     assert PhasePlan.model_validate(expand_compact(short)) == plan
+
+
+def test_the_friction_prior_comes_from_the_plan_unless_the_config_states_one(tmp_path):
+    from forte_torch.planning.schema import PhasePlan
+
+    facts = planner_facts("wall_lift", {"box_mass": 0.09})
+    d = family_of_scene("wall_lift").template(facts, StiffnessLevel.HIGH)
+    d["phases"][2]["contact"]["contact_set"]["motion"]["friction"] = [0.3, 0.9]
+    plan = PhasePlan.model_validate(d)
+    assert plan.phases[2].contact.contact_set.motion.friction == [0.3, 0.9]
+    assert "friction" not in PhasePlan.model_validate(family_of_scene("wall_lift").template(
+        facts, StiffnessLevel.HIGH)).phases[2].contact.contact_set.motion.model_dump()
+    assert '"friction"' not in plan_json_schema_text(contact_set=True, motion=True)  # not the model's to write
+    path = tmp_path / "plan.json"
+    path.write_text(plan.model_dump_json(), encoding="utf-8")
+    base = {"scene": "wall_lift", "seed": 0, "scene_params": {"box_mass": 0.09}, "threads": 1, "plots": False,
+            "out_dir": None, "steps": 3, "planner": {"name": "file", "plan_file": str(path)}}
+    s = run_episode({**base, "control": {"friction": "estimated"}})
+    assert s.friction["prior"] == [0.3, 0.9]
+    s = run_episode({**base, "control": {"friction": "estimated", "friction_prior": [0.25, 1.0]}})
+    assert s.friction["prior"] == [0.25, 1.0]
