@@ -10,7 +10,8 @@ The quasi-static balance of :mod:`forte_torch.control.object_model` gives two ki
 reading, for each of the two frictions:
 
 * **slip** (the interface moves: the body rises at more than ``slide_speed``, or the hand
-  rises that much faster than the body): the friction is at its limit, so
+  rises faster than the body by more than ``slide_speed`` and more than ``slip_share`` of
+  the body's own speed): the friction is at its limit, so
   ``mu_w = (F_t - W) / F_n`` (the wall's) or ``mu_h = F_t / F_n`` (the hand's) is a
   measurement;
 * **stick** under load (the interface holds while ``F_t`` pushes along it): the friction is
@@ -24,6 +25,14 @@ nothing and is counted as skipped.
 
 Limits: a prior that is too high is only corrected once the body slides, because sticking
 says nothing against it; the body's weight is taken as declared.
+
+Why ``slip_share``: on the wall lift the sensed hand creeps up the box at 6-10 mm/s while
+the box rises at 27-74 mm/s (the pad's compliance and the box's few degrees of tilt).
+Counted as slips at the ratio the pad was carrying, that put mu_hand at 0.75-0.77 against
+the declared 1.0; a hand that slips moves on the box faster than the box moves. A slip is
+read only where the pad pushes along it with at least ``min_load_n``: at first contact
+the hand settles on the face with no load along it (ratios of 0.1 there pulled the
+estimate from 1.0 to 0.68 in two steps).
 """
 
 from __future__ import annotations
@@ -47,6 +56,8 @@ class FrictionConfig:
         rate: share of the way to a measurement each slip reading moves the estimate, (0, 1].
         slide_speed: [m/s] a rise (of the body, or of the hand relative to it) faster than
             this is a slip.
+        slip_share: the hand slips on the body only where it rises faster than the body by
+            more than this share of the body's speed too (a creep with the body is no slip).
         min_normal_n: [N] readings with less normal force are skipped.
         min_load_n: [N] a stick reading bounds the friction only where the load along the
             interface is at least this (below it the bound says nothing).
@@ -56,6 +67,7 @@ class FrictionConfig:
 
     rate: float = 0.2
     slide_speed: float = 0.005
+    slip_share: float = 0.5
     min_normal_n: float = 1.0
     min_load_n: float = 0.5
     window: int = 5
@@ -64,6 +76,8 @@ class FrictionConfig:
     def __post_init__(self) -> None:
         if not (0.0 < self.rate <= 1.0):
             raise ConfigError(f"FrictionConfig.rate must lie in (0, 1], got {self.rate!r}")
+        if not (isinstance(self.slip_share, int | float) and 0.0 <= self.slip_share <= 10.0):
+            raise ConfigError(f"FrictionConfig.slip_share must lie in [0, 10], got {self.slip_share!r}")
         for name in ("slide_speed", "min_normal_n", "min_load_n", "mu_max"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -168,12 +182,15 @@ class FrictionEstimator:
             if mu <= cfg.mu_max:
                 self._wall.bound(mu, cfg.window)
                 wall = "stick"
-        if abs(v_slip) > cfg.slide_speed and abs(f_t) > 0:
+        slipping = abs(v_slip) > max(cfg.slide_speed, cfg.slip_share * abs(v_body))
+        # a slip reads the friction only where the pad pushes along its slip with a load
+        # (at a landing the hand settles on the face with no load along it)
+        if slipping and math.copysign(1.0, v_slip) * f_t >= cfg.min_load_n:
             mu = abs(f_t) / f_n
             if mu <= cfg.mu_max:
                 self._hand.measure(mu, cfg.rate)
                 hand = "slip"
-        elif abs(v_slip) <= cfg.slide_speed and abs(f_t) >= cfg.min_load_n:
+        elif not slipping and abs(f_t) >= cfg.min_load_n:
             mu = abs(f_t) / f_n
             if mu <= cfg.mu_max:
                 self._hand.bound(mu, cfg.window)

@@ -71,3 +71,16 @@ def test_bad_settings_are_refused_with_the_field_named():
         FrictionConfig(window=0)
     with pytest.raises(ConfigError, match="prior mu_wall"):
         FrictionEstimator(-0.1, 1.0)
+
+
+def test_a_hand_creeping_with_the_sliding_box_is_no_slip():
+    """The wall lift's hand creeps up the box at 6-10 mm/s while the box rises at 27-74
+    mm/s; those steps bound mu_hand from below instead of measuring it."""
+    est = FrictionEstimator(0.5, 1.0)
+    out = _run(est, 20, f_n=8.0, f_t=W + 0.5 * 8.0, v_body=0.05, v_hand=0.058)
+    assert out.hand == "stick" and est.mu_hand == pytest.approx(1.0)
+    assert est.counts()["hand_slip"] == 0
+    # a hand that moves on the box faster than half the box's speed is slipping
+    est = FrictionEstimator(0.5, 1.0)
+    out = _run(est, 20, f_n=8.0, f_t=0.8 * 8.0, v_body=0.01, v_hand=0.03)
+    assert out.hand == "slip" and est.mu_hand < 1.0
