@@ -129,10 +129,10 @@ def _keys(record, prefix=""):
 @pytest.fixture(scope="module")
 def written_keys(tmp_path_factory):
     """Every key written by short runs that reach contact, the safety layer's back-off and
-    cap, a family's extras, pushes on a contact set, the force filter and a plan error:
-    spring_button at k = 50 with 1 N force noise, the cap on and the filter off, at k = 200
-    with 0.5 N noise and the filter on, foam_wall into contact, and a plan that does not
-    parse."""
+    cap, a family's extras, pushes on a contact set, the force filter, a motion goal with the
+    friction estimated, and a plan error: spring_button at k = 50 with 1 N force noise, the
+    cap on and the filter off, at k = 200 with 0.5 N noise and the filter on, foam_wall into
+    contact, wall_lift into its lift, and a plan that does not parse."""
     base = tmp_path_factory.mktemp("fields")
     keys: set[str] = set()
     runs = [
@@ -142,6 +142,9 @@ def written_keys(tmp_path_factory):
         {"scene": "spring_button", "scene_params": {"k": 200}, "steps": 30, "seed": 1,
          "plant": {"faults": {"force_noise_std": 0.5}}},  # the force filter at work (f_n_raw)
         {"scene": "foam_wall", "steps": 84, "mppi": {}},  # in contact (pushes) from step 82
+        # the lift phase's motion term from step 92, the friction estimator's readings throughout
+        {"scene": "wall_lift", "scene_params": {"box_mass": 0.09}, "steps": 96,
+         "control": {"friction": "estimated"}},
         {"scene": "spring_button", "steps": 4,
          "planner": {"name": "file", "plan_file": str(base / "bad.plan.json")}},
     ]
