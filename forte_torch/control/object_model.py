@@ -64,7 +64,6 @@ __all__ = [
     "LiftWindow",
     "body_cost",
     "body_motion",
-    "carried_force",
     "force_motion_cost",
     "lift_window",
     "max_lever",
@@ -81,17 +80,6 @@ __all__ = [
 
 def _relu(x: Any) -> Any:
     return torch.relu(x) if isinstance(x, torch.Tensor) else max(x, 0.0)
-
-
-def _min(a: Any, b: Any) -> Any:
-    if isinstance(a, torch.Tensor) or isinstance(b, torch.Tensor):
-        return torch.minimum(torch.as_tensor(a), torch.as_tensor(b))
-    return min(a, b)
-
-
-def carried_force(f_t: Any, f_n: Any, mu_hand: Any) -> Any:
-    """The push along the face the hand's friction can pass to the body, ``min(f_t, mu_h F_n)`` [N]."""
-    return _min(f_t, mu_hand * _relu(f_n))
 
 
 def slide_threshold(f_n: Any, weight: Any, mu_wall: Any) -> Any:
@@ -268,7 +256,7 @@ def max_lever(f_n: float, *, weight: float, mu_wall: float, half_height: float, 
 
 def min_lift_normal(*, weight: float, mu_wall: float, mu_hand: float) -> float:
     """The least normal force at which the hand's friction can carry the body up the wall:
-    ``mu_h F_n >= W + mu_w F_n`` (:func:`carried_force` against :func:`slide_threshold`),
+    ``mu_h F_n >= W + mu_w F_n`` (the pad passes the :func:`slide_threshold`),
     ``F_n = W / (mu_h - mu_w)``; inf where ``mu_h <= mu_w``."""
     den = mu_hand - mu_wall
     return weight / den if den > 0 else math.inf

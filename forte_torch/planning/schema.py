@@ -103,6 +103,14 @@ Fraction = Annotated[float, Field(ge=-1.0, le=1.0)]
 CONTACT_MODES = ("press", "squeeze", "edge_push")
 
 
+def _without_none(out: dict[str, Any], key: str) -> dict[str, Any]:
+    """A dump without the optional ``key`` where it is None: a model without it dumps as it
+    did before the field existed (cached plans and their digests stay the same)."""
+    if key in out and out[key] is None:
+        out.pop(key)
+    return out
+
+
 class MotionGoal(BaseModel):
     """Where the manipulated body should go in a phase (beyond the paper): ``lift_m`` [m],
     the rise of its centre above where it started, and ``tilt_max_deg``, the most it may
@@ -122,10 +130,7 @@ class MotionGoal(BaseModel):
 
     @model_serializer(mode="wrap")
     def _drop_no_friction(self, handler: Any) -> dict[str, Any]:
-        out = handler(self)
-        if out.get("friction", 0) is None:
-            out.pop("friction")
-        return out
+        return _without_none(handler(self), "friction")
 
 
 class ContactSet(BaseModel):
@@ -157,12 +162,7 @@ class ContactSet(BaseModel):
 
     @model_serializer(mode="wrap")
     def _drop_no_motion(self, handler: Any) -> dict[str, Any]:
-        # a set with no motion goal dumps as it did before the field existed (cached plans
-        # and their digests stay the same)
-        out = handler(self)
-        if out.get("motion", 0) is None:
-            out.pop("motion")
-        return out
+        return _without_none(handler(self), "motion")
 
     @property
     def is_point(self) -> bool:
