@@ -212,14 +212,18 @@ def robot_facts(scene: str, params: Mapping[str, Any]) -> Any:
     return planner_facts(scene, params)
 
 
-def cached_entries(scene: str, params: Mapping[str, Any], plans_dir: Path = PLANS_DIR) -> list[Any]:
+def cached_entries(scene: str, params: Mapping[str, Any], plans_dir: Path = PLANS_DIR,
+                   prompt_style: str | None = None) -> list[Any]:
     """The cache entries (with a seed) for the scene's first-plan prompt as an episode asks
-    it, sorted by sampling seed."""
+    it (in ``prompt_style``, by default the model planners' default), sorted by sampling
+    seed."""
     from forte_torch.planning.cache import facts_hash, load_cache_entries
-    from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash
+    from forte_torch.planning.compact import DEFAULT_PROMPT_STYLE, build_messages_for
+    from forte_torch.planning.prompts import PlanContext, prompt_hash
 
     facts = robot_facts(scene, params)
-    ph = prompt_hash(build_messages(PlanContext(facts=facts, n_phases=3)))
+    ph = prompt_hash(build_messages_for(PlanContext(facts=facts, n_phases=3),
+                                        prompt_style or DEFAULT_PROMPT_STYLE))
     fh = facts_hash(facts)
     found = [e for e in load_cache_entries(plans_dir)
              if e.prompt_hash == ph and e.facts_hash == fh and e.seed is not None]

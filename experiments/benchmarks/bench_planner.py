@@ -5,14 +5,15 @@ Reads the shipped plan cache (default experiments/plans) and reports:
 - how many plans needed each validator repair kind (per k and overall);
 - cached replay time (CachedPlanner: lookup + parse + schema + validator);
 - with --cold: SmolLM2 plan time. The first-ever GGUF load + conversion (into a fresh
-  temporary cache folder), then each arm (default: the cache-keyed prompt decoded with
-  model.generate; compact: the compact prompt style with the jump-forward decoder) in a
+  temporary cache folder), then each arm (compact: the default planner, the compact prompt
+  style with the jump-forward decoder; full: the full prompt decoded with model.generate,
+  as the first shipped plans were) in a
   fresh process: load from the converted copy + the first plan (cold), then one plan per
   further seed (warm). Tokens per plan, tok/s, seconds, schema and validator outcomes.
   One torch thread unless --threads says otherwise.
 
 Usage: python experiments/benchmarks/bench_planner.py [--cache DIR] [--cold]
-       [--arms default compact] [--seeds 0 1 2 3 4] [--threads 1] [--out FILE]
+       [--arms compact full] [--seeds 0 1 2 3 4] [--threads 1] [--out FILE]
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from forte_torch.planning import (
     load_model,
     propose,
 )
+from forte_torch.planning.cache import prompt_style_of
 from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.prompts import PlanContext
 from forte_torch.sim.scenes import scene_facts
@@ -84,7 +86,8 @@ def cache_report(cache: Path, replays: int) -> dict:
             slot["plans_needing"][kind] = slot["plans_needing"].get(kind, 0) + 1
         gen_s.append(e.data["elapsed_s"])
         tok_s.append(e.data["meta"].get("tokens_per_s"))
-        cp = CachedPlanner(cache, model_id=e.model_id, seed=e.seed)
+        cp = CachedPlanner(cache, model_id=e.model_id, seed=e.seed,
+                           prompt_style=prompt_style_of(e.data.get("meta", {})))
         ctx = PlanContext(facts=facts, n_phases=e.data["meta"].get("n_phases", 3))
         for _ in range(replays):
             t0 = time.perf_counter()
@@ -104,14 +107,15 @@ def cache_report(cache: Path, replays: int) -> dict:
     }
 
 
-#: Model arms: (prompt_style, decoder, draft_tokens). "default" is the prompt the plan cache
-#: is keyed by, decoded as the shipped plans were; "compact" is the fast path; "compact_spec"
-#: adds prompt-lookup speculation; the other two separate the prompt from the decoder.
+#: Model arms: (prompt_style, decoder, draft_tokens). "compact" is the default planner (the
+#: compact prompt, jump-forward decoding); "full" is the full prompt decoded as the first
+#: shipped plans were; "compact_spec" adds prompt-lookup speculation; the other two separate
+#: the prompt from the decoder.
 ARMS = {
-    "default": ("default", "generate", 0),
     "compact": ("compact", "jump_forward", 0),
+    "full": ("full", "generate", 0),
     "compact_spec": ("compact", "jump_forward", 16),
-    "default_jf": ("default", "jump_forward", 0),
+    "full_jf": ("full", "jump_forward", 0),
     "compact_generate": ("compact", "generate", 0),
 }
 
@@ -245,7 +249,7 @@ def main() -> None:
     ap.add_argument("--replays", type=int, default=5)
     ap.add_argument("--cold", action="store_true",
                     help="run SmolLM2: conversion, then each arm cold and warm")
-    ap.add_argument("--arms", nargs="+", default=["default", "compact"], choices=list(ARMS))
+    ap.add_argument("--arms", nargs="+", default=["compact", "full"], choices=list(ARMS))
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
                     help="one plan per seed and arm; the first is the cold plan")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")

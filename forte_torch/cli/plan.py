@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from forte_torch.exceptions import ConfigError
+from forte_torch.planning.compact import DEFAULT_PROMPT_STYLE, PROMPT_STYLES
+from forte_torch.planning.transformers_backend import DECODERS, DEFAULT_DECODER
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -50,11 +52,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=180.0, help="seconds per plan")
     p.add_argument("--threads", type=int, default=1, help="torch threads while generating")
     p.add_argument("--out", default="plans", help="output folder (the plan cache)")
-    p.add_argument("--prompt-style", choices=("default", "compact"), default="default",
-                   help="model planners: compact asks for short keys and integer units (fewer "
-                        "tokens; a different prompt, so separate cache entries)")
-    p.add_argument("--decoder", choices=("generate", "jump_forward"), default="generate",
-                   help="model planners: jump_forward feeds grammar-forced tokens unsampled")
+    p.add_argument("--prompt-style", choices=PROMPT_STYLES, default=DEFAULT_PROMPT_STYLE,
+                   help="model planners: compact (default) asks for short keys and integer "
+                        "units; full puts the JSON schema text in the prompt (more tokens; a "
+                        "different prompt, so separate cache entries)")
+    p.add_argument("--decoder", choices=DECODERS, default=DEFAULT_DECODER,
+                   help="model planners: jump_forward (default) feeds grammar-forced tokens "
+                        "unsampled; generate samples every token through model.generate")
+    p.add_argument("--memory", default=None,
+                   help="plan-memory folder: the prompt shows the nearest remembered successful "
+                        "plan as an example (its own cache entries)")
     p.add_argument("--cache-dir", default=None,
                    help="where GGUF models are converted (default $FORTE_TORCH_CACHE or "
                         "~/.cache/forte_torch)")
@@ -72,7 +79,7 @@ def _planner(args: argparse.Namespace, seed: int | None) -> Any:
             seed=seed or 0, do_sample=not args.greedy, temperature=args.temperature,
             n_phases=args.n_phases, max_new_tokens=args.max_new_tokens,
             timeout_s=args.timeout, num_threads=args.threads, cache_dir=args.cache_dir,
-            prompt_style=args.prompt_style, decoder=args.decoder)
+            prompt_style=args.prompt_style, decoder=args.decoder, memory=args.memory)
         if args.planner == "transformers":
             kw["model"] = args.model
         return make_planner(args.planner, **kw)
@@ -101,10 +108,13 @@ def run(args: argparse.Namespace) -> int:
     seeds = args.seed or ([None] if args.planner == "cache" else [0])
     base = _planner(args, seeds[0])
     if args.planner != "cache":
-        from forte_torch.planning.prompts import build_messages, prompt_hash
+        from forte_torch.planning.compact import build_messages_for
+        from forte_torch.planning.memory import with_example
+        from forte_torch.planning.prompts import prompt_hash
         from forte_torch.planning.results import PlannerOutput
 
-        ph = prompt_hash(build_messages(ctx))
+        style = args.prompt_style if args.planner != "scripted" else "full"
+        ph = prompt_hash(build_messages_for(with_example(ctx, args.memory)[0], style))
         model_id = getattr(base, "model_id", args.planner) if args.planner != "scripted" else "scripted"
         taken = [s for s in seeds
                  if (out / entry_name(facts, PlannerOutput("", model_id, None, "", ph, 0.0,

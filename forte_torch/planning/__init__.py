@@ -32,6 +32,7 @@ if TYPE_CHECKING:  # the public names, for type checkers and IDEs; loaded lazily
     from forte_torch.planning.compact import PROMPT_STYLES
     from forte_torch.planning.factory import PLANNERS, PlannerConfig, RevisionPolicy, make_planner
     from forte_torch.planning.manager import PlanManager
+    from forte_torch.planning.memory import MemoryRecord, PlanMemory, visible_facts
     from forte_torch.planning.monitor import (
         Metrics,
         MonitorConfig,

@@ -25,9 +25,16 @@ from typing import Any
 
 from forte_torch import _registry
 from forte_torch.exceptions import ConfigError, PlannerError
+from forte_torch.planning.compact import (
+    DEFAULT_PROMPT_STYLE,
+    PROMPT_STYLES,
+    build_messages_for,
+    check_prompt_style,
+)
 from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash, render_messages
 from forte_torch.planning.results import Planner, PlannerOutput, TextPlanner
+from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import VALIDATOR_VERSION
 from forte_torch.types import SceneFacts
 
@@ -48,6 +55,7 @@ __all__ = [
     "facts_hash",
     "load_cache_entries",
     "machine_facts",
+    "prompt_style_of",
     "refresh_cache",
     "rekey_cache",
     "verify_cache",
@@ -58,7 +66,10 @@ CACHE_FORMAT = 1
 
 #: The planner-output ``meta`` keys that make up the decoding configuration of the key (plus
 #: any key starting with ``decode_``); the seed is the sample's name, not part of it.
-DECODING_KEYS = ("do_sample", "temperature", "top_p", "max_new_tokens", "constrained")
+DECODING_KEYS = ("do_sample", "temperature", "top_p", "max_new_tokens", "constrained", "decoder")
+#: What an entry written before a field was recorded used: the decoder and prompt style of
+#: the model planner then (the two differ in what one seed samples, so they are keyed).
+LEGACY_META = {"decoder": "generate", "prompt_style": "full"}
 
 
 class CacheEntryExistsError(PlannerError):
@@ -66,8 +77,17 @@ class CacheEntryExistsError(PlannerError):
 
 
 def decoding_config(meta: Mapping[str, Any]) -> dict[str, Any]:
-    """The decoding part of a cache key, from a planner output's ``meta``."""
-    return {k: meta[k] for k in sorted(meta) if k in DECODING_KEYS or k.startswith("decode_")}
+    """The decoding part of a cache key, from a planner output's ``meta`` (a model output
+    that does not record its decoder used ``generate``)."""
+    out = {k: meta[k] for k in sorted(meta) if k in DECODING_KEYS or k.startswith("decode_")}
+    if "constrained" in out and "decoder" not in out:
+        out["decoder"] = LEGACY_META["decoder"]
+    return dict(sorted(out.items()))
+
+
+def prompt_style_of(meta: Mapping[str, Any]) -> str:
+    """The prompt style an entry's planner wrote with (``full`` where it was not recorded)."""
+    return str(meta.get("prompt_style", LEGACY_META["prompt_style"]))
 
 
 _TUPLE_FIELDS = ("objects", "press_axis", "contact_point", "force_band")
@@ -402,7 +422,16 @@ def _entry_problems(entry: CacheEntry, osc: Any) -> list[CacheProblem]:
                                 f"machine's beyond rtol {DERIVED_RTOL:g} / atol {DERIVED_ATOL:g} ({drift})"))
     text = d.get("prompt_text")
     n_phases = int(d.get("meta", {}).get("n_phases", 3))
-    messages = build_messages(PlanContext(facts=live, n_phases=n_phases))
+    style = prompt_style_of(d.get("meta", {}))
+    if style not in PROMPT_STYLES:
+        return [*out, CacheProblem(name, f"meta.prompt_style {style!r} is not one of "
+                                   f"{', '.join(PROMPT_STYLES)}")]
+    example = d.get("meta", {}).get("example")
+    try:
+        shown = None if example is None else PhasePlan.model_validate(example)
+    except ValueError as exc:
+        return [*out, CacheProblem(name, f"meta.example is not a phase plan: {exc}")]
+    messages = build_messages_for(PlanContext(facts=live, n_phases=n_phases, example=shown), style)
     if isinstance(text, str) and text != render_messages(messages):
         out.append(CacheProblem(name, "prompt_text is not the prompt the current code builds from "
                                 "its facts (the prompt changed: the entry is another prompt's)"))
@@ -544,14 +573,27 @@ class CachedPlanner(TextPlanner):
             when it has one).
         fallback: a planner to call, and store, on a miss; without one a miss is a failed
             call (a :class:`PlannerError` with the command that fills the cache).
+        prompt_style: whose prompt the key is: ``compact`` (the model planners' default) or
+            ``full`` (:data:`~forte_torch.planning.compact.PROMPT_STYLES`); a fallback
+            model's own when it has one; None: an entry of either style, each matched
+            against the prompt of its own style.
+        memory: a plan-memory folder: a first plan's prompt (and so its key) shows the
+            nearest remembered plan (:mod:`~forte_torch.planning.memory`); a fallback
+            model's own when it has one.
     """
 
     name = "cache"
 
     def __init__(self, directory: str | Path, *, model_id: str | None = None,
                  seed: int | None = None, fallback: Planner | None = None,
-                 decoding: Mapping[str, Any] | None = None):
+                 decoding: Mapping[str, Any] | None = None, prompt_style: str | None = None,
+                 memory: str | Path | None = None):
         self.directory = Path(directory)
+        fallback_config = getattr(fallback, "config", None)
+        if prompt_style is None:
+            prompt_style = getattr(fallback_config, "prompt_style", None)
+        self.memory = memory if memory is not None else getattr(fallback_config, "memory", None)
+        self.prompt_style = None if prompt_style is None else check_prompt_style(str(prompt_style))
         self.model_id = model_id
         self.seed = seed
         self.fallback = fallback
@@ -559,13 +601,23 @@ class CachedPlanner(TextPlanner):
             decoding = fallback.decoding
         self.decoding = None if decoding is None else decoding_config(decoding)
 
+    def messages(self, context: PlanContext, style: str | None = None) -> list[dict[str, str]]:
+        """The prompt in ``style`` (default: this cache's, else the default style) whose hash
+        is the key for ``context`` (with the memory's example, where this cache has one)."""
+        from forte_torch.planning.memory import with_example
+
+        return build_messages_for(with_example(context, self.memory)[0],
+                                  style or self.prompt_style or DEFAULT_PROMPT_STYLE)
+
     def lookup(self, context: PlanContext) -> CacheEntry | None:
-        ph = prompt_hash(build_messages(context))
+        styles = PROMPT_STYLES if self.prompt_style is None else (self.prompt_style,)
+        hashes = {st: prompt_hash(self.messages(context, st)) for st in styles}
         fh = facts_hash(context.facts)
         for e in load_cache_entries(self.directory):
             if entry_record_problems(e.data):
                 continue  # malformed: `forte cache verify` names what is wrong with it
-            if e.prompt_hash != ph or e.facts_hash != fh:
+            style = prompt_style_of(e.data.get("meta", {}))
+            if hashes.get(style) != e.prompt_hash or e.facts_hash != fh:
                 continue
             if self.model_id is not None and e.model_id != self.model_id:
                 continue
@@ -591,12 +643,13 @@ class CachedPlanner(TextPlanner):
                     except CacheEntryExistsError:
                         pass  # a stale entry of the same name stays as it is; verify reports it
                 return out
-            messages = build_messages(context)
+            messages = self.messages(context)
             err = PlannerError(
                 f"no cached plan in {self.directory} for scene {context.facts.scene!r} "
-                f"(model {self.model_id or 'any'}, seed {self.seed}, prompt "
-                f"{prompt_hash(messages)[:8]}); fill it with "
-                f"`forte plan --task {context.facts.scene} --planner smollm2 --out {self.directory}`"
+                f"(model {self.model_id or 'any'}, seed {self.seed}, "
+                f"{self.prompt_style or DEFAULT_PROMPT_STYLE} prompt {prompt_hash(messages)[:8]}); "
+                f"fill it with `forte plan --task {context.facts.scene} --planner smollm2 "
+                f"--prompt-style {self.prompt_style or DEFAULT_PROMPT_STYLE} --out {self.directory}`"
             )
             return PlannerOutput(self.name, self.model_id or "unknown", None,
                                  render_messages(messages), prompt_hash(messages),

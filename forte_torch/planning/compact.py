@@ -21,8 +21,12 @@ parse -> schema -> validator path as every other planner. Every compact plan is 
 plan; the converse holds for plans on the compact grid (whole newtons, millimetres,
 percent), which :func:`compact_plan` maps back.
 
-The style is opt-in (``TransformersPlannerConfig(prompt_style="compact")``); the default
-prompt, and so the prompt hashes of the shipped plan cache, do not change.
+The compact style with the jump-forward decoder is the model planners' default: it keeps
+the plans schema-valid at a fifth of the full prompt's time on a CPU
+(``experiments/README.md`` gives the measured plan times). The ``full`` style (the JSON
+schema text in the prompt, the paper's format) stays as an option:
+``TransformersPlannerConfig(prompt_style="full")``. Each style has its own prompt hash, so
+their plan-cache entries never mix.
 """
 
 from __future__ import annotations
@@ -35,15 +39,24 @@ from typing import Any
 
 from forte_torch import _registry
 from forte_torch.exceptions import ConfigError
-from forte_torch.planning.prompts import PlanContext, _revision_text, describe_scene, schema_flags
+from forte_torch.planning.prompts import (
+    PlanContext,
+    _revision_text,
+    build_messages,
+    describe_scene,
+    example_text,
+    schema_flags,
+)
 from forte_torch.planning.schema import NAME_PATTERN, TEXT_PATTERN, PhasePlan, plan_json_schema
 
 __all__ = [
     "COMPACT_KEYS",
+    "DEFAULT_PROMPT_STYLE",
     "FULL_KEYS",
     "PROMPT_STYLES",
     "UNITS",
     "build_compact_messages",
+    "build_messages_for",
     "check_prompt_style",
     "compact_json_schema",
     "compact_plan",
@@ -51,8 +64,11 @@ __all__ = [
     "expand_compact_text",
 ]
 
-#: Prompt styles a text planner accepts.
-PROMPT_STYLES = ("default", "compact")
+#: Prompt styles a text planner accepts: ``compact`` (this module) and ``full`` (the JSON
+#: schema text in the prompt, :func:`~forte_torch.planning.prompts.build_messages`).
+PROMPT_STYLES = ("compact", "full")
+#: The style a model planner uses unless told otherwise.
+DEFAULT_PROMPT_STYLE = "compact"
 
 #: Full key -> compact key, for every object key of :class:`PhasePlan` (injective).
 COMPACT_KEYS: Mapping[str, str] = {
@@ -260,7 +276,7 @@ def expand_compact_text(text: str) -> str | None:
 
 
 def _compact_revision_text(ctx: PlanContext) -> str:
-    """The default revision text with the plan it shows (the planner's own proposal, or the
+    """The full style's revision text with the plan it shows (the planner's own proposal, or the
     validated plan in force when ``reveal_validated_plan``) written in compact keys."""
     assert ctx.current_plan is not None
     text = _revision_text(ctx)
@@ -294,7 +310,7 @@ def _compact_view(plan: PhasePlan) -> Any:
 
 def build_compact_messages(ctx: PlanContext) -> list[dict[str, str]]:
     """Chat messages (system + user) in the compact style: the key glossary instead of the
-    JSON schema text; the scene description is the default style's."""
+    JSON schema text; the scene description is the full style's."""
     with_set, with_motion = schema_flags(ctx.facts)
     system = (
         "You are the phase planner of a robot arm with a force-aware controller. "
@@ -308,6 +324,9 @@ def build_compact_messages(ctx: PlanContext) -> list[dict[str, str]]:
     if ctx.is_revision:
         user += "\n\n" + _compact_revision_text(ctx)
     else:
+        if ctx.example is not None:
+            user += "\n\n" + example_text(json.dumps(_compact_view(ctx.example),
+                                                      separators=(",", ":")))
         user += "\n\nWrite the phase plan."
     return [{"role": "system", "content": system}, {"role": "user", "content": user}]
 
@@ -315,5 +334,14 @@ def build_compact_messages(ctx: PlanContext) -> list[dict[str, str]]:
 def check_prompt_style(style: str) -> str:
     """``style`` if it is a known prompt style; a :class:`ConfigError` naming them if not."""
     if style not in PROMPT_STYLES:
-        raise ConfigError(f"unknown prompt_style {style!r}; accepted: {', '.join(PROMPT_STYLES)}")
+        hint = (" (the style once called 'default' is now 'full'; the default style is "
+                f"{DEFAULT_PROMPT_STYLE!r})" if style == "default" else "")
+        raise ConfigError(f"unknown prompt_style {style!r}; accepted: "
+                          f"{', '.join(PROMPT_STYLES)}{hint}")
     return style
+
+
+def build_messages_for(ctx: PlanContext, style: str) -> list[dict[str, str]]:
+    """The chat messages of one call in prompt ``style`` (one of :data:`PROMPT_STYLES`)."""
+    check_prompt_style(style)
+    return build_compact_messages(ctx) if style == "compact" else build_messages(ctx)

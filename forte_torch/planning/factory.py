@@ -28,9 +28,10 @@ from typing import Any, ClassVar
 
 from forte_torch.exceptions import ConfigError, did_you_mean
 from forte_torch.planning.calls import DEFAULT_TIMEOUT_S
-from forte_torch.planning.compact import check_prompt_style
+from forte_torch.planning.compact import DEFAULT_PROMPT_STYLE, check_prompt_style
 from forte_torch.planning.transformers_backend import (
     DECODERS,
+    DEFAULT_DECODER,
     DEFAULT_MAX_NEW_TOKENS,
     DEFAULT_TEMPERATURE,
 )
@@ -82,10 +83,14 @@ class PlannerConfig:
         reveal_validated_plan: revision prompts show the validated plan in force, whose
             bands derive from the declared stiffness (off: they show the planner's own
             proposal; see :mod:`forte_torch.planning.prompts`).
-        prompt_style: model planners: ``default`` (the prompt the shipped plan cache is keyed
-            by) or ``compact`` (short keys, expanded to full JSON before parsing).
-        decoder: model planners: ``generate`` or ``jump_forward`` (grammar-forced tokens fed
-            without sampling; needs constrained decoding).
+        prompt_style: model planners: ``compact`` (the default: short keys, expanded to full
+            JSON before parsing) or ``full`` (the JSON schema text in the prompt). A cache
+            planner replays the entries of this style only.
+        decoder: model planners: ``jump_forward`` (the default: grammar-forced tokens fed
+            without sampling; needs constrained decoding) or ``generate``.
+        memory: model and cache planners: a plan-memory folder
+            (:class:`~forte_torch.planning.memory.PlanMemory`); a first plan's prompt shows
+            the nearest remembered successful plan as an example. None: no memory.
         isolation: where calls run, one of :data:`ISOLATION_MODES`: ``auto`` (default: a
             worker process for ``smollm2``, ``transformers``, ``hf:`` and ``py:`` planners, a
             thread for ``scripted``, ``cache`` and ``file``), ``thread`` or ``process``. Only
@@ -108,9 +113,10 @@ class PlannerConfig:
     revision_mode: str = "monitor"
     sim_latency_s: float = 0.0
     reveal_validated_plan: bool = False
-    prompt_style: str = "default"
-    decoder: str = "generate"
+    prompt_style: str = DEFAULT_PROMPT_STYLE
+    decoder: str = DEFAULT_DECODER
     isolation: str = "auto"
+    memory: str | None = None
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS and not (is_hf_spec(self.name) and hf_model(self.name)) \
@@ -138,6 +144,9 @@ class PlannerConfig:
             raise ConfigError(f"planner.sim_latency_s must lie in [0, 600] simulated seconds, "
                               f"got {self.sim_latency_s!r}")
         check_prompt_style(self.prompt_style)
+        if self.memory is not None and not (isinstance(self.memory, str) and self.memory.strip()):
+            raise ConfigError(f"planner.memory must be a plan-memory folder (a non-empty path) or "
+                              f"None, got {self.memory!r}")
         if self.decoder not in DECODERS:
             raise ConfigError(f"planner.decoder must be one of {', '.join(DECODERS)}, got {self.decoder!r}")
         if self.revision_mode not in _REVISION_MODES:
@@ -246,7 +255,8 @@ def _from_config(cfg: PlannerConfig) -> Any:
     if cfg.name == "file":
         return FilePlanner(cfg.plan_file)  # type: ignore[arg-type]
     if cfg.name == "cache":
-        return CachedPlanner(cfg.cache_dir, model_id=cfg.model_id, seed=cfg.seed)  # type: ignore[arg-type]
+        return CachedPlanner(cfg.cache_dir, model_id=cfg.model_id, seed=cfg.seed,  # type: ignore[arg-type]
+                             prompt_style=cfg.prompt_style, memory=cfg.memory)
     if cfg.name == "transformers":
         raise ConfigError("planner 'transformers' needs a model folder: "
                           "make_planner('transformers', model=FOLDER)")
@@ -254,10 +264,10 @@ def _from_config(cfg: PlannerConfig) -> Any:
         model=hf_model(cfg.name) if is_hf_spec(cfg.name) else "smollm2",
         seed=cfg.seed or 0, timeout_s=cfg.timeout_s,
         max_new_tokens=cfg.max_new_tokens, temperature=cfg.temperature, n_phases=cfg.n_phases,
-        prompt_style=cfg.prompt_style, decoder=cfg.decoder))
+        prompt_style=cfg.prompt_style, decoder=cfg.decoder, memory=cfg.memory))
     if cfg.cache_dir:
         return CachedPlanner(cfg.cache_dir, model_id=model.model_id, seed=cfg.seed or 0,
-                             fallback=model)
+                             fallback=model, prompt_style=cfg.prompt_style)
     return model
 
 

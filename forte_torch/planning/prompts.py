@@ -102,6 +102,9 @@ class PlanContext:
         eigenvalues: eigenvalues of the estimator's Sigma_hat [N/m], ascending.
         image: a rendered scene image (PIL image or HxWx3 uint8 array) for vision models.
         n_phases: phase count to ask for (fixed in the decoding schema).
+        example: a plan that succeeded on a similar scene (first plans only; from a
+            :class:`~forte_torch.planning.memory.PlanMemory`), shown in the prompt as an
+            example. None: no example (the paper's prompt).
     """
 
     facts: SceneFacts
@@ -115,6 +118,7 @@ class PlanContext:
     extra: Mapping[str, Any] = field(default_factory=dict)
     proposed_plan: PhasePlan | None = None
     reveal_validated_plan: bool = False
+    example: PhasePlan | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.facts, SceneFacts):
@@ -209,8 +213,17 @@ def build_messages(ctx: PlanContext) -> list[dict[str, str]]:
     if ctx.is_revision:
         user += "\n\n" + _revision_text(ctx)
     else:
+        if ctx.example is not None:
+            user += "\n\n" + example_text(ctx.example.model_dump_json(exclude_none=True))
         user += "\n\nWrite the phase plan."
     return [{"role": "system", "content": system}, {"role": "user", "content": user}]
+
+
+def example_text(plan_json: str) -> str:
+    """The prompt's lines that show a remembered plan (``plan_json``, in the prompt's own
+    style) as an example."""
+    return ("A plan that succeeded on a similar scene (from the plan memory; adapt it to this "
+            "scene):\n" + plan_json)
 
 
 def render_messages(messages: Sequence[Mapping[str, str]]) -> str:

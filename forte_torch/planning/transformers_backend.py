@@ -32,14 +32,14 @@ from forte_torch.exceptions import (
 from forte_torch.planning.cache import cache_root
 from forte_torch.planning.calls import DEFAULT_TIMEOUT_S
 from forte_torch.planning.compact import (
-    build_compact_messages,
+    DEFAULT_PROMPT_STYLE,
+    build_messages_for,
     check_prompt_style,
     compact_json_schema,
     expand_compact_text,
 )
 from forte_torch.planning.prompts import (
     PlanContext,
-    build_messages,
     prompt_hash,
     render_messages,
     schema_flags,
@@ -49,6 +49,7 @@ from forte_torch.planning.schema import plan_json_schema
 
 __all__ = [
     "DECODERS",
+    "DEFAULT_DECODER",
     "SMOLLM2_GGUF",
     "SMOLLM2_MODEL_ID",
     "LoadedModel",
@@ -61,8 +62,10 @@ __all__ = [
 DEFAULT_MAX_NEW_TOKENS = 1024
 DEFAULT_TEMPERATURE = 0.7
 
-#: Decoding loops of :class:`TransformersPlannerConfig`.
+#: Decoding loops of :class:`TransformersPlannerConfig`, and the one a planner uses unless
+#: told otherwise (with :data:`~forte_torch.planning.compact.DEFAULT_PROMPT_STYLE`).
 DECODERS = ("generate", "jump_forward")
+DEFAULT_DECODER = "jump_forward"
 
 SMOLLM2_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
 SMOLLM2_MODEL_ID = "HuggingFaceTB/SmolLM2-135M-Instruct:Q4_1"
@@ -167,15 +170,18 @@ class TransformersPlannerConfig:
         num_threads: torch threads during generation (restored after); None leaves them.
         cache_dir: where GGUF models are converted to safetensors (default :func:`cache_root`).
         convert_gguf: convert once and reload the safetensors copy.
-        prompt_style: ``"default"`` (the prompt the plan cache is keyed by) or ``"compact"``
-            (:mod:`~forte_torch.planning.compact`: short keys, no schema text in the prompt;
-            the plan is expanded to full JSON before parsing).
-        decoder: ``"generate"`` (``model.generate`` with xgrammar's logits processor) or
-            ``"jump_forward"`` (:func:`~forte_torch.planning.fast_decode.constrained_decode`:
-            grammar-forced tokens are fed without sampling, several per forward pass).
-            Needs ``constrained=True``.
+        prompt_style: ``"compact"`` (the default; :mod:`~forte_torch.planning.compact`:
+            short keys, no schema text in the prompt; the plan is expanded to full JSON
+            before parsing) or ``"full"`` (the JSON schema text in the prompt).
+        decoder: ``"jump_forward"`` (the default with ``constrained``;
+            :func:`~forte_torch.planning.fast_decode.constrained_decode`: grammar-forced
+            tokens are fed without sampling, several per forward pass; needs
+            ``constrained=True``) or ``"generate"`` (``model.generate`` with xgrammar's
+            logits processor; the default without ``constrained``). None: the default.
         draft_tokens: ``jump_forward`` only: prompt-lookup speculation, up to this many
             drafted tokens verified per forward pass (exact; 0: off).
+        memory: a :class:`~forte_torch.planning.memory.PlanMemory` folder: a first plan's
+            prompt shows the nearest remembered plan as an example (None: no memory).
     """
 
     model: str = "smollm2"
@@ -192,12 +198,15 @@ class TransformersPlannerConfig:
     num_threads: int | None = 1
     cache_dir: str | None = None
     convert_gguf: bool = True
-    prompt_style: str = "default"
-    decoder: str = "generate"
+    prompt_style: str = DEFAULT_PROMPT_STYLE
+    decoder: str | None = None
     draft_tokens: int = 0
+    memory: str | None = None
 
     def __post_init__(self) -> None:
         check_prompt_style(self.prompt_style)
+        if self.decoder is None:
+            object.__setattr__(self, "decoder", DEFAULT_DECODER if self.constrained else "generate")
         if self.decoder not in DECODERS:
             raise ConfigError(f"unknown decoder {self.decoder!r}; accepted: {', '.join(DECODERS)}")
         if not 0 <= self.draft_tokens <= 64:
@@ -218,6 +227,11 @@ class TransformersPlannerConfig:
             raise ConfigError(f"top_p must be in (0, 1], got {self.top_p}")
         if self.num_threads is not None and self.num_threads < 1:
             raise ConfigError(f"num_threads must be >= 1 or None, got {self.num_threads}")
+
+
+#: Models loaded in this process, by what identifies their files: a process loads a model
+#: once and keeps it warm (:attr:`TransformersPlanner.loaded`).
+_WARM: dict[tuple, LoadedModel] = {}
 
 
 @dataclass(frozen=True)
@@ -397,8 +411,17 @@ class TransformersPlanner(TextPlanner):
 
     @property
     def loaded(self) -> LoadedModel:
+        """The model, loaded on first use; a model this process loaded before (another
+        planner of the same model: another seed, another episode of a sweep in this process)
+        is reused warm, with ``load_s`` 0 and ``source`` ending in ``(warm)``."""
         if self._loaded is None:
-            self._loaded = load_model(self.config)
+            cfg = self.config
+            key = (cfg.model, cfg.gguf_file, cfg.model_id, cfg.cache_dir, cfg.convert_gguf)
+            warm = _WARM.get(key)
+            if warm is None:
+                self._loaded = _WARM[key] = load_model(cfg)
+            else:
+                self._loaded = dataclasses.replace(warm, load_s=0.0, source=f"{warm.source} (warm)")
         return self._loaded
 
     @property
@@ -439,7 +462,8 @@ class TransformersPlanner(TextPlanner):
         """The decoding configuration recorded in (and matched by) plan-cache keys."""
         cfg = self.config
         return {"do_sample": cfg.do_sample, "temperature": cfg.temperature, "top_p": cfg.top_p,
-                "max_new_tokens": cfg.max_new_tokens, "constrained": cfg.constrained}
+                "max_new_tokens": cfg.max_new_tokens, "constrained": cfg.constrained,
+                "decoder": cfg.decoder}
 
     def _grammar(self, n_phases: int, contact_set: bool = False, motion: bool = False) -> Any:
         style = self.config.prompt_style
@@ -498,17 +522,19 @@ class TransformersPlanner(TextPlanner):
     def generate(self, context: PlanContext) -> PlannerOutput:
         import torch
 
+        from forte_torch.planning.memory import example_meta, with_example
+
         cfg = self.config
-        messages = (build_compact_messages(context) if cfg.prompt_style == "compact"
-                    else build_messages(context))
+        context, record = with_example(context, cfg.memory)
+        messages = build_messages_for(context, cfg.prompt_style)
         ptext, phash = render_messages(messages), prompt_hash(messages)
         meta: dict[str, Any] = {
             "seed": cfg.seed, "do_sample": cfg.do_sample, "temperature": cfg.temperature,
             "top_p": cfg.top_p, "max_new_tokens": cfg.max_new_tokens,
             "constrained": cfg.constrained, "n_phases": context.n_phases,
+            "prompt_style": cfg.prompt_style, "decoder": cfg.decoder,
+            **example_meta(context, record),
         }
-        if cfg.prompt_style != "default" or cfg.decoder != "generate":
-            meta.update(prompt_style=cfg.prompt_style, decoder=cfg.decoder)
         if cfg.draft_tokens:
             meta["draft_tokens_max"] = cfg.draft_tokens
         t0 = time.perf_counter()

@@ -20,13 +20,13 @@ def test_bench_planner_runs_both_styles_cold_and_warm(tiny_llama_dir, tmp_path):
     out = tmp_path / "bench.json"
     res = subprocess.run(
         [sys.executable, str(SCRIPT), "--replays", "1", "--cold", "--model", str(tiny_llama_dir),
-         "--arms", "default", "compact", "--seeds", "0", "1", "--out", str(out)],
+         "--arms", "full", "compact", "--seeds", "0", "1", "--out", str(out)],
         capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     report = json.loads(out.read_text())
     assert report["cache"]["plans"] > 0 and report["cache"]["cached_replay_s"]["n"] > 0
     arms = {r["arm"]: r for r in report["model"]["arms"]}
-    assert set(arms) == {"default", "compact"}
+    assert set(arms) == {"full", "compact"}
     for r in arms.values():
         assert len(r["plans"]) == 2 and r["warm_plan_s"] is not None
         assert r["cold_s"] == r["load_s"] + r["plans"][0]["wall_s"]

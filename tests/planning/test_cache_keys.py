@@ -110,15 +110,19 @@ _LOOKUP = r"""
 import json, sys
 sys.path.insert(0, sys.argv[1])
 from _common import cached_entries
-found = {s: sorted(e.path.name for e in cached_entries(s, {})) for s in ("foam_wall", "wall_lift")}
+found = {s: sorted(e.path.name for st in ("compact", "full") for e in cached_entries(s, {}, prompt_style=st))
+         for s in ("foam_wall", "wall_lift")}
 print(json.dumps(found))
 """
 
 
 def test_box_cache_lookups_from_a_fresh_process_find_every_shipped_entry():
     """The lookup an episode makes (facts computed afresh, in a new process, on this
-    machine) finds every shipped box entry written for the default scenes' first plan."""
-    from forte_torch.planning.prompts import PlanContext, build_messages, prompt_hash
+    machine) finds every shipped box entry written for the default scenes' first plan, in
+    either prompt style."""
+    from forte_torch.planning.cache import prompt_style_of
+    from forte_torch.planning.compact import build_messages_for
+    from forte_torch.planning.prompts import PlanContext, prompt_hash
     from forte_torch.sim.scenes import scene_facts
 
     out = subprocess.run([sys.executable, "-c", _LOOKUP, str(ROOT / "experiments")], check=True,
@@ -128,8 +132,9 @@ def test_box_cache_lookups_from_a_fresh_process_find_every_shipped_entry():
         key = facts_hash(scene_facts(scene))
         want = sorted(e.path.name for e in _box_entries()
                       if e.data["scene"] == scene and e.facts_hash == key and e.seed is not None
-                      and e.prompt_hash == prompt_hash(build_messages(
-                          PlanContext(facts=machine_facts(e.facts(), OSCConfig()), n_phases=3))))
+                      and e.prompt_hash == prompt_hash(build_messages_for(
+                          PlanContext(facts=machine_facts(e.facts(), OSCConfig()), n_phases=3),
+                          prompt_style_of(e.data["meta"]))))
         assert want, f"the shipped cache holds {scene} entries of the default scene"
         assert found[scene] == want
 

@@ -203,5 +203,5 @@ def _view_of(user: str):
 
 def test_unknown_prompt_style_names_the_accepted_ones():
     assert check_prompt_style("compact") == "compact"
-    with pytest.raises(ConfigError, match="unknown prompt_style 'tiny'; accepted: default, compact"):
+    with pytest.raises(ConfigError, match="unknown prompt_style 'tiny'; accepted: compact, full"):
         check_prompt_style("tiny")

@@ -29,7 +29,7 @@ def test_hf_names_build_the_transformers_planner(tiny_llama_dir):
     assert by_config.config.model == str(tiny_llama_dir)
     assert (by_config.config.seed, by_config.config.n_phases, by_config.config.timeout_s) == (2, 1, 60.0)
     assert (by_config.config.prompt_style, by_config.config.decoder) == ("compact", "jump_forward")
-    assert make_planner(PlannerConfig(name=spec)).config.prompt_style == "default"
+    assert make_planner(PlannerConfig(name=spec)).config.prompt_style == "compact"
     assert by_config.model_id == tiny_llama_dir.name
 
 
@@ -44,7 +44,7 @@ def test_bad_hf_names_say_what_is_accepted(tiny_llama_dir):
         make_planner(f"hf:{tiny_llama_dir}", temprature=0.5)
     with pytest.raises(ConfigError, match=r"hf:<local folder or model id>"):
         PlannerConfig(name="hugging")
-    with pytest.raises(ConfigError, match="unknown prompt_style 'short'; accepted: default, compact"):
+    with pytest.raises(ConfigError, match="unknown prompt_style 'short'; accepted: compact, full"):
         PlannerConfig(name="smollm2", prompt_style="short")
     with pytest.raises(ConfigError, match=r"planner\.decoder must be one of generate, jump_forward"):
         PlannerConfig(name="smollm2", decoder="greedy")

@@ -79,7 +79,7 @@ def _k_numbers(plan) -> set[str]:
 
 
 def _revision_prompt(k: float, *, reveal: bool = False, proposed: bool = True,
-                     style: str = "default") -> str:
+                     style: str = "full") -> str:
     out = _validated(k)
     ctx = PlanContext(facts=spring_facts(k), current_plan=out.plan,
                       proposed_plan=out.schema_plan if proposed else None,
@@ -95,7 +95,7 @@ def _revision_prompt(k: float, *, reveal: bool = False, proposed: bool = True,
     return render_messages(build_messages(ctx))
 
 
-@pytest.mark.parametrize("style", ["default", "compact"])
+@pytest.mark.parametrize("style", ["full", "compact"])
 def test_validated_plans_differ_across_k_but_revision_prompts_do_not(style):
     plans = {k: _validated(k).plan for k in _KS}
     # the validator's bands depend on k (otherwise this test would prove nothing) ...

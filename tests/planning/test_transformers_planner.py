@@ -135,7 +135,7 @@ def test_decode_loop_without_jump_forward_matches_generate(tiny_llama_dir, sprin
     assert jumped.forced > 0 and jumped.forwards < jumped.sampled + jumped.forced
 
 
-@pytest.mark.parametrize("style", ["default", "compact"])
+@pytest.mark.parametrize("style", ["full", "compact"])
 def test_jump_forward_decoding_gives_schema_valid_plans(tiny_llama_dir, spring200, style):
     planner = TransformersPlanner(_cfg(tiny_llama_dir, prompt_style=style, decoder="jump_forward"))
     ctx = PlanContext(facts=spring200, n_phases=1)
@@ -155,17 +155,19 @@ def test_jump_forward_decoding_gives_schema_valid_plans(tiny_llama_dir, spring20
     assert again.output.raw_text == prop.output.raw_text
 
 
-def test_default_style_prompt_is_the_cache_key_prompt(tiny_llama_dir, spring200):
+def test_each_style_keys_its_own_prompt_and_compact_is_the_default(tiny_llama_dir, spring200):
     from forte_torch.planning.compact import build_compact_messages
     from forte_torch.planning.prompts import build_messages, prompt_hash
 
     ctx = PlanContext(facts=spring200, n_phases=1)
     base = TransformersPlanner(_cfg(tiny_llama_dir, max_new_tokens=4, constrained=False))
+    assert base.config.prompt_style == "compact" and base.config.decoder == "generate"
+    assert TransformersPlannerConfig().decoder == "jump_forward"  # constrained by default
     out = base.generate(ctx)
-    assert out.prompt_hash == prompt_hash(build_messages(ctx))
-    assert "prompt_style" not in out.meta and "decoder" not in out.meta
-    compact = base.with_config(prompt_style="compact").generate(ctx)
-    assert compact.prompt_hash == prompt_hash(build_compact_messages(ctx)) != out.prompt_hash
+    assert out.prompt_hash == prompt_hash(build_compact_messages(ctx))
+    assert out.meta["prompt_style"] == "compact" and out.meta["decoder"] == "generate"
+    full = base.with_config(prompt_style="full").generate(ctx)
+    assert full.prompt_hash == prompt_hash(build_messages(ctx)) != out.prompt_hash
 
 
 def test_decoder_settings_are_checked():
@@ -175,5 +177,5 @@ def test_decoder_settings_are_checked():
         TransformersPlannerConfig(decoder="beam")
     with pytest.raises(ConfigError, match="needs constrained=True"):
         TransformersPlannerConfig(decoder="jump_forward", constrained=False)
-    with pytest.raises(ConfigError, match="accepted: default, compact"):
+    with pytest.raises(ConfigError, match="accepted: compact, full"):
         TransformersPlannerConfig(prompt_style="short")
