@@ -139,6 +139,9 @@ class ValidatorConfig:
             has no component across the press axis and none pulling away from it.
             ``False`` gives the paper's rule set.
         q_floor: least tracking weight per axis under ``contact_target``.
+        q_lateral_floor: spring family, under ``contact_target``: least tracking weight on
+            the world axes across the press direction (``|n_i| < 0.5``), the template's; a
+            weaker pull lets the hand slide off the cap while it presses.
         check_feasibility: raise :class:`InfeasibleTaskError` for a plan whose contact mode
             the robot cannot supply (False: the forced runs that test the check).
     """
@@ -155,6 +158,7 @@ class ValidatorConfig:
     proximity_distance_m: float = 0.02
     contact_target: bool = True
     q_floor: float = 50.0
+    q_lateral_floor: float = 400.0
     check_feasibility: bool = True
 
     def __post_init__(self) -> None:
@@ -164,7 +168,8 @@ class ValidatorConfig:
                 f"{self.band_hi_frac}"
             )
         for name in ("press_trigger_N", "band_floor_N", "min_band_width_N", "rho_floor",
-                     "gamma_floor", "lambda_E_floor", "proximity_distance_m", "q_floor"):
+                     "gamma_floor", "lambda_E_floor", "proximity_distance_m", "q_floor",
+                     "q_lateral_floor"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.press_prior_m <= 0.05:
@@ -245,6 +250,11 @@ def common_rules(ed: PlanEditor, facts: SceneFacts) -> None:
         lo, hi = ph["force_band"]
         if lo > hi:
             ed.set(f"phases.{i}.force_band", [hi, lo], "inverted band: F_min > F_max")
+        cs = ph["contact"].get("contact_set")
+        for key in ("range_u", "range_v"):
+            if cs is not None and cs[key][0] > cs[key][1]:
+                ed.set(f"phases.{i}.contact.contact_set.{key}", [cs[key][1], cs[key][0]],
+                       f"inverted contact-set range: {key}[0] > {key}[1]")
         ed.set(f"phases.{i}.contact.face_axis", axis,
                f"contact axis pinned to the press direction {facts.press_axis}")
         ed.set(f"phases.{i}.contact.sign", sign,
@@ -264,7 +274,7 @@ def clip_band(ed: PlanEditor, i: int, lo_b: float, hi_b: float, why: str) -> Non
 
 #: Bumped whenever a rule's output changes. Plan-cache entries record it (with the rule set),
 #: and ``forte cache verify`` re-validates every entry to catch a rule change it missed.
-VALIDATOR_VERSION = 3
+VALIDATOR_VERSION = 4
 
 #: Rule sets: ``full`` (ours, with the contact-target contract) and ``paper`` (the paper's
 #: rules only, for ablations).

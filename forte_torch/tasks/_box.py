@@ -387,6 +387,200 @@ def motion_trims(motion: Mapping[str, Any] | None, facts: SceneFacts) -> list[tu
     return []
 
 
+#: The box families' contact-target contract (rule set ``full``; the paper's rules lack it):
+#: least tracking weight of the approach (the template's: a weaker pull crosses the 15 cm
+#: to the face in more than half the step budget, or never), least push per control step
+#: of the phase that closes the gap to the face (the template's push: the rollouts predict
+#: no contact, so no force term steers the sampling, until the prior carries the hand
+#: there) and its largest force-upper weight (the template's), least push per control step along the push axis after the approach [m] (the template's
+#: hold), largest tracking weight along the push axis after the approach (a stiffer pull to
+#: the goal on the face holds the hand at the surface, short of the band), largest vertical
+#: tracking weight and least upward push per step [m] of a lifting phase (the template's).
+APPROACH_Q_MIN = 400.0
+CLOSE_PRIOR_M = 0.012
+CLOSE_RHO_MAX = 20.0
+PUSH_PRIOR_M = 0.001
+PUSH_Q_MAX = 100.0
+LIFT_Q_Z_MAX = 10.0
+LIFT_PRIOR_M = 0.005
+#: Narrowest push cone [deg] the contract keeps (a narrower one is switched off: 0).
+MIN_CONE_DEG = 5.0
+#: The push axis of the box families in world x, y, z (the near face is pressed along +x).
+PUSH_AXIS = (1.0, 0.0, 0.0)
+
+
+def ensure_lift(ed: Any) -> None:
+    """A lift family's contract, before the contact sets are trimmed: the phase after the
+    approach closes the gap to the box and does not lift (a press, no upward prior) where a
+    later phase can lift, and the last phase lifts (the friction squeeze where it said
+    ``press``; its motion goal follows from :func:`motion_trims`)."""
+    phases = ed.data["phases"]
+    last = len(phases) - 1
+    if last > 1 and _lifts(phases[1]):
+        prior = list(phases[1]["action_prior"])
+        if prior[2] > 0:
+            ed.set("phases.1.action_prior", [prior[0], prior[1], 0.0],
+                   "the phase after the approach closes the gap to the box: it does not move "
+                   "up (a later phase lifts)")
+        cs = phases[1]["contact"].get("contact_set")
+        if cs is not None and cs["mode"] != "press":
+            ed.set("phases.1.contact.contact_set.mode", "press",
+                   "the phase after the approach closes the gap to the box: it presses (a "
+                   "later phase lifts)")
+    if last > 0 and phases[last]["contact"].get("contact_set") is not None:
+        if phases[last]["contact"]["contact_set"]["mode"] == "press":
+            ed.set(f"phases.{last}.contact.contact_set.mode", "squeeze",
+                   "the last phase lifts the box: it carries it up by the hand's friction "
+                   "(squeeze)")
+
+
+def contact_target_rules(ed: Any, facts: SceneFacts, cfg: ValidatorConfig, *,
+                         lift_family: bool) -> None:
+    """The box families' contact-target contract, phase by phase (after the other rules).
+
+    - The approach (phase 0) reaches the contact set of the phase after it (its ranges are
+      that phase's): each tracking weight is at least
+      :data:`APPROACH_Q_MIN` (and ``q_floor``), its action prior moves only towards the face (along +x), and it carries
+      no energy or force weight (it ends at first contact).
+    - The second phase closes the gap: it starts on the proximity of the box (the template's
+      push) and its prior pushes by at least :data:`CLOSE_PRIOR_M` per step, with no energy
+      or force-lower weight, rho at most :data:`CLOSE_RHO_MAX`, no push cone, and an upper
+      band edge that lets the force reach the next phase's threshold; every phase
+      after it starts when the force reaches its band's lower edge.
+    - Every later phase pushes: the goal sits on the face (no standoff), the hand stays on
+      the contact set (tracking weights across the push at least ``q_floor``), the weight
+      along the push is at most :data:`PUSH_Q_MAX`, and the action prior pushes along +x by
+      at least :data:`PUSH_PRIOR_M` with nothing sideways (a phase after the second starts at
+      its band's lower edge where its own threshold lies above the band's middle).
+    - The last phase regulates the band: rho and gamma at least their floors.
+    - Every phase's vertical offset keeps the goal inside its contact set's ``range_v``.
+    - A push cone is off (0) in a squeeze and where it is narrower than
+      :data:`MIN_CONE_DEG`.
+    - A lift family's phases between the approach and the last push at the last phase's
+      contact height (``range_v``).
+    - A lift family's plan lifts: a lifting phase (:func:`_lifts`) has a vertical tracking
+      weight of at most :data:`LIFT_Q_Z_MAX` and pushes up by at least
+      :data:`LIFT_PRIOR_M` per step (a plan with no lifting phase got its last phase made
+      one before the contact sets were trimmed: :func:`ensure_lift`).
+    """
+    phases = ed.data["phases"]
+    last = len(phases) - 1
+    lift_set = phases[last]["contact"].get("contact_set") if lift_family and last > 1 else None
+    if lift_set is not None:
+        for i in range(1, last):
+            cs = phases[i]["contact"].get("contact_set")
+            if cs is not None and list(cs["range_v"]) != list(lift_set["range_v"]):
+                ed.set(f"phases.{i}.contact.contact_set.range_v", list(lift_set["range_v"]),
+                       "the hand pushes the box to the wall at the height the last phase lifts "
+                       "it from (the hand does not move on the face between the two)")
+    first, second = phases[0]["contact"].get("contact_set"), (
+        phases[1]["contact"].get("contact_set") if last > 0 else None)
+    if first is not None and second is not None:
+        for key in ("range_u", "range_v"):
+            if list(first[key]) != list(second[key]):
+                ed.set(f"phases.0.contact.contact_set.{key}", list(second[key]),
+                       "the approach brings the hand to where the next phase pushes (its "
+                       f"contact set's {key})")
+    for i, ph in enumerate(phases[1:], start=1):
+        trig = ph["trigger"]
+        if i == 1 and trig["kind"] != "proximity":
+            ed.set("phases.1.trigger", {"kind": "proximity", "distance_m": cfg.proximity_distance_m,
+                                        "target": "box"},
+                   "the phase after the approach closes the gap to the box: it starts on the "
+                   "box's proximity (no force acts before contact)")
+        elif i > 1 and (trig["kind"] != "force_threshold" or trig["target_N"] > 0.5 * (
+                float(ph["force_band"][0]) + float(ph["force_band"][1]))):
+            lo = round6(float(ph["force_band"][0]))
+            ed.set(f"phases.{i}.trigger", {"kind": "force_threshold", "target_N": lo},
+                   f"after the gap is closed a phase starts when the force reaches its band's "
+                   f"lower edge ({lo:g} N)")
+    for i, ph in enumerate(phases):
+        c = ph["contact"]
+        q, prior = list(ph["Q"]), list(ph["action_prior"])
+        lifting = lift_family and i > 0 and _lifts(ph)
+        if i == 0:
+            floor = max(cfg.q_floor, APPROACH_Q_MIN)
+            new_q = [round6(max(v, floor)) for v in q]
+            why_q = f"tracking weights >= {floor:g} bring the hand to the contact set"
+            new_prior = [round6(max(prior[0], 0.0)), 0.0, 0.0]
+            why_p = "the approach's action prior moves only towards the face (+x)"
+            for name in ("lambda_E", "rho", "gamma"):
+                if ph[name] > 0:
+                    ed.set(f"phases.0.{name}", 0.0,
+                           f"the approach ends at first contact: {name} there only stops it "
+                           "short of the box (the later phases regulate the force)")
+        else:
+            along_max = 0.0 if i == 1 and last > 1 else PUSH_Q_MAX
+            new_q = [round6(min(q[0], along_max)), round6(max(q[1], cfg.q_floor)),
+                     round6(min(q[2], LIFT_Q_Z_MAX) if lifting else max(q[2], cfg.q_floor))]
+            why_q = (f"after the approach the hand stays on the contact set (weights across "
+                     f"the push >= {cfg.q_floor:g}) and pushes (weight along it <= {along_max:g})"
+                     + (f"; a lifting phase lets the box rise (vertical weight <= "
+                        f"{LIFT_Q_Z_MAX:g})" if lifting else ""))
+            least = CLOSE_PRIOR_M if i == 1 else PUSH_PRIOR_M
+            new_prior = [round6(max(prior[0], least)), 0.0,
+                         round6(max(prior[2], LIFT_PRIOR_M)) if lifting else 0.0]
+            why_p = (f"after the approach the action prior pushes along +x by >= "
+                     f"{least:g} m/step" + (" (it closes the gap to the face)" if i == 1 else "")
+                     + ", nothing sideways"
+                     + (f", and a lifting phase moves up by >= {LIFT_PRIOR_M:g} m/step"
+                        if lifting else ", nor up or down"))
+            if i == 1 and last > 1:
+                for name in ("lambda_E", "gamma"):
+                    if ph[name] > 0:
+                        ed.set(f"phases.1.{name}", 0.0,
+                               f"the phase that closes the gap ends at the next phase's force "
+                               f"threshold: {name} there holds the hand back from the box")
+                nxt = phases[2]
+                hi, nxt_hi = float(ph["force_band"][1]), float(nxt["force_band"][1])
+                if nxt["trigger"]["kind"] == "force_threshold" and hi < nxt_hi:
+                    ed.set("phases.1.force_band", [round6(min(float(ph["force_band"][0]), nxt_hi)),
+                                                   round6(nxt_hi)],
+                           f"the next phase starts at F >= {nxt['trigger']['target_N']:g} N, which "
+                           f"F_max = {hi:g} N here holds back (raised to the next phase's "
+                           f"{nxt_hi:g} N)")
+                cs1 = c.get("contact_set")
+                if cs1 is not None and cs1["cone_deg"] > 0:
+                    ed.set("phases.1.contact.contact_set.cone_deg", 0.0,
+                           "the phase that closes the gap slides the box over the floor ahead of "
+                           "the hand: a push cone there stalls it (no cone term)")
+                if ph["rho"] > CLOSE_RHO_MAX:
+                    ed.set("phases.1.rho", CLOSE_RHO_MAX,
+                           f"the phase that closes the gap pushes the box ahead of the hand: rho "
+                           f"above {CLOSE_RHO_MAX:g} stops it where the rollout, which holds the "
+                           "box still, predicts a force above the band")
+            if c["standoff_m"] > 0:
+                ed.set(f"phases.{i}.contact.standoff_m", 0.0,
+                       "after the approach the goal sits on the face: a standoff pulls the hand "
+                       "off the box")
+        if new_q != q:
+            ed.set(f"phases.{i}.Q", new_q, why_q)
+        if any(abs(a - b) > 1e-9 for a, b in zip(prior, new_prior, strict=True)):
+            ed.set(f"phases.{i}.action_prior", new_prior, why_p)
+        if i == last and i > 0:
+            for name, floor in (("rho", cfg.rho_floor), ("gamma", cfg.gamma_floor)):
+                if ph[name] < floor:
+                    ed.set(f"phases.{i}.{name}", floor,
+                           f"the last phase holds the band: {name} >= {floor:g}")
+        cs = c.get("contact_set")
+        if cs is not None and cs["cone_deg"] > 0 and (cs["mode"] == "squeeze"
+                                                      or cs["cone_deg"] < MIN_CONE_DEG):
+            why_c = ("a friction squeeze carries the box by the hand's tangential force, which a "
+                     "push cone around the normal penalizes" if cs["mode"] == "squeeze" else
+                     f"a push cone narrower than {MIN_CONE_DEG:g} deg penalizes the sampling "
+                     "noise of every push")
+            ed.set(f"phases.{i}.contact.contact_set.cone_deg", 0.0, why_c + ": no cone term")
+        if cs is not None:
+            vc = 0.5 * (float(cs["range_v"][0]) + float(cs["range_v"][1]))
+            lo = (float(cs["range_v"][0]) - vc) * BOX_HALF
+            hi = (float(cs["range_v"][1]) - vc) * BOX_HALF
+            dz = float(c["vertical_offset_m"])
+            if not lo - 1e-9 <= dz <= hi + 1e-9:
+                ed.set(f"phases.{i}.contact.vertical_offset_m", round6(min(max(dz, lo), hi)),
+                       f"vertical offset {dz:g} m moves the goal off the contact set (range_v "
+                       f"{list(cs['range_v'])} allows [{lo:g}, {hi:g}] m)")
+
+
 @dataclass(frozen=True, kw_only=True)
 class BoxWallValidator:
     """Validator of a box-and-wall family.
@@ -410,6 +604,11 @@ class BoxWallValidator:
     def __call__(self, plan: PhasePlan, facts: SceneFacts) -> ValidationResult:
         cfg = self.config
         feas = self.feasibility(facts, plan)
+        if not feas.feasible and cfg.contact_target and self.band_floor_from_feasibility:
+            # the lift contract moves a lift the robot cannot carry from the plan's contact
+            # height to the template's (_lift_within_reach): judge the mode there
+            low = self.feasibility(facts, _at_height(plan, LIFT_V))
+            feas = low if low.feasible else feas
         if not feas.feasible and cfg.check_feasibility:
             raise InfeasibleTaskError(feas.message, feasibility=feas)
         ed = PlanEditor(plan)
@@ -421,6 +620,8 @@ class BoxWallValidator:
         target_obj = self.manipulated if self.manipulated in facts.objects else (
             facts.objects[0] if facts.objects else self.manipulated)
         need_n = float(feas.details.get("normal_n", feas.required_N))
+        if cfg.contact_target and self.band_floor_from_feasibility:
+            ensure_lift(ed)
         for i, ph in enumerate(ed.data["phases"]):
             trig = ph["trigger"]
             if i > 0 and trig["kind"] == "initial":
@@ -460,6 +661,10 @@ class BoxWallValidator:
                     ed.set(f"phases.{i}.contact.contact_set.motion", None,
                            "only a lifting phase after the approach moves the box: this one's "
                            "motion goal is dropped")
+        if cfg.contact_target:
+            contact_target_rules(ed, facts, cfg, lift_family=self.band_floor_from_feasibility)
+            if self.band_floor_from_feasibility and feas.feasible:
+                self._lift_within_reach(ed, facts)
         phases = ed.data["phases"]
         for i in range(len(phases) - 1):  # after the triggers are repaired
             nxt, standoff = phases[i + 1]["trigger"], phases[i]["contact"]["standoff_m"]
@@ -470,6 +675,42 @@ class BoxWallValidator:
         res = ed.result()
         # the verdict the attempt carries is on the plan that will run
         return dataclasses.replace(res, feasibility=feas if res.plan == plan else self.feasibility(facts, res.plan))
+
+
+    def _lift_within_reach(self, ed: Any, facts: SceneFacts) -> None:
+        """The lift contract's last step, on the plan as repaired so far: where its contact
+        height asks more force than the robot has (the proposal's own height passed the
+        feasibility check), every phase moves to the template's height :data:`LIFT_V`; then
+        each lifting phase's band starts at no less than the normal force the lift needs at
+        the plan's height (the main loop's floor came from the proposal's height)."""
+        phases = ed.data["phases"]
+        now = self.feasibility(facts, PhasePlan.model_validate(ed.data))
+        if not now.feasible and len(phases) > 1:
+            for i in range(len(phases)):
+                if phases[i]["contact"].get("contact_set") is not None:
+                    ed.set(f"phases.{i}.contact.contact_set.range_v", list(LIFT_V),
+                           f"at the repaired contact height the lift needs {now.required_N:.2f} N, "
+                           f"more than the robot's {now.budget_N:.2f} N: the hand lifts from the "
+                           f"template's height v in {list(LIFT_V)}")
+            now = self.feasibility(facts, PhasePlan.model_validate(ed.data))
+        need = round6(float(now.details.get("normal_n", now.required_N)))
+        if not (now.feasible and math.isfinite(need)):
+            return
+        for i in range(1, len(phases)):
+            if _lifts(phases[i]):
+                lo, hi = phases[i]["force_band"]
+                if lo < need:
+                    ed.set(f"phases.{i}.force_band", [need, round6(max(hi, need))],
+                           f"the lift needs N >= {need:g} N at the plan's contact height")
+
+
+def _at_height(plan: PhasePlan, v: tuple[float, float]) -> PhasePlan:
+    """``plan`` with every contact set's ``range_v`` at ``v``."""
+    data = plan.model_dump(mode="json")
+    for ph in data["phases"]:
+        if ph["contact"].get("contact_set") is not None:
+            ph["contact"]["contact_set"]["range_v"] = list(v)
+    return PhasePlan.model_validate(data)
 
 
 def _lifts(phase: Mapping[str, Any]) -> bool:

@@ -197,8 +197,10 @@ class FaceGeometry:
             point = surface
         goal = surface - c.standoff_m * normal + torch.tensor([0.0, 0.0, c.vertical_offset_m],
                                                               dtype=torch.float64)
-        lo = torch.tensor([cs.range_u[0], cs.range_v[0]], dtype=torch.float64) * half
-        hi = torch.tensor([cs.range_u[1], cs.range_v[1]], dtype=torch.float64) * half
+        # an unvalidated plan may write a range backwards: the rectangle is the same
+        ru, rv = sorted(cs.range_u), sorted(cs.range_v)
+        lo = torch.tensor([ru[0], rv[0]], dtype=torch.float64) * half
+        hi = torch.tensor([ru[1], rv[1]], dtype=torch.float64) * half
         return Face(normal=normal, point=point, goal=goal, axes=axes, range_lo=lo, range_hi=hi,
                     cone_tan=math.tan(math.radians(cs.cone_deg)), surface=surface, mode=cs.mode)
 

@@ -382,6 +382,11 @@ def _contact_target(ed: PlanEditor, i: int, facts: SceneFacts, cfg: ValidatorCon
                 ed.set(f"phases.{i}.{name}", 0.0,
                        f"the approach ends at the first contact force: {name} there only stops "
                        "it short of the trigger (the press phases regulate the force)")
+        if ph["gamma"] > 0:
+            ed.set(f"phases.{i}.gamma", 0.0,
+                   "the approach ends at the first contact force: gamma there drives the hand "
+                   "into the cap for a force the press phases regulate (it slides off a "
+                   "tilted cap)")
     n = facts.press_axis
     c = ph["contact"]
     # goal = contact point - standoff n + vertical_offset e_z: its depth past the surface
@@ -394,9 +399,11 @@ def _contact_target(ed: PlanEditor, i: int, facts: SceneFacts, cfg: ValidatorCon
         ed.set(f"phases.{i}.contact.standoff_m", 0.0, why)
         ed.set(f"phases.{i}.contact.vertical_offset_m", round6(max(-0.2, min(0.2, need / n[2]))), why)
     q = list(ph["Q"])
-    if any(v < cfg.q_floor for v in q):
-        ed.set(f"phases.{i}.Q", [round6(max(v, cfg.q_floor)) for v in q],
-               f"tracking weights >= {cfg.q_floor:g} keep the end effector on the contact target")
+    floors = [cfg.q_lateral_floor if abs(a) < 0.5 else cfg.q_floor for a in n]
+    if any(v < f for v, f in zip(q, floors, strict=True)):
+        ed.set(f"phases.{i}.Q", [round6(max(v, f)) for v, f in zip(q, floors, strict=True)],
+               f"tracking weights >= {cfg.q_floor:g} along the press and >= "
+               f"{cfg.q_lateral_floor:g} across it keep the end effector on the contact target")
     prior = list(ph["action_prior"])
     along = sum(p * a for p, a in zip(prior, n, strict=True))
     new = [round6(max(along, 0.0) * a) for a in n]
