@@ -1,8 +1,10 @@
 """Table II, honest: what the language model contributes, arm by arm.
 
 Every arm runs the spring_button episode at k ∈ {50, 200, 800} N/m once per SmolLM2-135M
-plan in experiments/plans (the shipped ones plus any sampled since; distinct sampling seeds
-per run, and the episode's MPPI seed is the plan's seed, so runs differ in both):
+plan in experiments/plans of one prompt style (``--prompt-style``: ``full``, the 18 plans of
+the paper's prompt format, by default; the default planner's compact plans of every task
+are ``table2_tasks.py``'s), without a recalled example; distinct sampling seeds per run, and
+the episode's MPPI seed is the plan's seed, so runs differ in both:
 
   * ``template``: the task family's scripted plan, no model (the full validator);
   * ``none``: the model's plan, schema-checked only (no validator);
@@ -61,14 +63,18 @@ CONFIGS = ARMS  # the plot's arms
 PAPER_OF = {"full_rules": "validator", "none": "no validator"}
 
 
-def cache_entries(plans_dir: Path) -> dict[float, list[dict[str, Any]]]:
-    """SmolLM2 spring_button cache entries grouped by k, sorted by seed."""
+def cache_entries(plans_dir: Path, prompt_style: str = "full") -> dict[float, list[dict[str, Any]]]:
+    """SmolLM2 spring_button cache entries of one prompt style grouped by k, sorted by seed."""
+    from forte_torch.planning.cache import prompt_style_of
+
     out: dict[float, list[dict[str, Any]]] = defaultdict(list)
     for path in sorted(plans_dir.glob("*.json")):
         if path.name.endswith(".plan.json"):
             continue
         d = json.loads(path.read_text(encoding="utf-8"))
         if "raw_text" not in d or d.get("raw_text") is None or d.get("scene") != "spring_button":
+            continue
+        if prompt_style_of(d.get("meta", {})) != prompt_style or (d.get("meta") or {}).get("example"):
             continue
         k = d["facts"].get("declared_stiffness")
         if k is None:
@@ -182,13 +188,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     C.add_common_args(p, "table2_validator_ablation")
     p.add_argument("--plans-dir", type=Path, default=C.PLANS_DIR)
     p.add_argument("--plans-per-k", type=int, default=None, help="use the first N plans per k")
+    p.add_argument("--prompt-style", default="full", choices=("full", "compact"),
+                   help="whose plans: full (the 18 plans of the paper's prompt format, the "
+                        "default here) or compact (the default planner's; see table2_tasks.py)")
     p.add_argument("--verify-k", type=int, default=8, help="K of the verified arm (8)")
     p.add_argument("--k-sweep", action="store_true",
                    help="also run verification with K in {1, 2, 4, 8} (its own table)")
     args = p.parse_args(argv)
     C.resolve_out(args, "table2_validator_ablation")
     t0 = time.perf_counter()
-    entries = cache_entries(args.plans_dir)
+    entries = cache_entries(args.plans_dir, args.prompt_style)
     if not entries:
         raise SystemExit(f"no spring_button cache entries in {args.plans_dir}")
     if args.tiny:
