@@ -36,9 +36,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C
 import table3_box_wall as T3
 
-#: Table III's rows (row key, scene, scene params, label) but the forced 573 g lift, whose
-#: cached plan the validator rejects as infeasible
-ROWS: tuple[tuple[str, str, dict[str, Any], str], ...] = tuple(r for r in T3.ROWS if r[0] != "lift_573g")
+#: Table III's task rows (row key, scene, scene params, label): the force-hold, the 90 g lift
+#: and the tilted spring. Not the forced 573 g lift (the validator rejects its plans as
+#: infeasible) nor the lift's controller variants, whose settings this script does not apply.
+ROWS: tuple[tuple[str, str, dict[str, Any], str], ...] = tuple(
+    r for r in T3.ROWS if r[0] in ("force_hold", "lift_90g", "tilted_spring"))
 KS = (1, 2, 4, 8)
 HEADER = ["task", "arm", "pool", "runs", "success", "in-band ratio (mean)", "steps in band (median)",
           "max F_n [N] (median)", "model share", "model share beyond template",

@@ -134,7 +134,9 @@ def test_validator_trims_the_set_and_records_it():
     data = family_of_scene("wall_lift").template(facts, StiffnessLevel.MEDIUM)
     data["phases"][2]["contact"]["contact_set"].update(
         range_u=[0.9, -1.0], range_v=[-1.0, 0.6], cone_deg=70.0, body="wall")
-    res = validate_plan(PhasePlan.model_validate(data), facts)
+    # the paper's rule set: the set trims alone (the full rules' contract then also switches
+    # a squeeze's push cone off and moves the other phases to the lift's height)
+    res = validate_plan(PhasePlan.model_validate(data), facts, "paper")
     rep = {r.field: r for r in res.repairs}
     cs = res.plan.phases[2].contact.contact_set
     assert rep["phases.2.contact.contact_set.body"].new == "box"
@@ -145,8 +147,11 @@ def test_validator_trims_the_set_and_records_it():
     band_lo = res.plan.phases[2].f_min
     assert cs.range_v[1] == pytest.approx(1 - (0.09 * 9.81 / band_lo + 2 * 0.5), abs=1e-6)
     assert all(r.reason for r in res.repairs)
-    again = validate_plan(res.plan, facts)
+    again = validate_plan(res.plan, facts, "paper")
     assert again.repairs == ()
+    full = validate_plan(PhasePlan.model_validate(data), facts)
+    assert full.plan.phases[2].contact.contact_set.cone_deg == 0.0
+    assert validate_plan(full.plan, facts).repairs == ()
 
 
 def test_push_map_commands_the_named_force():

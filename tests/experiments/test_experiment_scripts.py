@@ -201,6 +201,24 @@ def test_latency_sweep_tiny(tmp_path):
     assert by_lat[5.0]["summary"]["events"].get("revision_not_landed", 0) == 1
 
 
+def test_table2_tasks_tiny(tmp_path):
+    """Table II per task on two plans of two tasks, 30 steps: every arm but the memory
+    (no run succeeds in 30 steps, so the memory stays empty and no model is asked)."""
+    out = tmp_path / "t2t"
+    run_script("table2_tasks.py", "--tiny", "--tasks", "foam_wall", "tilted_spring",
+               "--out", str(out), cwd=tmp_path)
+    assert_files(out, "table2_tasks.csv", "table2_tasks.md", "runs.csv", "table2_tasks.json")
+    data = json.loads((out / "table2_tasks.json").read_text(encoding="utf-8"))
+    assert set(data["pools"]) == {"foam_wall", "tilted_spring"}
+    arms = {(r["arm"], name.split("_")[0]) for name, r in data["runs"].items()}
+    want = {"template", "none", "paper_rules", "full_rules", "K2", "K4", "verified"}
+    assert {a for a, _ in arms} == want
+    assert len(data["runs"]) == 2 * 2 * len(want)
+    for r in data["runs"].values():
+        if r["arm"] != "template":
+            assert r["share"] is None or 0 <= r["share"]["share"] <= 1
+
+
 def test_plan_verification_box_tiny(tmp_path):
     out = tmp_path / "vbox"
     run_script("plan_verification_box.py", "--tiny", "--out", str(out), cwd=tmp_path)
