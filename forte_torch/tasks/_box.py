@@ -387,15 +387,14 @@ def motion_trims(motion: Mapping[str, Any] | None, facts: SceneFacts) -> list[tu
     return []
 
 
-#: The box families' contact-target contract (rule set ``full``; the paper's rules lack it):
-#: least tracking weight of the approach (the template's: a weaker pull crosses the 15 cm
-#: to the face in more than half the step budget, or never), least push per control step
-#: of the phase that closes the gap to the face (the template's push: the rollouts predict
-#: no contact, so no force term steers the sampling, until the prior carries the hand
-#: there) and its largest force-upper weight (the template's), least push per control step along the push axis after the approach [m] (the template's
-#: hold), largest tracking weight along the push axis after the approach (a stiffer pull to
-#: the goal on the face holds the hand at the surface, short of the band), largest vertical
-#: tracking weight and least upward push per step [m] of a lifting phase (the template's).
+#: The box families' contact-target contract (rule set ``full``; the paper's rules lack it),
+#: each number the template's:
+#: least tracking weight of the approach (the model writes 0 to 3 there); least push per
+#: control step of the phase that closes the gap to the face (until contact the rollouts
+#: predict no force, so only the prior moves the hand to the box) and its largest
+#: force-upper weight; least push per control step along the push axis after the approach
+#: [m] (the hold's); largest tracking weight along the push axis after the approach;
+#: largest vertical tracking weight and least upward push per step [m] of a lifting phase.
 APPROACH_Q_MIN = 400.0
 CLOSE_PRIOR_M = 0.012
 CLOSE_RHO_MAX = 20.0
@@ -547,8 +546,7 @@ def contact_target_rules(ed: Any, facts: SceneFacts, cfg: ValidatorConfig, *,
                 if ph["rho"] > CLOSE_RHO_MAX:
                     ed.set("phases.1.rho", CLOSE_RHO_MAX,
                            f"the phase that closes the gap pushes the box ahead of the hand: rho "
-                           f"above {CLOSE_RHO_MAX:g} stops it where the rollout, which holds the "
-                           "box still, predicts a force above the band")
+                           f"at most {CLOSE_RHO_MAX:g} (the template's push)")
             if c["standoff_m"] > 0:
                 ed.set(f"phases.{i}.contact.standoff_m", 0.0,
                        "after the approach the goal sits on the face: a standoff pulls the hand "
