@@ -88,6 +88,11 @@ class PlannerConfig:
             planner replays the entries of this style only.
         decoder: model planners: ``jump_forward`` (the default: grammar-forced tokens fed
             without sampling; needs constrained decoding) or ``generate``.
+        keep_warm: model planners in a worker process (``smollm2``, ``transformers``,
+            ``hf:``): when the episode ends its worker, with the model it loaded, is kept
+            and lent to the next episode in this process whose planner differs at most in
+            ``seed`` (:func:`~forte_torch.planning.manager.warm_worker_count`). False: one
+            worker per episode, closed at its end.
         memory: model and cache planners: a plan-memory folder
             (:class:`~forte_torch.planning.memory.PlanMemory`); a first plan's prompt shows
             the nearest remembered successful plan as an example. None: no memory.
@@ -117,6 +122,7 @@ class PlannerConfig:
     decoder: str = DEFAULT_DECODER
     isolation: str = "auto"
     memory: str | None = None
+    keep_warm: bool = True
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS and not (is_hf_spec(self.name) and hf_model(self.name)) \
@@ -152,6 +158,11 @@ class PlannerConfig:
         if self.revision_mode not in _REVISION_MODES:
             raise ConfigError(f"planner.revision_mode must be one of {', '.join(_REVISION_MODES)}, "
                               f"got {self.revision_mode!r}")
+
+    @property
+    def is_model(self) -> bool:
+        """Whether this names a model planner (``smollm2``, ``transformers`` or ``hf:``)."""
+        return self.name in ("smollm2", "transformers") or is_hf_spec(self.name)
 
     def resolved_isolation(self) -> str:
         """``thread`` or ``process``: :attr:`isolation` with ``auto`` resolved for this planner."""

@@ -33,6 +33,9 @@ repairs), never the validated plan, whose bands derive from the declared stiffne
 
 from __future__ import annotations
 
+import atexit
+import dataclasses
+import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -57,7 +60,7 @@ from forte_torch.planning.validators import PlanChecks, validate_plan
 from forte_torch.planning.worker import PlannerWorker, ProcessCall, resolve_isolation
 from forte_torch.types import SceneFacts
 
-__all__ = ["PlanManager"]
+__all__ = ["PlanManager", "close_warm_workers", "warm_worker_count"]
 
 
 class PlanManager:
@@ -112,12 +115,18 @@ class PlanManager:
         #: the worker process that runs the calls (None: a thread per call)
         self.worker: PlannerWorker | None = None
         self._owns_worker = False
+        self._leased: PlannerConfig | None = None
         if isinstance(planner, PlannerWorker):
             self.worker = planner
+        elif self.isolation == "process" and isinstance(planner, PlannerConfig) \
+                and planner.is_model and planner.keep_warm:
+            self.worker, self._leased = _lease(planner), planner
         elif self.isolation == "process":
             self.worker, self._owns_worker = PlannerWorker(planner), True
-        self._callee: Any = (self.worker if self.worker is not None else
-                             make_planner(planner) if isinstance(planner, PlannerConfig) else planner)
+        self._callee: Any = (_Leased(self.worker, planner) if self._leased is not None
+                             else self.worker if self.worker is not None
+                             else make_planner(planner) if isinstance(planner, PlannerConfig)
+                             else planner)
         self.facts = facts
         self.checks = PlanChecks.of(checks)
         self.timeout_s = float(timeout_s)
@@ -203,8 +212,9 @@ class PlanManager:
     def close(self) -> None:
         """Drop a revision still in flight (the episode ended before it landed); counted as
         ``revision_not_landed``, not as a planner failure. Shuts down the worker process the
-        manager started (a shared :class:`PlannerWorker` stays up; a call of it still in
-        flight is cancelled). Idempotent; a later call starts a fresh worker."""
+        manager started, or gives a model planner's warm worker back for the next episode
+        (``PlannerConfig.keep_warm``; a shared :class:`PlannerWorker` stays up; a call of
+        either still in flight is cancelled). Idempotent; a later call starts a fresh worker."""
         if self._pending is not None:
             pending = self._pending[0]
             self._pending = None
@@ -213,6 +223,9 @@ class PlanManager:
                 pending.cancel()
         if self.worker is not None and self._owns_worker:
             self.worker.close()
+        if self._leased is not None and self.worker is not None:
+            _give_back(self._leased, self.worker)
+            self.worker = None
 
     def __enter__(self) -> PlanManager:
         return self
@@ -326,3 +339,70 @@ class PlanManager:
         if self.not_landed:
             out["revision_not_landed"] = self.not_landed
         return out
+
+
+# --------------------------------------------------------------------------- warm workers
+
+#: Idle planner workers of this process, by their planner's settings without the seed: a
+#: model planner's worker (and the model it loaded) outlives its episode and is lent to the
+#: next one (``PlannerConfig.keep_warm``).
+_IDLE: dict[PlannerConfig, list[PlannerWorker]] = {}
+_IDLE_LOCK = threading.Lock()
+
+
+def _warm_key(cfg: PlannerConfig) -> PlannerConfig:
+    return dataclasses.replace(cfg, seed=None)
+
+
+def _lease(cfg: PlannerConfig) -> PlannerWorker:
+    """An idle warm worker for ``cfg``'s model, or a new one (started now)."""
+    with _IDLE_LOCK:
+        idle = _IDLE.get(_warm_key(cfg), [])
+        while idle:
+            worker = idle.pop()
+            if worker.alive:
+                return worker
+            worker.close()
+    return PlannerWorker(_warm_key(cfg))
+
+
+def _give_back(cfg: PlannerConfig, worker: PlannerWorker) -> None:
+    """Keep a leased worker for the next episode (a dead one is closed instead)."""
+    if not worker.alive:
+        worker.close()
+        return
+    with _IDLE_LOCK:
+        _IDLE.setdefault(_warm_key(cfg), []).append(worker)
+
+
+def warm_worker_count() -> int:
+    """How many idle warm planner workers this process keeps."""
+    with _IDLE_LOCK:
+        return sum(len(v) for v in _IDLE.values())
+
+
+def close_warm_workers() -> None:
+    """Shut down every idle warm planner worker of this process (also done at exit)."""
+    with _IDLE_LOCK:
+        workers = [w for v in _IDLE.values() for w in v]
+        _IDLE.clear()
+    for w in workers:
+        w.close()
+
+
+atexit.register(close_warm_workers)
+
+
+class _Leased:
+    """A leased warm worker answering with one episode's planner settings (its seed)."""
+
+    def __init__(self, worker: PlannerWorker, config: PlannerConfig) -> None:
+        self.worker, self.config = worker, config
+
+    @property
+    def needs_image(self) -> bool:
+        return self.worker.needs_image
+
+    def start_call(self, context: PlanContext, *, checks: PlanChecks, timeout_s: float) -> ProcessCall:
+        return self.worker.start_call(context, checks=checks, timeout_s=timeout_s,
+                                      config=self.config)

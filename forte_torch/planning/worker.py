@@ -290,16 +290,20 @@ class PlannerWorker:
         return bool(info and info.get("needs_image"))
 
     # ---- calls
-    def start_call(self, context: PlanContext, *, checks: PlanChecks, timeout_s: float) -> ProcessCall:
+    def start_call(self, context: PlanContext, *, checks: PlanChecks, timeout_s: float,
+                   config: PlannerConfig | None = None) -> ProcessCall:
         """Send one call to the worker (starting one if needed) and return at once; the
-        :class:`ProcessCall` resolves by the deadline ``timeout_s`` after the worker got it."""
+        :class:`ProcessCall` resolves by the deadline ``timeout_s`` after the worker got it.
+        ``config``: answer with the planner of this :class:`PlannerConfig` instead of the
+        worker's own (built in the worker on first use and kept: a model it loaded stays
+        warm for it, see :class:`~forte_torch.planning.TransformersPlanner`)."""
         if not timeout_s > 0:
             raise ConfigError(f"timeout_s must be > 0 s, got {timeout_s!r}")
         with self._lock:
             if self._call is not None and not self._call.done():
                 raise PlannerError(f"planner worker {self.name!r} runs one call at a time and one "
                                    "is in flight; wait for its result() or cancel() it first")
-            call = ProcessCall(self, context, checks=checks, timeout_s=timeout_s)
+            call = ProcessCall(self, context, checks=checks, timeout_s=timeout_s, config=config)
             self._call = call
             try:
                 self.start()
@@ -404,12 +408,12 @@ class ProcessCall:
     """
 
     def __init__(self, worker: PlannerWorker, context: PlanContext, *, checks: PlanChecks,
-                 timeout_s: float) -> None:
+                 timeout_s: float, config: PlannerConfig | None = None) -> None:
         self.context = context
         self.timeout_s = float(timeout_s)
         self.started = time.perf_counter()
         self._worker = worker
-        self._request = ("call", context, checks, float(timeout_s))
+        self._request = ("call", context, checks, float(timeout_s), config)
         self._answer: PlanAttempt | None = None
         self._raised: BaseException | None = None
         self._finished = threading.Event()
@@ -512,6 +516,21 @@ def _watch_parent() -> None:
     threading.Thread(target=watch, name="forte-worker-parent", daemon=True).start()
 
 
+#: Planners a worker keeps built for the per-call configs it was sent (oldest dropped).
+_BUILT_MAX = 8
+
+
+def _configured(built: dict[PlannerConfig, Any], config: PlannerConfig) -> Any:
+    """The planner of ``config`` in this worker, built on first use."""
+    from forte_torch.planning.factory import make_planner
+
+    if config not in built:
+        if len(built) >= _BUILT_MAX:
+            built.pop(next(iter(built)))
+        built[config] = make_planner(config)
+    return built[config]
+
+
 def _serve(conn: Connection) -> None:
     """The worker's loop: build the planner, then answer calls until told to stop."""
     _watch_parent()
@@ -535,6 +554,7 @@ def _serve(conn: Connection) -> None:
                                            f"({type(exc).__name__}: {exc})")))
         return
     _send(conn, ("ready", info))
+    built: dict[PlannerConfig, Any] = {}
     while True:
         try:
             request = _recv(conn)
@@ -542,9 +562,10 @@ def _serve(conn: Connection) -> None:
             return  # the caller closed the connection
         if request is None:
             return
-        _kind, context, checks, timeout_s = request
+        _kind, context, checks, timeout_s, config = request
         try:
-            reply: tuple[str, Any] = ("answer", _call_now(planner, context, checks=checks,
+            callee = planner if config is None else _configured(built, config)
+            reply: tuple[str, Any] = ("answer", _call_now(callee, context, checks=checks,
                                                           timeout_s=timeout_s))
         except BaseException as exc:  # MissingDependencyError: re-raised by the caller
             reply = ("raised", _portable(exc))

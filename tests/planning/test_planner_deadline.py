@@ -235,6 +235,11 @@ def test_a_model_planner_stays_warm_in_its_worker(tiny_llama_dir):
                              checks="full", timeout_s=300.0)
         assert again.ok, again.failure
         assert mgr.worker.starts == 1 and mgr.worker.kills == 0  # one process, one model load
+    # the worker outlives the episode, warm for the next (keep_warm), until it is closed
+    from forte_torch.planning.manager import close_warm_workers, warm_worker_count
+
+    assert warm_worker_count() == 1
+    close_warm_workers()
     _assert_nothing_left(threads, children)
 
 
@@ -267,4 +272,8 @@ def test_a_vision_planner_gets_the_rendered_scene_in_its_worker(tiny_vlm_dir, mo
     # a vision model without its image fails the call ("needs context.image"): it got one
     assert summary.status in ("budget", "success"), (summary.status, summary.error)
     assert summary.planner_calls == 1 and summary.planner_failures == 0
+    from forte_torch.planning.manager import close_warm_workers, warm_worker_count
+
+    assert warm_worker_count() == 1  # kept warm for the next episode, until closed
+    close_warm_workers()
     _assert_nothing_left(threads, children)
