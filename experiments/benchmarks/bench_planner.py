@@ -40,6 +40,7 @@ from forte_torch.planning import (
 from forte_torch.planning.cache import prompt_style_of
 from forte_torch.planning.outcome import process_raw_text
 from forte_torch.planning.prompts import PlanContext
+from forte_torch.planning.schema import PhasePlan
 from forte_torch.sim.scenes import scene_facts
 
 
@@ -88,7 +89,9 @@ def cache_report(cache: Path, replays: int) -> dict:
         tok_s.append(e.data["meta"].get("tokens_per_s"))
         cp = CachedPlanner(cache, model_id=e.model_id, seed=e.seed,
                            prompt_style=prompt_style_of(e.data.get("meta", {})))
-        ctx = PlanContext(facts=facts, n_phases=e.data["meta"].get("n_phases", 3))
+        example = e.data["meta"].get("example")  # a memory-arm entry: its prompt shows one
+        ctx = PlanContext(facts=facts, n_phases=e.data["meta"].get("n_phases", 3),
+                          example=None if example is None else PhasePlan.model_validate(example))
         for _ in range(replays):
             t0 = time.perf_counter()
             prop = propose(cp, ctx)

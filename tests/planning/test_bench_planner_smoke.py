@@ -35,4 +35,4 @@ def test_bench_planner_runs_both_styles_cold_and_warm(tiny_llama_dir, tmp_path):
     assert arms["compact"]["plans"][0]["prompt_tokens"] > 0
     # the side-by-side table
     assert "arm | threads | load_s | cold_s | warm_s | tok/plan | tok/s" in res.stdout
-    assert "\ndefault | 1 |" in res.stdout and "\ncompact | 1 |" in res.stdout
+    assert "\nfull | 1 |" in res.stdout and "\ncompact | 1 |" in res.stdout

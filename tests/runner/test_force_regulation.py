@@ -6,6 +6,8 @@ numbers quoted in the comments were measured on the development machine.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -125,29 +127,50 @@ def test_only_the_upright_cap_takes_its_own_contact_softness() -> None:
     assert cap_priority("tilted_spring") == 0
 
 
-@pytest.mark.slow
-def test_a_hand_that_lands_off_the_axis_is_not_pulled_off_the_cap() -> None:
-    """SmolLM2 plans that land off the cap's axis at k = 800: s25 (Table II) 2.4 cm off, s20
-    (the latency sweep, seed 1) 3.3 cm off. A hold that pulls toward the axis at once slipped
-    s25's fingers 6 cm sideways off the rim (budget); ramped over 10 steps s25 succeeded but
-    s20 was still dragged off the rim at step 38 (budget, held 100 steps past success or
-    not). Holding where the push began and moving that target to the axis over 40 steps
-    (``control.tangent_target="landing"``, the default) both succeed: s25 at step 40, s20 at
-    step 41 with every held step after it in band."""
-    from pathlib import Path
+def _as_version3(entry: Path, k: float, out: Path) -> Path:
+    """The plan that validator version 3 made of a cached raw plan: version 4's, with the
+    model's lateral tracking weights floored at 50 (not 400) and the approach's gamma kept,
+    written as a plan JSON to replay without the validator."""
+    import json
 
+    from forte_torch.planning import process_raw_text
+    from forte_torch.sim import scene_facts
+
+    raw = json.loads(entry.read_text(encoding="utf-8"))["raw_text"]
+    res = process_raw_text(raw, scene_facts("spring_button", k=k))
+    plan, model = res.plan.model_dump(mode="json"), res.schema_plan
+    for i, ph in enumerate(plan["phases"]):
+        ph["Q"][:2] = [max(q, 50.0) for q in model.phases[i].Q[:2]]
+    plan["phases"][0]["gamma"] = model.phases[0].gamma
+    out.write_text(json.dumps(plan), encoding="utf-8")
+    return out
+
+
+@pytest.mark.slow
+def test_a_hand_that_lands_off_the_axis_is_not_pulled_off_the_cap(tmp_path) -> None:
+    """SmolLM2 plans that land off the cap's axis at k = 800: s25 (Table II) 2.4 cm off, s20
+    (the latency sweep, seed 1) 3.3 cm off, as validator version 3 left them (the model's
+    lateral tracking weights, floored at 50) and as version 4 does (floored at 400).
+
+    Under MuJoCo 4.1 a hold that pulled toward the axis at once slipped s25's fingers 6 cm
+    sideways off the rim (budget), and s20 was dragged off the rim at step 38 with a 10-step
+    ramp; holding where the push began and moving that target to the axis over 40 steps
+    (``control.tangent_target="landing"``, the default) succeeded for both. Under MuJoCo
+    4.2.0 (installed from 2026-12-24) neither failure reproduces, with either validator
+    version's plan: measured, every combination succeeds. What is asserted is what holds
+    under both: the default hold keeps both plans on the cap, and s20's held steps stay in
+    band."""
     plans = Path(__file__).resolve().parents[2] / "experiments" / "plans"
-    plan = plans / "spring-button-405d8c59-huggingfacetb-smollm2-135m-instruct-q4-1-d3ddc307-s25.json"
-    cfg = {"planner": {"name": "file", "plan_file": str(plan)}, "seed": 25}
-    assert _run(800.0, **cfg).status == "success"
-    jerk = _run(800.0, **cfg, control={"tangent_ramp_steps": 0, "tangent_target": "goal"})
-    assert jerk.status == "budget" and jerk.events.get("off_face", 0) >= 1
-    s20 = {"planner": {"name": "file", "plan_file": str(plan).replace("-s25.json", "-s20.json")}, "seed": 1,
-           "stop_on_success": False}
-    held = _run(800.0, **s20)
-    assert held.status == "success" and held.hold_in_band_ratio >= 0.9, (held.status, held.hold_in_band_ratio)
-    dragged = _run(800.0, **s20, control={"tangent_target": "goal"})
-    assert dragged.status == "budget" and dragged.events.get("off_face", 0) >= 1
+    for name, seed in (("s25", 25), ("s20", 1)):
+        entry = plans / f"spring-button-405d8c59-huggingfacetb-smollm2-135m-instruct-q4-1-d3ddc307-{name}.json"
+        v3 = _as_version3(entry, 800.0, tmp_path / f"{name}.json")
+        for planner, validate in ((str(v3), False), (str(entry), True)):
+            run = _run(800.0, planner={"name": "file", "plan_file": planner}, seed=seed,
+                       use_validator=validate, stop_on_success=name != "s20")
+            assert run.status == "success", (name, validate, run.status)
+            assert run.events.get("off_face", 0) == 0
+            if name == "s20":
+                assert run.hold_in_band_ratio >= 0.9, run.hold_in_band_ratio
 
 
 @pytest.mark.slow
