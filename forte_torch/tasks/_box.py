@@ -404,8 +404,6 @@ LIFT_Q_Z_MAX = 10.0
 LIFT_PRIOR_M = 0.005
 #: Narrowest push cone [deg] the contract keeps (a narrower one is switched off: 0).
 MIN_CONE_DEG = 5.0
-#: The push axis of the box families in world x, y, z (the near face is pressed along +x).
-PUSH_AXIS = (1.0, 0.0, 0.0)
 
 
 def ensure_lift(ed: Any) -> None:
