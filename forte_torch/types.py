@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 from forte_torch.exceptions import ConfigError
 
@@ -102,6 +104,17 @@ class SceneFacts:
             raise ConfigError(f"declared_stiffness must be > 0 N/m, got {self.declared_stiffness}")
         if self.force_budget <= 0:
             raise ConfigError(f"force_budget must be > 0 N, got {self.force_budget}")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SceneFacts:
+        """The facts a JSON record of them (``dataclasses.asdict`` through JSON: lists for
+        the tuple fields) was written from, with its family checked (:meth:`check_family`).
+        Raises ``TypeError`` / :class:`ConfigError` for a record that does not rebuild."""
+        kw = dict(data)
+        for key in ("objects", "press_axis", "contact_point", "force_band"):
+            if kw.get(key) is not None:
+                kw[key] = tuple(kw[key])
+        return cls(**kw).check_family()
 
     def check_family(self) -> SceneFacts:
         """``self``, once ``task_family`` is found to name a registered task family.

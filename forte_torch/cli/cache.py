@@ -41,9 +41,13 @@ def run(args: argparse.Namespace) -> int:
     if not directory.is_dir():
         raise ConfigError(f"plan cache folder {str(directory)!r} does not exist")
     if args.action == "list":
-        from forte_torch.planning.cache import entry_record_problems
+        from forte_torch.planning.cache import CacheProblem, entry_record_problems
 
-        for e in load_cache_entries(directory):
+        unreadable: list[CacheProblem] = []
+        entries = load_cache_entries(directory, unreadable)
+        for p in unreadable:
+            print(f"{p.file}  {p.what}")
+        for e in entries:
             bad = entry_record_problems(e.data)
             if bad:
                 print(f"{e.path.name}  malformed: {bad[0]}")
@@ -51,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{e.path.name}  model={e.model_id}  seed={e.seed}  prompt={e.prompt_hash[:8]}  "
                   f"validator=v{e.validator_version}/{e.validator_rules}  "
                   f"{'ok' if e.data.get('validated_plan') is not None else 'rejected'}")
-        return 0
+        return 0  # a listing: what is wrong with a file is on its line (`verify` checks)
     if args.action == "rekey":
         moved = rekey_cache(directory)
         print(f"rekeyed {len(moved)} entr{'y' if len(moved) == 1 else 'ies'}")

@@ -17,6 +17,7 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from forte_torch.exceptions import ConfigError
 
@@ -54,6 +55,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from forte_torch._safe_io import check_target
+
+    check_target(Path(args.out), "PNG image")  # a link, a FIFO or a folder: refused before any work
+    if args.mp4:
+        check_target(Path(args.mp4), "MP4 video")
     os.environ["MUJOCO_GL"] = args.gl or os.environ.get("MUJOCO_GL") or "egl"
 
     import numpy as np

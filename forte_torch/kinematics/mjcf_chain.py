@@ -62,8 +62,10 @@ def load_mjcf(path: str | Path) -> tuple[str, dict[str, bytes]]:
     Raises:
         ConfigError: a referenced asset file does not exist (the message names it).
     """
+    from forte_torch._safe_io import LIMITS, read_bytes, read_text
+
     path = Path(path)
-    xml = path.read_text()
+    xml = read_text(path, what="MJCF file", limit=LIMITS["model file"])
     root = ET.fromstring(xml)
     compiler = root.find("compiler")
     base = path.parent
@@ -84,10 +86,10 @@ def load_mjcf(path: str | Path) -> tuple[str, dict[str, bytes]]:
             if el.tag not in _ASSET_TAGS or not fname:
                 continue
             fpath = dirs[el.tag] / fname
-            if not fpath.is_file():
+            if not fpath.exists():
                 raise ConfigError(f"MJCF {path.name} references {el.tag} file {fname!r}, "
                                   f"which does not exist at {fpath}")
-            assets[fname] = fpath.read_bytes()
+            assets[fname] = read_bytes(fpath, what=f"MJCF {el.tag} file", limit=LIMITS["model file"])
     return xml, assets
 
 

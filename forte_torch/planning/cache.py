@@ -90,17 +90,10 @@ def prompt_style_of(meta: Mapping[str, Any]) -> str:
     return str(meta.get("prompt_style", LEGACY_META["prompt_style"]))
 
 
-_TUPLE_FIELDS = ("objects", "press_axis", "contact_point", "force_band")
-
-
 def facts_from_dict(data: Mapping[str, Any]) -> SceneFacts:
     """The :class:`SceneFacts` an entry's ``facts`` record was written from (its family
-    registered on this machine: :meth:`SceneFacts.check_family`)."""
-    kw = dict(data)
-    for key in _TUPLE_FIELDS:
-        if kw.get(key) is not None:
-            kw[key] = tuple(kw[key])
-    return SceneFacts(**kw).check_family()
+    registered on this machine): :meth:`SceneFacts.from_dict`."""
+    return SceneFacts.from_dict(data)
 
 
 def cache_root() -> Path:
@@ -445,19 +438,30 @@ def _entry_problems(entry: CacheEntry, osc: Any) -> list[CacheProblem]:
         if d.get(key) != json.loads(json.dumps(derived[key])):
             out.append(CacheProblem(name, f"stale {key}: the current validator ({entry.validator_rules} "
                                     f"rules) derives something else from the raw text"))
+    from forte_torch._safe_io import LIMITS, UnreadableFileError, read_json, read_text
+
+    root = entry.path.parent
     raw = entry.path.with_suffix(".raw.txt")
-    if raw.is_file() and entry.raw_text is not None and raw.read_text(encoding="utf-8") != entry.raw_text:
-        out.append(CacheProblem(raw.name, "differs from the entry's raw_text"))
-    plan_file = entry.path.with_suffix(".plan.json")
-    if plan_file.exists():
+    if os.path.lexists(raw) and entry.raw_text is not None:
         try:
-            stored_plan = json.loads(plan_file.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
+            stored_raw: str | None = read_text(raw, what="plan cache file", limit=LIMITS["plan"],
+                                               root=root)
+        except UnreadableFileError as exc:
+            stored_raw = None
+            out.append(CacheProblem(raw.name, f"not read: {_reason(exc, raw)}"))
+        if stored_raw is not None and stored_raw != entry.raw_text:
+            out.append(CacheProblem(raw.name, "differs from the entry's raw_text"))
+    plan_file = entry.path.with_suffix(".plan.json")
+    if os.path.lexists(plan_file):
+        try:
+            stored_plan: Any = read_json(plan_file, what="plan cache file", limit=LIMITS["plan"],
+                                         root=root, expect=None)
+        except UnreadableFileError as exc:
             stored_plan = exc
         if derived["validated_plan"] is None:
             out.append(CacheProblem(plan_file.name, "exists, but the validator rejects the plan"))
         elif isinstance(stored_plan, Exception):
-            out.append(CacheProblem(plan_file.name, f"cannot be read as JSON: {stored_plan}"))
+            out.append(CacheProblem(plan_file.name, f"not read: {_reason(stored_plan, plan_file)}"))
         elif stored_plan != json.loads(json.dumps(derived["validated_plan"])):
             out.append(CacheProblem(plan_file.name, "is not the validated plan"))
     return out
@@ -467,8 +471,8 @@ def verify_cache(directory: str | Path, *, osc: Any) -> tuple[int, list[CachePro
     """Re-derive every entry of ``directory`` from its raw text and facts; returns the number
     of entries and every disagreement (none: the cache tells the truth). ``osc``: the OSC
     configuration this machine's episodes run with (see :func:`machine_facts`)."""
-    entries = load_cache_entries(directory)
     problems: list[CacheProblem] = []
+    entries = load_cache_entries(directory, problems)
     for e in entries:
         problems += _entry_problems(e, osc)
     return len(entries), problems
@@ -480,7 +484,7 @@ def refresh_cache(directory: str | Path, *, osc: Any) -> list[str]:
     rewritten. Entries whose prompt no longer matches are left alone (they are another
     prompt's, and ``verify`` keeps reporting them). ``osc`` as in :func:`verify_cache`."""
     changed = []
-    for e in load_cache_entries(directory):
+    for e in load_cache_entries(directory, []):  # unreadable files: `verify` reports them
         problems = _entry_problems(e, osc)
         if not problems or any("prompt" in p.what or "facts" in p.what or "malformed" in p.what
                                or "lookup" in p.what or "robot model" in p.what for p in problems):
@@ -507,7 +511,7 @@ def rekey_cache(directory: str | Path) -> list[tuple[str, str]]:
     Returns ``(old name, new name)`` pairs; a name already taken is refused.
     """
     moved = []
-    for e in load_cache_entries(directory):
+    for e in load_cache_entries(directory, []):  # unreadable files: `verify` reports them
         if entry_record_problems(e.data):
             continue
         try:
@@ -542,20 +546,47 @@ def rekey_cache(directory: str | Path) -> list[tuple[str, str]]:
     return moved
 
 
-def load_cache_entries(directory: str | Path) -> list[CacheEntry]:
-    """Every cache entry in ``directory`` (sorted by file name)."""
+def load_cache_entries(directory: str | Path,
+                       problems: list[CacheProblem] | None = None) -> list[CacheEntry]:
+    """Every cache entry in ``directory`` (sorted by file name).
+
+    Every ``*.json`` file is read with :func:`~forte_torch._safe_io.read_json` (a regular
+    file of at most 4 MiB, never through a link, no NaN): one that cannot be read (a link, a
+    FIFO, a folder, an unreadable, huge or non-JSON file) is no entry, and with ``problems``
+    given its one-line reason is appended there (``forte cache verify`` reports it); without
+    it, such a file is an :class:`~forte_torch._safe_io.UnreadableFileError`. A JSON value
+    without the cache format is not an entry and is passed over (a ``.plan.json``
+    companion silently; any other file with a ``problems`` line)."""
+    from forte_torch._safe_io import LIMITS, UnreadableFileError, list_files, read_json
+
     directory = Path(directory)
     if not directory.is_dir():
         return []
     entries = []
-    for p in sorted(directory.glob("*.json")):
+    for p in list_files(directory, ".json"):
         try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-        except ValueError as exc:
-            raise PlannerError(f"plan cache file {p.name} is not valid JSON: {exc}") from exc
+            data = read_json(p, what="plan cache file", limit=LIMITS["cache entry"], root=directory,
+                             expect=None)
+        except UnreadableFileError as exc:
+            if problems is None:
+                raise
+            problems.append(CacheProblem(p.name, f"not read: {_reason(exc, p)}"))
+            continue
         if isinstance(data, dict) and data.get("format") == CACHE_FORMAT:
             entries.append(CacheEntry(p, data))
+        elif problems is not None and not p.name.endswith(".plan.json"):
+            what = f"a JSON object with format {data.get('format')!r}" if isinstance(data, dict) \
+                else f"a JSON {type(data).__name__}"
+            problems.append(CacheProblem(p.name, f"not a cache entry ({what}; an entry is a JSON "
+                                         f"object with \"format\": {CACHE_FORMAT}); no lookup reads it"))
     return entries
+
+
+def _reason(exc: Exception, path: Path) -> str:
+    """The part of a reader's one-line error after the file's name."""
+    text = str(exc)
+    head = f"{str(path)!r} "
+    return text.split(head, 1)[1] if head in text else text
 
 
 class CachedPlanner(TextPlanner):
@@ -613,7 +644,8 @@ class CachedPlanner(TextPlanner):
         styles = PROMPT_STYLES if self.prompt_style is None else (self.prompt_style,)
         hashes = {st: prompt_hash(self.messages(context, st)) for st in styles}
         fh = facts_hash(context.facts)
-        for e in load_cache_entries(self.directory):
+        unreadable: list[CacheProblem] = []  # no entry; `forte cache verify` names each one
+        for e in load_cache_entries(self.directory, unreadable):
             if entry_record_problems(e.data):
                 continue  # malformed: `forte cache verify` names what is wrong with it
             style = prompt_style_of(e.data.get("meta", {}))
@@ -671,13 +703,13 @@ class FilePlanner:
     name = "file"
 
     def __init__(self, path: str | Path) -> None:
+        from forte_torch._safe_io import LIMITS, UnreadableFileError, loads_json, read_text
+
         self.path = Path(path)
-        if not self.path.is_file():
-            raise ConfigError(f"plan file {str(self.path)!r} does not exist")
-        text = self.path.read_text(encoding="utf-8")
+        text = read_text(self.path, what="plan file", limit=LIMITS["cache entry"])
         try:
-            data = json.loads(text)
-        except ValueError:
+            data = loads_json(text, what="plan file")
+        except UnreadableFileError:
             data = None  # raw model text: replayed as is (and fails to parse if it is not a plan)
         if isinstance(data, dict) and "raw_text" in data and "format" in data:
             if data["raw_text"] is None:

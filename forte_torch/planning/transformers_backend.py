@@ -375,8 +375,17 @@ def _as_image(image: Any) -> Any:
     if isinstance(image, Image.Image):
         return image.convert("RGB")
     if isinstance(image, (str, Path)):
-        with Image.open(image) as im:
-            return im.convert("RGB")
+        import io
+
+        from forte_torch._safe_io import LIMITS, read_bytes
+
+        data = read_bytes(Path(image), what="scene image", limit=LIMITS["image"])
+        try:
+            with Image.open(io.BytesIO(data)) as im:
+                return im.convert("RGB")
+        except (OSError, ValueError, Image.DecompressionBombError) as exc:
+            raise ConfigError(f"scene image {str(image)!r} is not an image Pillow reads "
+                              f"({type(exc).__name__}: {exc}); give a PNG or JPEG file") from None
     import numpy as np
 
     arr = np.asarray(image)
@@ -439,8 +448,10 @@ class TransformersPlanner(TextPlanner):
         try:
             if not folder.is_dir() and _looks_like_model_id(self.config.model):
                 folder = _from_hub_cache(self.config.model)
-            cfg = json.loads((folder / "config.json").read_text(encoding="utf-8"))
-        except (OSError, ValueError, PlannerError):
+            from forte_torch._safe_io import LIMITS, read_json
+
+            cfg = read_json(folder / "config.json", what="model config", limit=LIMITS["model file"])
+        except (OSError, ValueError, PlannerError):  # UnreadableFileError is a ValueError
             return False
         return isinstance(cfg, dict) and cfg.get("vision_config") is not None
 

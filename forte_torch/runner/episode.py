@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 
 import torch
 
-from forte_torch._safe_io import check_output_dir, make_output_dir, refuse_symlink
+from forte_torch._safe_io import check_output_dir, check_target, make_output_dir
 from forte_torch.control.config import ControllerConfig
 from forte_torch.control.controller import ControllerRow
 from forte_torch.estimation.friction import FrictionEstimator
@@ -496,7 +496,8 @@ def _prepare_run_dir(cfg: EpisodeConfig) -> Path | None:
         return None
     run_dir = make_output_dir(cfg.out_dir, "out_dir", use="a run folder")
     for name in (CONFIG_FILE, STEPS_FILE, SUMMARY_FILE, PLOT_FILE, VIDEO_FILE):
-        refuse_symlink(run_dir / name, "run file")  # a planted link: refused before the run
+        # a planted link, FIFO, device or folder: refused before the run
+        check_target(run_dir / name, "run file")
     try:
         (run_dir / SUMMARY_FILE).unlink(missing_ok=True)
         write_json(run_dir / CONFIG_FILE, cfg.resolved())

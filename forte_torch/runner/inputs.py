@@ -12,8 +12,10 @@ Python API's :meth:`~forte_torch.runner.EpisodeConfig.model_validate`) passes th
   nested section: plant, faults, osc, mppi, estimator, control, monitor, planner and
   ``scene_params``) and reports, by dotted path, a boolean or a string where a number is
   expected, a number or a string where a boolean is expected, and a NaN or an infinity
-  in any number field. No config field accepts a non-finite number, so ``NaN`` can never
-  switch a threshold off. Pydantic alone would read ``true`` as 1 and ``"3"`` as 3.
+  in any number field, and a number with a decimal point or an exponent (``3.0``,
+  ``1e3``) where an integer is expected, as ``--steps 3.0`` is refused on the command line.
+  No config field accepts a non-finite number, so ``NaN`` can never switch a threshold off.
+  Pydantic alone would read ``true`` as 1, ``"3"`` as 3 and ``3.0`` as 3.
 
 This module imports neither torch nor MuJoCo.
 """
@@ -32,33 +34,14 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from forte_torch._safe_io import JSON_MAX_DEPTH, nesting_depth
 from forte_torch.exceptions import ConfigError
 
 __all__ = ["MAX_DEPTH", "field_types", "nesting_depth", "number_problems", "parse_json", "parse_json_or_text",
            "parse_toml"]
 
 #: Deepest nesting of objects and arrays accepted in JSON and TOML config input.
-MAX_DEPTH = 32
-
-
-def nesting_depth(obj: Any) -> int:
-    """Levels of nested mappings and lists/tuples in ``obj`` (a scalar: 0), found without
-    recursion."""
-    deepest = 0
-    stack = [(obj, 1)]
-    while stack:
-        node, level = stack.pop()
-        if isinstance(node, Mapping):
-            children: Any = node.values()
-        elif isinstance(node, list | tuple):
-            children = node
-        else:
-            continue
-        deepest = max(deepest, level)
-        if level > MAX_DEPTH:  # deep enough to refuse; no need to walk the rest
-            break
-        stack.extend((child, level + 1) for child in children)
-    return deepest
+MAX_DEPTH = JSON_MAX_DEPTH
 
 
 def _too_deep(what: str) -> ConfigError:
@@ -179,6 +162,9 @@ def _scalar_problem(v: Any, opts: list[Any], path: str) -> str | None:
             return f"{path} must be a finite number, got {_shown(v)}"
         if wants_bool and not wants_number:
             return f"{path} must be true or false, got {_shown(v)}"
+        if isinstance(v, float) and int in opts and float not in opts:
+            # as on the command line (--steps 3.0 is refused): 3.0 and 1e3 are not integers
+            return f"{path} must be an integer, got {_shown(v)} (write it without a decimal point or exponent)"
     elif isinstance(v, str) and not takes_text:
         if wants_number:
             return f"{path} must be {number}, got {_shown(v)} (a string)"

@@ -15,11 +15,13 @@ import hashlib
 import io
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 from forte_torch._safe_io import open_text_nofollow, write_bytes_nofollow, write_text_nofollow
+from forte_torch.exceptions import ConfigError
 
 __all__ = [
     "CONFIG_FILE",
@@ -69,13 +71,16 @@ def jsonable(value: Any) -> Any:
 
 
 def read_config(run_dir: str | Path) -> dict[str, Any] | None:
-    """A run folder's ``config.json`` as a JSON object, or None (missing, unreadable, not
-    JSON, nested too deeply, or not an object)."""
+    """A run folder's ``config.json`` as a JSON object, or None (missing, not a regular file,
+    bigger than 1 MiB, not UTF-8 JSON, holding NaN, nested too deeply, or not an object;
+    see :func:`~forte_torch._safe_io.read_json`)."""
+    from forte_torch._safe_io import LIMITS, read_json
+
     try:
-        data = json.loads((Path(run_dir) / CONFIG_FILE).read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError):
+        return read_json(Path(run_dir) / CONFIG_FILE, what="run config", limit=LIMITS["config"],
+                         root=run_dir)
+    except ConfigError:
         return None
-    return data if isinstance(data, dict) else None
 
 
 def write_json(path: Path, data: Any) -> Path:
@@ -131,10 +136,14 @@ class StepLog:
 
 
 def log_digest(path: str | Path) -> tuple[int, str]:
-    """``(lines, sha256 hex)`` of a step log as it is on disk."""
+    """``(lines, sha256 hex)`` of a step log as it is on disk (a regular file of at most
+    1 GiB, never read through a link: else a one-line
+    :class:`~forte_torch._safe_io.UnreadableFileError`)."""
+    from forte_torch._safe_io import LIMITS, open_regular
+
     h = hashlib.sha256()
     n = 0
-    with Path(path).open("rb") as fh:
+    with open_regular(path, what="step log", limit=LIMITS["step log"]) as fh:
         for line in fh:
             h.update(line)
             n += 1
@@ -144,18 +153,25 @@ def log_digest(path: str | Path) -> tuple[int, str]:
 def read_step_records(run_dir: str | Path) -> list[dict[str, Any]]:
     """The step records of a run folder as a list of dicts, one per line of ``steps.jsonl``
     (a truncated last line is ignored). The fields: :data:`forte_torch.runner.fields.STEP_FIELDS`."""
-    out = []
+    from forte_torch._safe_io import LIMITS, read_text
+
+    out: list[dict[str, Any]] = []
     path = Path(run_dir) / STEPS_FILE
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise FileNotFoundError(f"no {STEPS_FILE} in {str(run_dir)!r}: pass a run folder "
                                 "(one that holds config.json, steps.jsonl and summary.json)")
-    for line in path.read_text(encoding="utf-8").splitlines():
+    text = read_text(path, what="step log", limit=LIMITS["step log"], root=run_dir)
+    for line in text.splitlines():
         if not line.strip():
             continue
         try:
-            out.append(json.loads(line))
+            rec = json.loads(line)
         except ValueError:
             break
+        if not isinstance(rec, dict):
+            raise ConfigError(f"step log {str(path)!r}: line {len(out) + 1} is not a JSON object "
+                              "(a step record); every line of a step log is one")
+        out.append(rec)
     return out
 
 

@@ -260,28 +260,28 @@ def summary_digest(summary: Mapping[str, Any], config: Mapping[str, Any]) -> str
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def load_summary(path: str | Path) -> tuple[EpisodeSummary, dict[str, Any]]:
+def load_summary(path: str | Path, *, root: str | Path | None = None) -> tuple[EpisodeSummary, dict[str, Any]]:
     """``(summary, the JSON object as read)`` of a ``summary.json``; raises
-    :class:`SummaryError` in one line for a file that is not there or not a file, not
-    UTF-8, not JSON, not a JSON object, or a field of the wrong type."""
+    :class:`SummaryError` in one line for a file that is not there or not a regular file (a
+    symlink, a FIFO, a device, a folder: none is followed or opened), bigger than 4 MiB, not
+    UTF-8, not JSON, holding NaN or an infinity, not a JSON object, or with a field of the
+    wrong type. ``root``: the folder the search started from; a link above the file that
+    leads out of it is refused too."""
+    from forte_torch._safe_io import LIMITS, UnreadableFileError, UnsafePathError, read_json
+
     path = Path(path)
-    if path.is_dir():
-        raise SummaryError(f"{path.name} is a folder, not a file")
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise SummaryError(f"{path.name} is not UTF-8 text") from None
-    except OSError as exc:
-        raise SummaryError(f"{path.name} cannot be read: {exc.strerror or exc}") from None
-    try:
-        data = json.loads(text)
-    except ValueError as exc:
-        raise SummaryError(f"{path.name} is not valid JSON ({exc})") from None
-    except RecursionError:
-        raise SummaryError(f"{path.name} is nested too deeply to be a summary") from None
-    if not isinstance(data, dict):
-        raise SummaryError(f"{path.name} must hold a JSON object of fields, got {_kind(data)}")
+        data = read_json(path, what="summary", limit=LIMITS["summary"], root=root)
+    except (UnreadableFileError, UnsafePathError) as exc:
+        raise SummaryError(_after_name(str(exc), path)) from None
     return EpisodeSummary.from_dict(data), data
+
+
+def _after_name(text: str, path: Path) -> str:
+    """A reader's error about ``path`` as ``summary.json <why>`` (the file's name, not its
+    whole path: the caller names the folder)."""
+    head = f"{str(path)!r} "
+    return f"{path.name} {text.split(head, 1)[1]}" if head in text else text
 
 
 def round_value(x: Any, nd: int = 6) -> Any:

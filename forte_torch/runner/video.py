@@ -54,14 +54,12 @@ class VideoRecorder:
             self._bar = None
         if not self.frames:
             return None
-        from forte_torch._safe_io import replaced_via_private_dir
         from forte_torch.sim.render import write_mp4
 
         bar = _bar(self.progress, total=1, desc=f"writing {path.name} ({len(self.frames)} frames)",
                    unit="file")
-        try:  # ffmpeg opens the path itself: give it one in a private folder, then rename
-            with replaced_via_private_dir(path, what=f"video {path.name}") as tmp:
-                write_mp4(tmp, self.frames, fps=self.plant.config.control_hz / self.every)
+        try:  # write_mp4 gives ffmpeg a path in a private folder, then renames it into place
+            write_mp4(path, self.frames, fps=self.plant.config.control_hz / self.every)
         finally:
             if bar is not None:
                 bar.update(1)

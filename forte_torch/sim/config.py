@@ -103,14 +103,22 @@ class FaultConfig:
         return self != FaultConfig()
 
 
+#: Finest physics step [s] a plant accepts (a 20 Hz control step is then 5000 physics steps).
+TIMESTEP_MIN = 1e-5
+#: Fastest control rate [Hz] a plant accepts.
+CONTROL_HZ_MAX = 1000.0
+#: Most physics steps one control step may take.
+SUBSTEPS_MAX = 5000
+
+
 @dataclass(frozen=True, kw_only=True)
 class PlantConfig:
     """Plant settings.
 
     Attributes:
-        timestep: physics step [s] (paper: 0.002).
-        control_hz: control rate [Hz] (paper: 20); ``1 / (control_hz * timestep)`` must be an
-            integer (the number of substeps).
+        timestep: physics step [s] (paper: 0.002), in [1e-5, 0.01].
+        control_hz: control rate [Hz] (paper: 20), at most 1000; ``1 / (control_hz *
+            timestep)`` must be an integer from 1 to 5000 (the number of substeps).
         osc: OSC gains and limits.
         backend: ``"numpy"`` (default, fast) or ``"torch"`` (reference) inner loop.
         faults: sensing noise, NaN readings, latency, state corruption and torque spikes
@@ -133,14 +141,17 @@ class PlantConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "backend", OSCBackend.parse(self.backend))
-        if not (math.isfinite(self.timestep) and 0 < self.timestep <= 0.01):
-            raise ConfigError(f"PlantConfig.timestep must lie in (0, 0.01] s, got {self.timestep!r}")
-        if not (math.isfinite(self.control_hz) and self.control_hz > 0):
-            raise ConfigError(f"PlantConfig.control_hz must be > 0 Hz, got {self.control_hz!r}")
+        if not (math.isfinite(self.timestep) and TIMESTEP_MIN <= self.timestep <= 0.01):
+            raise ConfigError(f"PlantConfig.timestep must lie in [{TIMESTEP_MIN:g}, 0.01] s, got "
+                              f"{self.timestep!r}")
+        if not (math.isfinite(self.control_hz) and 0 < self.control_hz <= CONTROL_HZ_MAX):
+            raise ConfigError(f"PlantConfig.control_hz must lie in (0, {CONTROL_HZ_MAX:g}] Hz, got "
+                              f"{self.control_hz!r}")
         n = 1.0 / (self.control_hz * self.timestep)
-        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+        if abs(n - round(n)) > 1e-6 or not 1 <= round(n) <= SUBSTEPS_MAX:
             raise ConfigError(
-                f"1 / (control_hz * timestep) must be a positive integer, got {n:.6g} "
+                f"1 / (control_hz * timestep) must be an integer from 1 to {SUBSTEPS_MAX} (the "
+                f"physics steps of one control step), got {n:.6g} "
                 f"(control_hz={self.control_hz}, timestep={self.timestep})"
             )
         if not self.max_qacc > 0:

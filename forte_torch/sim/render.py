@@ -129,9 +129,10 @@ def write_png(path: str | Path, rgb: np.ndarray) -> Path:
 
     png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
            + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
-    path = Path(path)
-    path.write_bytes(png)
-    return path
+    from forte_torch._safe_io import write_bytes_nofollow
+
+    # atomically, never through a symlink or onto a FIFO or device
+    return write_bytes_nofollow(Path(path), png, what="PNG image")
 
 
 def write_mp4(path: str | Path, frames: list[np.ndarray], fps: float = 20.0) -> Path:
@@ -144,7 +145,15 @@ def write_mp4(path: str | Path, frames: list[np.ndarray], fps: float = 20.0) -> 
         ) from err
     if not frames:
         raise ConfigError("write_mp4 needs at least one frame")
+    from forte_torch._safe_io import replaced_via_private_dir
+
     path = Path(path)
+    with replaced_via_private_dir(path, what="MP4 video") as tmp:  # ffmpeg opens the path
+        _write_mp4_at(tmp, frames, fps, imageio)
+    return path
+
+
+def _write_mp4_at(path: Path, frames: list[np.ndarray], fps: float, imageio: Any) -> None:
     try:
         writer = imageio.get_writer(str(path), fps=fps, codec="libx264", macro_block_size=1)
     except (ImportError, ValueError, RuntimeError) as err:
@@ -154,4 +163,3 @@ def write_mp4(path: str | Path, frames: list[np.ndarray], fps: float = 20.0) -> 
     with writer:
         for f in frames:
             writer.append_data(np.asarray(f, dtype=np.uint8))
-    return path

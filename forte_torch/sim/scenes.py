@@ -41,10 +41,12 @@ __all__ = [
     "HAND_BODIES",
     "HOME_QPOS",
     "NOMINAL_FORCE_BUDGET",
+    "ParamRange",
     "Scene",
     "SceneSpec",
     "available_scenes",
     "band_param",
+    "check_params",
     "floor_xml",
     "fmt",
     "make_scene",
@@ -52,6 +54,7 @@ __all__ = [
     "num_param",
     "resolve_params",
     "scene_facts",
+    "scene_ranges",
 ]
 
 #: Home joint configuration [rad] (REFERENCE.md): gripper pointing down.
@@ -133,6 +136,45 @@ def band_param(name: str, value: Any, *, top: float = 100.0) -> tuple[float, flo
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi <= top):
         raise SceneError(f"{name} must satisfy 0 <= lo < hi <= {top:g} [N], got ({lo:g}, {hi:g})")
     return lo, hi
+
+
+@dataclass(frozen=True)
+class ParamRange:
+    """The one range a scene parameter accepts: a number in ``[lo, hi]`` (either end open,
+    or None: unbounded), or with ``band=True`` a force band ``(lo, hi)`` with
+    ``0 <= lo < hi <= hi`` [N]. ``unit`` and ``note`` go into the error message.
+
+    Every scene parameter a family declares has one (:attr:`SceneSpec.ranges`), and
+    :func:`check_params` applies them before the family's own checks of how parameters fit
+    together (a band the foam's travel reaches, a k the plant integrates stably)."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    unit: str = ""
+    note: str = ""
+    band: bool = False
+
+    def check(self, name: str, value: Any) -> Any:
+        """``value`` as a float (a band: a pair of floats) when it is in range; else a
+        one-line :class:`SceneError` naming the parameter and the range."""
+        if self.band:
+            return band_param(name, value, top=self.hi if self.hi is not None else 100.0)
+        what = f" [{self.unit}]" if self.unit else ""
+        if self.note:
+            what += f" ({self.note})"
+        return num_param(name, value, lo=self.lo, hi=self.hi, lo_open=self.lo_open,
+                         hi_open=self.hi_open, what=what)
+
+    def __str__(self) -> str:
+        if self.band:
+            return f"a band 0 <= lo < hi <= {self.hi if self.hi is not None else 100.0:g} N"
+        left = "(" if self.lo_open or self.lo is None else "["
+        right = ")" if self.hi_open or self.hi is None else "]"
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"{left}{lo}, {hi}{right}" + (f" {self.unit}" if self.unit else "")
 
 
 def resolve_params(name: str, defaults: Mapping[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
@@ -218,6 +260,9 @@ class SceneSpec:
         contact_pairs: group pairs whose contact force is logged as ground truth.
         home_qpos: (7,) arm configuration [rad] the plant resets to.
         kp_rot: the OSC's rotational gain [1/s^2] of the scene (:attr:`Scene.kp_rot`).
+        ranges: parameter name -> the :class:`ParamRange` it accepts, checked by
+            :func:`check_params` before ``validate`` runs (which then checks only how the
+            parameters fit together). Every parameter in ``defaults`` should have one.
     """
 
     defaults: dict[str, Any]
@@ -229,6 +274,25 @@ class SceneSpec:
     contact_pairs: tuple[tuple[str, str], ...] = ()
     home_qpos: tuple[float, ...] = HOME_QPOS
     kp_rot: float = PAPER_KP_ROT
+    ranges: Mapping[str, ParamRange] = field(default_factory=dict)
+
+
+def check_params(name: str, spec: SceneSpec, params: Mapping[str, Any]) -> dict[str, Any]:
+    """The one place scene parameters are checked: unknown names refused, defaults filled
+    in, each parameter against its :class:`ParamRange`, then the family's ``validate`` (how
+    they fit together). Raises a one-line :class:`SceneError` (or
+    :class:`~forte_torch.exceptions.SceneRefusal`)."""
+    p = resolve_params(name, spec.defaults, params)
+    for key, rng in spec.ranges.items():
+        if key in p:
+            p[key] = rng.check(key, p[key])
+    return spec.validate(name, spec.defaults, p)
+
+
+def scene_ranges(name: str) -> dict[str, ParamRange]:
+    """Parameter name -> the range scene ``name`` accepts (:attr:`SceneSpec.ranges`)."""
+    _, spec = _registry.scene_entry(name)
+    return dict(spec.ranges)
 
 
 def available_scenes() -> list[str]:
@@ -244,14 +308,14 @@ def scene_facts(name: str, **params: Any) -> SceneFacts:
             parameter, or a parameter out of range (the message names it and its range).
     """
     _, spec = _registry.scene_entry(name)
-    p = spec.validate(name, spec.defaults, params)
+    p = check_params(name, spec, params)
     return spec.facts(name, p).check_family()
 
 
 def make_scene(name: str, **params: Any) -> Scene:
     """Validate ``params`` and build the scene: facts plus the merged MJCF string."""
     _, spec = _registry.scene_entry(name)
-    p = spec.validate(name, spec.defaults, params)
+    p = check_params(name, spec, params)
     return Scene(
         name=name,
         params=p,

@@ -31,12 +31,11 @@ from forte_torch.planning.validators import (
 from forte_torch.sim.scenes import (
     HAND_BODIES,
     NOMINAL_FORCE_BUDGET,
+    ParamRange,
     SceneSpec,
-    band_param,
     floor_xml,
     fmt,
     merge_robot_xml,
-    num_param,
     resolve_params,
 )
 from forte_torch.tasks.base import StepReading, TaskFamily, TaskMetrics, plan_dict, plan_phase
@@ -105,23 +104,30 @@ K_EFF_MAX = 1e6
 FOAM_TRAVEL_M = 0.05
 
 
+#: MuJoCo clamps a friction coefficient below this to it (mjMINMU): a smaller declared one
+#: would not be the friction in effect.
+MU_MIN = 1e-5
+
+#: The one range of each box-scene parameter (:func:`~forte_torch.sim.scenes.check_params`).
+BOX_RANGES: dict[str, ParamRange] = {
+    "box_mass": ParamRange(BOX_MASS_MIN, 20.0, unit="kg", note="10 g to 20 kg"),
+    "mu": ParamRange(MU_MIN, 5.0, note="box-wall friction coefficient; MuJoCo clamps one below 1e-5"),
+    "mu_hand": ParamRange(MU_MIN, 5.0, note="hand-box pad friction coefficient; MuJoCo clamps one "
+                          "below 1e-5"),
+    "mu_floor": ParamRange(MU_MIN, 5.0, note="box-floor friction coefficient; MuJoCo clamps one "
+                           "below 1e-5"),
+    "gap": ParamRange(0.0, 0.25, unit="m"),
+    "k_eff": ParamRange(0.0, K_EFF_MAX, lo_open=True, unit="N/m",
+                        note="stiffer walls are not simulated stably"),
+    "force_band": ParamRange(hi=MAX_FORCE_N, band=True),
+    "lift_target": ParamRange(0.0, 0.5, lo_open=True, unit="m"),
+}
+
+
 def box_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
+    """How a box scene's parameters fit together (each one's own range is
+    :data:`BOX_RANGES`, checked before this)."""
     p = resolve_params(name, defaults, params)
-    p["box_mass"] = num_param("box_mass", p["box_mass"], lo=BOX_MASS_MIN, lo_open=False, hi=20.0,
-                              what=" [kg] (10 g to 20 kg)")
-    p["mu"] = num_param("mu", p["mu"], lo=0.0, hi=5.0, what=" (box-wall friction coefficient)")
-    p["mu_hand"] = num_param("mu_hand", p["mu_hand"], lo=0.0, hi=5.0,
-                             what=" (hand-box pad friction coefficient)")
-    p["mu_floor"] = num_param("mu_floor", p["mu_floor"], lo=0.0, lo_open=False, hi=5.0,
-                              what=" (box-floor friction coefficient)")
-    p["gap"] = num_param("gap", p["gap"], lo=0.0, lo_open=False, hi=0.25, what=" [m]")
-    if "k_eff" in p:
-        p["k_eff"] = num_param("k_eff", p["k_eff"], lo=0.0, hi=K_EFF_MAX,
-                               what=" [N/m] (stiffer walls are not simulated stably)")
-    if "force_band" in p:
-        p["force_band"] = band_param("force_band", p["force_band"], top=MAX_FORCE_N)
-    if "lift_target" in p:
-        p["lift_target"] = num_param("lift_target", p["lift_target"], lo=0.0, hi=0.5, what=" [m]")
     if "k_eff" in p and "force_band" in p:
         reach = p["k_eff"] * FOAM_TRAVEL_M
         top = p["force_band"][1]
@@ -230,7 +236,8 @@ def box_wall_spec(defaults: dict[str, Any], facts: Callable[[str, dict[str, Any]
 
     return SceneSpec(defaults=defaults, validate=box_params, facts=facts, xml=xml,
                      object_bodies=OBJECT_BODIES, contact_groups=CONTACT_GROUPS,
-                     contact_pairs=CONTACT_PAIRS, home_qpos=BOX_HOME_QPOS, kp_rot=BOX_KP_ROT)
+                     contact_pairs=CONTACT_PAIRS, home_qpos=BOX_HOME_QPOS, kp_rot=BOX_KP_ROT,
+                     ranges={k: r for k, r in BOX_RANGES.items() if k in defaults})
 
 
 # --------------------------------------------------------------------------- robot capacity

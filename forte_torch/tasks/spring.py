@@ -61,11 +61,11 @@ from forte_torch.sim.scenes import (
     HAND_BODIES,
     HOME_QPOS,
     NOMINAL_FORCE_BUDGET,
+    ParamRange,
     SceneSpec,
     floor_xml,
     fmt,
     merge_robot_xml,
-    num_param,
     resolve_params,
 )
 from forte_torch.tasks.base import TaskFamily, plan_dict, plan_phase
@@ -151,18 +151,23 @@ def press_capacity(top: tuple[float, float, float], axis: tuple[float, float, fl
 # --------------------------------------------------------------------------- scenes
 
 
+#: The one range of each spring-scene parameter (:func:`~forte_torch.sim.scenes.check_params`);
+#: how they fit together (the band within the plan schema's bound, a k the plant integrates
+#: stably, the cap's weight within the travel) is :func:`_spring_params`'.
+SPRING_RANGES: dict[str, ParamRange] = {
+    "k": ParamRange(0.0, None, lo_open=True, unit="N/m"),
+    "damping": ParamRange(0.0, DAMPING_MAX, unit="N*s/m"),
+    "d_target": ParamRange(0.0, BUTTON_TRAVEL, lo_open=True, hi_open=True, unit="m",
+                           note="the button travels 0.06 m"),
+    "cap_mass": ParamRange(CAP_MASS_MIN, 1.0, unit="kg", note="1 g to 1 kg"),
+    "tilt_deg": ParamRange(-80.0, 80.0, unit="deg"),
+}
+
+
 def _spring_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
+    """How a spring scene's parameters fit together (each one's own range is
+    :data:`SPRING_RANGES`, checked before this)."""
     p = resolve_params(name, defaults, params)
-    p["k"] = num_param("k", p["k"], lo=0.0, what=" [N/m]")
-    p["damping"] = num_param("damping", p["damping"], lo=0.0, lo_open=False, hi=DAMPING_MAX,
-                             what=" [N*s/m]")
-    p["d_target"] = num_param("d_target", p["d_target"], lo=0.0, hi=BUTTON_TRAVEL, hi_open=True,
-                         what=" [m] (the button travels 0.06 m)")
-    p["cap_mass"] = num_param("cap_mass", p["cap_mass"], lo=CAP_MASS_MIN, lo_open=False, hi=1.0,
-                              what=" [kg] (1 g to 1 kg)")
-    if "tilt_deg" in p:
-        p["tilt_deg"] = num_param("tilt_deg", p["tilt_deg"], lo=-80.0, hi=80.0, lo_open=False,
-                             what=" [deg]")
     # the task band [0.7 F*, 1.3 F*] must fit the plan schema's force bound
     hi_frac = ValidatorConfig().band_hi_frac
     top = hi_frac * p["k"] * p["d_target"]
@@ -285,6 +290,7 @@ def _spring_spec(**extra_defaults: float) -> SceneSpec:
         defaults={"k": 200.0, **extra_defaults, "damping": 5.0, "d_target": 0.02,
                   "cap_mass": 0.02},
         validate=_spring_params, facts=_spring_facts, xml=_spring_xml,
+        ranges={k: r for k, r in SPRING_RANGES.items() if k != "tilt_deg" or extra_defaults},
         object_bodies={"button": "button"},
         contact_groups={"hand": HAND_BODIES, "button": ("button",)},
         contact_pairs=(("hand", "button"),),

@@ -47,10 +47,14 @@ def test_recall_is_the_nearest_plan_of_the_same_family(tmp_path):
     assert again.name == spring.name and len(mem.records()) == 3     # never a second copy
 
 
-def test_a_record_that_is_not_one_is_named(tmp_path):
+def test_a_record_that_is_not_one_is_named_and_passed_over(tmp_path, caplog):
     (tmp_path / "junk.json").write_text('{"format": 1}', encoding="utf-8")
-    with pytest.raises(ConfigError, match=r"junk\.json is not a memory record"):
-        PlanMemory(tmp_path).records()
+    mem = PlanMemory(tmp_path)
+    assert mem.records() == []
+    assert [name for name, _ in mem.skipped] == ["junk.json"]
+    assert "junk.json is not a memory record" in mem.skipped[0][1]
+    assert "format 1 is not 2" in mem.skipped[0][1]
+    assert "passed over junk.json" in caplog.text
     (tmp_path / "file").write_text("x", encoding="utf-8")
     with pytest.raises(ConfigError, match="is a file"):
         PlanMemory(tmp_path / "file")
