@@ -12,6 +12,7 @@ __all__ = [
     "ConfigError",
     "EstimatorError",
     "ForteError",
+    "Interrupted",
     "MissingDependencyError",
     "NotSPDError",
     "PlanError",
@@ -102,3 +103,20 @@ class PlannerTimeoutError(PlannerError):
 
 class MissingDependencyError(ForteError, ImportError):
     """An optional dependency is not installed; the message gives the install command."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a command of forte_torch; the message says what had finished and how
+    to go on (``forte sweep CONFIG`` resumes a sweep). It is a :class:`KeyboardInterrupt`,
+    not a :class:`ForteError`, so that no handler of errors catches it by accident.
+
+    Attributes:
+        finished, total: runs (or plans) finished out of those asked for, where counted.
+    """
+
+    def __init__(self, message: str = "", *, finished: int | None = None,
+                 total: int | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.finished = finished
+        self.total = total

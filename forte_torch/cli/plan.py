@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from forte_torch.exceptions import ConfigError
+from forte_torch.exceptions import ConfigError, Interrupted
 from forte_torch.planning.compact import DEFAULT_PROMPT_STYLE, PROMPT_STYLES
 from forte_torch.planning.transformers_backend import DECODERS, DEFAULT_DECODER
 
@@ -87,9 +87,8 @@ def _planner(args: argparse.Namespace, seed: int | None) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from forte_torch.planning.cache import CacheEntryExistsError, entry_name, write_cache_entry
+    from forte_torch.planning.cache import entry_name
     from forte_torch.planning.prompts import PlanContext
-    from forte_torch.planning.results import propose
     from forte_torch.tasks import planner_facts
 
     params = dict(args.param)
@@ -104,7 +103,6 @@ def run(args: argparse.Namespace) -> int:
 
         check_output_dir(out, "--out", use="a plan cache folder")
     ctx = PlanContext(facts=facts, n_phases=args.n_phases)
-    failures = 0
     seeds = args.seed or ([None] if args.planner == "cache" else [0])
     base = _planner(args, seeds[0])
     if args.planner != "cache":
@@ -125,6 +123,22 @@ def run(args: argparse.Namespace) -> int:
             seeds = [s for s in seeds if s not in taken]
             if not seeds:
                 return 1
+    written: list[Any] = []
+    try:
+        return _sample(args, base, seeds, ctx, facts, out, written)
+    except KeyboardInterrupt:
+        raise Interrupted(f"{len(written)} of {len(seeds)} sample(s) written to {out} (each entry is "
+                          "a complete file); run again with the remaining --seed values",
+                          finished=len(written), total=len(seeds)) from None
+
+
+def _sample(args: argparse.Namespace, base: Any, seeds: list[Any], ctx: Any, facts: Any,
+            out: Path, written: list[Any]) -> int:
+    """Plan each seed; the seeds whose entries were written are appended to ``written``."""
+    from forte_torch.planning.cache import CacheEntryExistsError, write_cache_entry
+    from forte_torch.planning.results import propose
+
+    failures = 0
     for seed in seeds:
         # Transformers planners share one loaded model across seeds.
         planner = base.with_config(seed=seed) if hasattr(base, "with_config") else \
@@ -147,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
                 failures += 1
                 print(f"[seed {seed}] refused: {exc}")
                 continue
+            written.append(seed)
             print(f"[seed {seed}] {o.model_id}: {o.elapsed_s:.1f} s, "
                   f"{o.meta.get('new_tokens', '?')} tokens -> {path}")
             print(f"  raw text: {path.with_suffix('.raw.txt')}")

@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from forte_torch.exceptions import ConfigError
+from forte_torch.exceptions import ConfigError, Interrupted
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -70,18 +70,18 @@ def build_config(args: argparse.Namespace) -> Any:
 
     data: dict[str, Any] = {}
     if args.config:
-        path = Path(args.config)
-        if not path.is_file():
-            raise ConfigError(f"config file {args.config!r} does not exist")
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"config file {args.config!r} cannot be read as UTF-8 text: {exc}") from None
+        from forte_torch._safe_io import LIMITS, read_text
+
+        text = read_text(Path(args.config), what="config file", limit=LIMITS["config"])
         data = parse_json(text, what=f"config file {args.config!r}")
         if not isinstance(data, dict):
             raise ConfigError(f"config file {args.config!r} must hold a JSON object (an episode "
                               f"config), not a {type(data).__name__}")
         data.pop("out_dir", None)
+        try:  # the file alone is a whole config (every field has a default): name it in errors
+            EpisodeConfig.model_validate(data)
+        except ConfigError as exc:
+            raise ConfigError(f"config file {args.config!r}: {exc}") from None
     if args.scene:
         data["scene"] = args.scene
     if args.k is not None:
@@ -134,7 +134,12 @@ def run(args: argparse.Namespace) -> int:
     from forte_torch.runner.loop import run_episode
     from forte_torch.runner.report import run_table
 
-    summary = run_episode(cfg)
+    try:
+        summary = run_episode(cfg)
+    except KeyboardInterrupt:
+        where = (f"its step log so far is in {cfg.out_dir}; the same command starts it over"
+                 if cfg.out_dir is not None else "nothing was written (--no-out)")
+        raise Interrupted(f"run {cfg.run_name} stopped before it finished; {where}") from None
     if args.json:
         print(json.dumps(summary.to_dict(), indent=1))
     else:

@@ -29,6 +29,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from forte_torch.exceptions import Interrupted
+
+    again = f"forte sweep {args.config}" + (f" --out {args.out}" if args.out else "")
+    try:
+        return _run(args)
+    except Interrupted as exc:
+        if exc.total is None:
+            raise
+        raise Interrupted(f"{exc.message}; `{again}` resumes", finished=exc.finished,
+                          total=exc.total) from None
+    except KeyboardInterrupt:  # while it imported or checked, before run_sweep ran a run
+        raise Interrupted(f"before any run of this invocation started; `{again}` resumes") from None
+
+
+def _run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from forte_torch.exceptions import ConfigError
@@ -47,6 +62,11 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid sweep config {args.config}: "
                           + "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}"
                                       for e in exc.errors(include_url=False))) from None
+    except ConfigError as exc:
+        text = str(exc)
+        if args.config not in text:  # every error names the file it came from
+            text = f"sweep config {args.config!r}: {text}"
+        raise ConfigError(text) from None
     for name, _, msg in refused:  # the scene cannot serve these points: said, not run
         print(f"refused before the run: {name}: {msg}")
     if args.dry_run:

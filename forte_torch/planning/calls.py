@@ -10,11 +10,16 @@ Every call runs in a worker, a thread or a process:
 
 * a daemon thread (:class:`PendingCall`, what :func:`start_call` does with a planner
   object). The caller waits for it at most until the wall-clock deadline ``timeout_s``;
-  past it the call is *abandoned*: its result, should one ever come, is discarded. Python
-  cannot kill a thread: an abandoned call keeps running (and competing for the CPU), and a
-  planner that holds the GIL keeps the caller from even noticing its deadline. Fit for
-  planners that cannot hang (scripted, cache, file); the transformers planner also stops its
-  own generation at ``timeout_s``.
+  past it the call is *abandoned*: its result, should one ever come, is discarded, and
+  :class:`CallAbandoned` is raised inside the thread (``PyThreadState_SetAsyncExc``), which
+  ends a call that runs Python code at its next bytecode. That is all a thread allows: a
+  call blocked in a sleep or a system call ends when that returns, and a call inside one
+  long C function that holds the GIL (a regular expression that backtracks, a tokenizer)
+  runs to the end of it and keeps the caller from even noticing its deadline meanwhile. So
+  the thread is the default only for the planners that cannot hang (scripted, cache, file;
+  the transformers planner also stops its own generation at ``timeout_s``), and any other
+  planner object runs in a worker process where it can be pickled
+  (:func:`~forte_torch.planning.worker.resolve_isolation`).
 * a worker process (:class:`~forte_torch.planning.worker.ProcessCall`, what
   :func:`start_call` does with a :class:`~forte_torch.planning.worker.PlannerWorker`): the
   call is killed at its deadline, whatever it does, and nothing of it keeps running. The
@@ -23,7 +28,9 @@ Every call runs in a worker, a thread or a process:
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import logging
 import threading
 import time
 from typing import Any
@@ -34,7 +41,9 @@ from forte_torch.planning.prompts import PlanContext
 from forte_torch.planning.results import Planner, propose
 from forte_torch.planning.validators import PlanChecks
 
-__all__ = ["DEFAULT_TIMEOUT_S", "PendingCall", "call_planner", "start_call"]
+__all__ = ["DEFAULT_TIMEOUT_S", "CallAbandoned", "PendingCall", "call_planner", "start_call"]
+
+log = logging.getLogger(__name__)
 
 #: Wall-clock limit of one planner call [s] (SmolLM2 took 65-105 s a plan on 2 CPU cores).
 DEFAULT_TIMEOUT_S = 180.0
@@ -61,6 +70,26 @@ def _call_now(planner: Planner, context: PlanContext, *, checks: PlanChecks, tim
     return dataclasses.replace(attempt.portable(), elapsed_s=elapsed, model_id=model_id)
 
 
+class CallAbandoned(BaseException):
+    """Raised inside the thread of a planner call that was abandoned (its deadline passed, or
+    its episode ended), to stop it; a :class:`BaseException`, so that a planner's ``except
+    Exception`` does not swallow it."""
+
+
+def _raise_in(thread: threading.Thread) -> bool:
+    """Ask ``thread`` to raise :class:`CallAbandoned` at its next bytecode; whether it was
+    asked (False: it has ended)."""
+    ident = thread.ident
+    if ident is None or not thread.is_alive():
+        return False
+    set_exc = ctypes.pythonapi.PyThreadState_SetAsyncExc
+    n = set_exc(ctypes.c_ulong(ident), ctypes.py_object(CallAbandoned))
+    if n > 1:  # pragma: no cover - never more than one thread has one ident
+        set_exc(ctypes.c_ulong(ident), None)
+        return False
+    return n == 1
+
+
 class PendingCall:
     """One planner call running in a daemon worker thread, with a wall-clock deadline.
 
@@ -83,11 +112,16 @@ class PendingCall:
 
         def work() -> None:
             try:
-                self._answer = _call_now(planner, context, checks=checks, timeout_s=timeout_s)
-            except BaseException as exc:  # MissingDependencyError: re-raised in the caller
-                self._raised = exc
-            finally:
-                self._finished.set()
+                try:
+                    self._answer = _call_now(planner, context, checks=checks, timeout_s=timeout_s)
+                except CallAbandoned:
+                    pass  # stopped: nobody waits for this answer any more
+                except BaseException as exc:  # MissingDependencyError: re-raised in the caller
+                    self._raised = exc
+                finally:
+                    self._finished.set()
+            except CallAbandoned:  # it landed in the finally clause: the call had ended anyway
+                pass
 
         self._thread = threading.Thread(target=work, name="forte-planner-call", daemon=True)
         self._thread.start()
@@ -114,8 +148,25 @@ class PendingCall:
         elapsed = time.perf_counter() - self.started
         self._abandoned = PlanAttempt.failed(
             f"PlannerTimeoutError: no answer within the {self.timeout_s:g} s deadline ({elapsed:.2f} s); "
-            "the call was abandoned", elapsed_s=elapsed, model_id=self._model_id)
+            "the call was abandoned and its thread told to stop", elapsed_s=elapsed,
+            model_id=self._model_id)
+        self._stop()
         return self._abandoned
+
+    def abandon(self) -> None:
+        """Give the call up now (its episode ended, or the caller was interrupted): a later
+        :meth:`result` reads as a failure, and the thread is told to stop."""
+        if self._finished.is_set() or self._abandoned is not None:
+            return
+        elapsed = time.perf_counter() - self.started
+        self._abandoned = PlanAttempt.failed("PlannerError: the call was abandoned before it "
+                                             "answered", elapsed_s=elapsed, model_id=self._model_id)
+        self._stop()
+
+    def _stop(self) -> None:
+        if not self._finished.is_set() and _raise_in(self._thread):
+            log.warning("planner %r: abandoned its call in a thread; told the thread to stop (a "
+                        "call inside one long C function runs to its end first)", self._model_id)
 
 
 def start_call(planner: Any, context: PlanContext, *, checks: PlanChecks | bool | str = True,

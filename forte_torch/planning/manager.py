@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import logging
 import threading
 import time
 from collections import Counter
@@ -60,15 +61,16 @@ from forte_torch.planning.validators import PlanChecks, validate_plan
 from forte_torch.planning.worker import PlannerWorker, ProcessCall, resolve_isolation
 from forte_torch.types import SceneFacts
 
-__all__ = ["PlanManager", "close_warm_workers", "warm_worker_count"]
+log = logging.getLogger(__name__)
+
+__all__ = ["MAX_WARM_WORKERS", "PlanManager", "close_warm_workers", "warm_worker_count"]
 
 
 class PlanManager:
     """Owns the plan in force and everything that may change it.
 
     Args:
-        planner: any :class:`~forte_torch.planning.Planner` (called in a thread unless
-            ``isolation="process"``, then pickled into a worker process), a
+        planner: any :class:`~forte_torch.planning.Planner` (where its calls run: ``isolation``), a
             :class:`~forte_torch.planning.PlannerConfig` (built where its calls run) or a
             :class:`~forte_torch.planning.worker.PlannerWorker` (shared: the caller closes it).
         facts: the scene's facts (the validator reads them; the prompt reads what it may).
@@ -89,10 +91,10 @@ class PlanManager:
             scene, for vision-language planners) becomes ``PlanContext.image``.
         isolation: ``auto``, ``thread`` or ``process``
             (:func:`~forte_torch.planning.worker.resolve_isolation`: ``auto`` is a process for
-            a config of a model or ``py:`` planner, a thread for any other config and for a
-            planner object). A process stops a call that hangs or holds the GIL at its
-            deadline; a planner object that cannot be pickled needs ``thread``
-            (a :class:`ConfigError` says so).
+            a config of a model or ``py:`` planner and for a planner object other than the
+            built-ins that cannot hang, a thread for those). A process stops a call that
+            hangs or holds the GIL at its deadline; a thread stops only Python code (a
+            planner object that cannot be pickled gets one, with a WARNING).
 
     ``with PlanManager(...) as manager:`` calls :meth:`close` at the end.
     """
@@ -184,7 +186,14 @@ class PlanManager:
 
     def _finish(self, pending: PendingCall | ProcessCall) -> PlanAttempt:
         t0 = time.perf_counter()
-        call = pending.result(wait=True)
+        try:
+            call = pending.result(wait=True)
+        except BaseException:  # Ctrl-C while waiting: the call must not outlive the wait
+            if isinstance(pending, ProcessCall):
+                pending.cancel()  # its worker is shut down, never given back warm
+            else:
+                pending.abandon()
+            raise
         assert call is not None
         self.planner_s += time.perf_counter() - t0
         if not call.ok:
@@ -221,6 +230,8 @@ class PlanManager:
             self.not_landed += 1
             if isinstance(pending, ProcessCall) and not self._owns_worker:
                 pending.cancel()
+            elif isinstance(pending, PendingCall):
+                pending.abandon()  # its thread is stopped where Python can stop it
         if self.worker is not None and self._owns_worker:
             self.worker.close()
         if self._leased is not None and self.worker is not None:
@@ -347,7 +358,12 @@ class PlanManager:
 #: model planner's worker (and the model it loaded) outlives its episode and is lent to the
 #: next one (``PlannerConfig.keep_warm``).
 _IDLE: dict[PlannerConfig, list[PlannerWorker]] = {}
+#: the idle workers of :data:`_IDLE`, least recently given back first
+_ORDER: list[PlannerWorker] = []
 _IDLE_LOCK = threading.Lock()
+#: Most idle warm workers a process keeps (each holds a loaded model: SmolLM2-135M is about
+#: 0.5 GB); the least recently used one is closed first.
+MAX_WARM_WORKERS = 2
 
 
 def _warm_key(cfg: PlannerConfig) -> PlannerConfig:
@@ -356,23 +372,48 @@ def _warm_key(cfg: PlannerConfig) -> PlannerConfig:
 
 def _lease(cfg: PlannerConfig) -> PlannerWorker:
     """An idle warm worker for ``cfg``'s model, or a new one (started now)."""
+    stale = []
+    found = None
     with _IDLE_LOCK:
         idle = _IDLE.get(_warm_key(cfg), [])
-        while idle:
+        while idle and found is None:
             worker = idle.pop()
-            if worker.alive:
-                return worker
-            worker.close()
-    return PlannerWorker(_warm_key(cfg))
+            if worker.alive and not worker.busy:
+                found = worker
+            else:
+                stale.append(worker)
+        if not idle:
+            _IDLE.pop(_warm_key(cfg), None)
+    for worker in stale:
+        worker.close()
+    return found if found is not None else PlannerWorker(_warm_key(cfg))
 
 
 def _give_back(cfg: PlannerConfig, worker: PlannerWorker) -> None:
-    """Keep a leased worker for the next episode (a dead one is closed instead)."""
-    if not worker.alive:
+    """Keep a leased worker for the next episode. One that died, or whose call is still in
+    flight (an episode interrupted while it waited), is closed instead; past
+    :data:`MAX_WARM_WORKERS` idle workers the least recently used ones are closed."""
+    if not worker.alive or worker.busy:
         worker.close()
         return
+    evicted = []
     with _IDLE_LOCK:
         _IDLE.setdefault(_warm_key(cfg), []).append(worker)
+        _ORDER.append(worker)
+        live = {id(w) for ws in _IDLE.values() for w in ws}
+        _ORDER[:] = [w for w in _ORDER if id(w) in live]
+        while len(_ORDER) > MAX_WARM_WORKERS:
+            oldest = _ORDER.pop(0)
+            for key, ws in list(_IDLE.items()):
+                if oldest in ws:
+                    ws.remove(oldest)
+                    if not ws:
+                        del _IDLE[key]
+            evicted.append(oldest)
+    for w in evicted:
+        log.info("planner %r: closing the least recently used warm worker (%d kept at most)",
+                 w.name, MAX_WARM_WORKERS)
+        w.close()
 
 
 def warm_worker_count() -> int:
@@ -386,6 +427,7 @@ def close_warm_workers() -> None:
     with _IDLE_LOCK:
         workers = [w for v in _IDLE.values() for w in v]
         _IDLE.clear()
+        _ORDER.clear()
     for w in workers:
         w.close()
 

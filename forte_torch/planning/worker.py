@@ -84,13 +84,41 @@ _BOOT = ("import sys, pickle\n"
          "_serve(conn)\n")
 
 
+def _cannot_hang(planner: Any) -> bool:
+    """Whether ``planner`` is one of the built-in planners that cannot hang: the scripted,
+    cache and file planners replay or template text, and the transformers planner stops its
+    own generation at the call's deadline (exactly these classes: a subclass may do anything)."""
+    from forte_torch.planning.cache import CachedPlanner, FilePlanner
+    from forte_torch.planning.scripted import ScriptedPlanner
+    from forte_torch.planning.transformers_backend import TransformersPlanner
+
+    return type(planner) in (ScriptedPlanner, CachedPlanner, FilePlanner, TransformersPlanner)
+
+
+def _worker_problem(planner: Any) -> str | None:
+    """Why a worker process cannot hold ``planner`` (None: it can)."""
+    if type(planner).__module__ == "__main__":
+        return f"its class {type(planner).__name__} is defined in __main__"
+    try:
+        pickle.dumps(planner, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as exc:
+        return f"it cannot be pickled ({type(exc).__name__}: {exc})"
+    return None
+
+
 def resolve_isolation(planner: Any, isolation: str = "auto") -> str:
     """``thread`` or ``process``: where the calls of ``planner`` (a planner object, a
     :class:`PlannerConfig` or a :class:`PlannerWorker`) run under ``isolation``.
 
     ``auto`` is :meth:`PlannerConfig.resolved_isolation` for a config (a process for the
-    planners that can hang), ``thread`` for a planner object (it is called where it is, with
-    its state and loaded model) and ``process`` for a worker. Off POSIX, ``auto`` is a thread.
+    planners that can hang) and ``process`` for a worker. For a planner object it is a
+    thread for the built-in planners that cannot hang (an object of exactly the class
+    ``ScriptedPlanner``, ``CachedPlanner``, ``FilePlanner`` or ``TransformersPlanner``: it is
+    called where it is, with its state and loaded model) and a worker process for any other
+    (pickled into it, so that a call past its deadline is killed); one that cannot be
+    pickled, or whose class lives in ``__main__``, runs in a thread, with a WARNING that a
+    call of it that spins in C or blocks cannot be stopped there
+    (:class:`~forte_torch.planning.calls.PendingCall`). Off POSIX, ``auto`` is a thread.
     """
     from forte_torch.planning.factory import ISOLATION_MODES
 
@@ -102,7 +130,18 @@ def resolve_isolation(planner: Any, isolation: str = "auto") -> str:
                               "needs a planner object or a PlannerConfig")
         return "process"
     if isolation == "auto":
-        mode = planner.resolved_isolation() if isinstance(planner, PlannerConfig) else "thread"
+        if isinstance(planner, PlannerConfig):
+            mode = planner.resolved_isolation()
+        elif _cannot_hang(planner) or not SUPPORTED:
+            mode = "thread"
+        else:
+            why = _worker_problem(planner)
+            mode = "process" if why is None else "thread"
+            if why is not None:
+                log.warning("planner %r runs in a thread, not a worker process (%s): a call of it "
+                            "past its deadline is told to stop, which ends Python code but not a "
+                            "long C call or a blocking wait; pass a picklable planner of a module, "
+                            "or a PlannerConfig", _planner_name(planner), why)
         return mode if SUPPORTED else "thread"
     if isolation == "process" and not SUPPORTED:
         raise ConfigError(f"isolation='process' needs a POSIX system (this is {os.name!r}); "
@@ -263,6 +302,12 @@ class PlannerWorker:
             return self._proc is not None and self._proc.poll() is None
 
     @property
+    def busy(self) -> bool:
+        """Whether a call is in flight (sent, and not yet answered, failed or killed)."""
+        with self._lock:
+            return self._call is not None and not self._call.done()
+
+    @property
     def pid(self) -> int | None:
         """The running worker's process id (None when none runs)."""
         with self._lock:
@@ -341,9 +386,10 @@ class PlannerWorker:
                  time.perf_counter() - self._started_at)
         return (proc, conn), None
 
-    def _discard(self, proc: subprocess.Popen[bytes], why: str) -> int | None:
+    def _discard(self, proc: subprocess.Popen[bytes], why: str, *, at_once: bool = False) -> int | None:
         """Detach ``proc`` (if it is still the worker: else :meth:`close` has it) and stop
-        it; its exit code."""
+        it (``at_once``: SIGKILL with no grace: a call past its deadline has nothing to
+        finish); its exit code."""
         conn = None
         with self._lock:
             if self._proc is proc:
@@ -351,13 +397,13 @@ class PlannerWorker:
                 self._proc, self._conn, self._info = None, None, None
                 self._why_restart = why
                 self.kills += 1
-        self._stop(proc)
+        self._stop(proc, 0.0 if at_once else None)
         if conn is not None:  # only the caller, the call's watcher, still reads it: done now
             conn.close()
         return proc.returncode
 
-    def _stop(self, proc: subprocess.Popen[bytes]) -> None:
-        _stop_process(proc, self.kill_grace_s)
+    def _stop(self, proc: subprocess.Popen[bytes], grace: float | None = None) -> None:
+        _stop_process(proc, self.kill_grace_s if grace is None else grace)
         self._live.discard(proc)
 
 
@@ -378,11 +424,12 @@ def _stop_process(proc: subprocess.Popen[bytes], grace: float) -> None:
     """SIGTERM, then SIGKILL after ``grace`` s, to the worker and everything it started; reaped."""
     if proc.returncode is not None:  # reaped before: its pid may be another's now, signal nothing
         return
-    _signal_group(proc, signal.SIGTERM)
-    try:
-        proc.wait(timeout=grace)
-    except subprocess.TimeoutExpired:
-        pass
+    if grace > 0:
+        _signal_group(proc, signal.SIGTERM)
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            pass
     _signal_group(proc, signal.SIGKILL)  # the worker, if TERM was not enough, and what it started
     try:
         proc.wait(timeout=10.0)
@@ -486,7 +533,8 @@ class ProcessCall:
             return
         if reply is None:
             elapsed = time.perf_counter() - sent
-            worker._discard(proc, f"the last one was killed at a {self.timeout_s:g} s deadline")
+            worker._discard(proc, f"the last one was killed at a {self.timeout_s:g} s deadline",
+                            at_once=True)
             log.warning("planner %r: no answer within the %g s deadline; worker process %d killed",
                         worker.name, self.timeout_s, proc.pid)
             self._fail(f"PlannerTimeoutError: no answer within the {self.timeout_s:g} s deadline "

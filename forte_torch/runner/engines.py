@@ -12,6 +12,10 @@ submits anything, so resume works the same on every engine.
   it had not finished is retried once, each in a fresh process of its own, and a job whose
   process dies again is *lost*: its result is ``lost(job, why)`` (the sweep makes each of
   its runs an ``error`` run), so the other jobs still finish. One warning line is logged.
+* Ctrl-C (local pool): the pool's worker processes ignore SIGINT (they are started with it
+  ignored, so a terminal's Ctrl-C reaches only the sweep's own process, which prints no
+  traceback from them); the interrupted sweep kills them at once and ends, so nothing keeps
+  running. The runs they had finished are in their run folders, which the sweep reads back.
 * ``ray``: each job is a Ray task (``num_cpus=1``). Without ``address`` Ray starts a local
   runtime with ``workers`` CPUs (default: all of them); with one (``"auto"``, ``"ray://head:10001"``, ``"HOST:6379"``)
   it joins that cluster, and ``workers`` caps the tasks in flight (default: the cluster's
@@ -21,9 +25,12 @@ submits anything, so resume works the same on every engine.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -73,29 +80,70 @@ def run_jobs(fn: JobFn, jobs: Sequence[Job], *, engine: str = "local", workers: 
         yield from _pool(fn, jobs, workers or 1, lost)
 
 
+@contextlib.contextmanager
+def _children_ignore_sigint() -> Iterator[None]:
+    """Processes started inside the block ignore SIGINT for their whole life (SIG_IGN is
+    inherited through exec, and Python then installs no KeyboardInterrupt handler). A Ctrl-C
+    that arrives meanwhile is held (the signal is blocked, so Linux keeps it pending) and
+    delivered to this process when the block ends. Off the main thread, or where signals
+    cannot be blocked, the block does nothing."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
+def _submit(pool: ProcessPoolExecutor, fn: JobFn, job: Job) -> Future:
+    """``pool.submit(fn, job)``; a worker process it starts ignores SIGINT."""
+    with _children_ignore_sigint():
+        return pool.submit(fn, job)
+
+
+def _abandon(pool: ProcessPoolExecutor, before: set[Any]) -> None:
+    """Stop ``pool`` now: kill the worker processes it started (the processes this one
+    started since ``before``), then let it go without waiting for its jobs. No future is
+    cancelled: the pool marks every unfinished one broken itself (cancelling them as well
+    trips CPython's pool manager, which then never finishes)."""
+    for proc in set(mp.active_children()) - before:
+        with contextlib.suppress(OSError, ValueError):
+            proc.kill()
+    pool.shutdown(wait=False)
+    for proc in set(mp.active_children()) - before:
+        proc.join(timeout=5.0)
+
+
 def _pool(fn: JobFn, jobs: Sequence[Job], workers: int,
           lost: LostFn | None = None) -> Iterator[tuple[int, list[dict[str, Any]]]]:
-    """One shared pool; if a worker dies, the jobs it left unfinished are retried (below)."""
+    """One shared pool; if a worker dies, the jobs it left unfinished are retried (below).
+    Closed early (an exception, Ctrl-C, the consumer stops), its workers are killed."""
     ctx = mp.get_context("spawn")
     broken: list[int] = []
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        pending: dict[Future, int] = {}
-        try:
-            for i, job in enumerate(jobs):
-                pending[pool.submit(fn, job)] = i
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    i = pending.pop(fut)
-                    try:
-                        out = fut.result()
-                    except BrokenProcessPool:
-                        broken.append(i)  # this job's worker, or a sibling's, died
-                        continue
-                    yield i, out
-        finally:
-            for fut in pending:
-                fut.cancel()
+    before = set(mp.active_children())
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pending: dict[Future, int] = {}
+    try:
+        for i, job in enumerate(jobs):
+            pending[_submit(pool, fn, job)] = i
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                i = pending.pop(fut)
+                try:
+                    out = fut.result()
+                except BrokenProcessPool:
+                    broken.append(i)  # this job's worker, or a sibling's, died
+                    continue
+                yield i, out
+    except BaseException:  # GeneratorExit, KeyboardInterrupt, an error of the consumer
+        _abandon(pool, before)
+        raise
+    pool.shutdown(wait=True)
     if broken:
         _log.warning("sweep engine: a worker process died (killed, or crashed outside Python); "
                      "retrying the %d job(s) it left unfinished, each in a fresh process",
@@ -109,12 +157,13 @@ def _alone(fn: JobFn, jobs: Sequence[Job], todo: list[int], workers: int, ctx: A
     whose process dies takes no other job with it: that job is ``lost``."""
     queue = todo[::-1]
     running: dict[Future, tuple[int, ProcessPoolExecutor]] = {}
+    before = set(mp.active_children())
     try:
         while queue or running:
             while queue and len(running) < workers:
                 i = queue.pop()
                 solo = ProcessPoolExecutor(max_workers=1, mp_context=ctx)
-                running[solo.submit(fn, jobs[i])] = (i, solo)
+                running[_submit(solo, fn, jobs[i])] = (i, solo)
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
                 i, solo = running.pop(fut)
@@ -126,10 +175,10 @@ def _alone(fn: JobFn, jobs: Sequence[Job], todo: list[int], workers: int, ctx: A
                         raise
                     out = lost(jobs[i], WORKER_DIED)
                 yield i, out
-    finally:
-        for fut, (_, solo) in running.items():
-            fut.cancel()
-            solo.shutdown(wait=True, cancel_futures=True)
+    except BaseException:
+        for _, solo in running.values():
+            _abandon(solo, before)
+        raise
 
 
 def _import_ray() -> Any:

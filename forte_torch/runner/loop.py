@@ -65,9 +65,13 @@ def run_episode(config: EpisodeConfig | Mapping[str, Any], *,
             the field, before anything runs).
         planner: an explicit planner instead of ``config.planner`` (tests, engines that share
             a loaded model). It must follow the :class:`~forte_torch.planning.Planner` protocol
-            and is called in a thread of this process (``planner.isolation="process"``: pickled
-            into a worker process), or be a :class:`~forte_torch.planning.PlannerWorker`, whose
-            process keeps its model warm across episodes (the caller closes it).
+            or be a :class:`~forte_torch.planning.PlannerWorker`, whose process keeps its
+            model warm across episodes (the caller closes it). Where a planner object's calls
+            run is :func:`~forte_torch.planning.worker.resolve_isolation`'s rule under
+            ``planner.isolation``: with ``auto``, a built-in planner that cannot hang is
+            called in a thread of this process, any other is pickled into a worker process
+            (so that a call past its deadline is killed); ``planner.isolation="thread"``
+            calls it where it is, with its state.
     """
     return run_episodes([config], planners=[planner])[0]
 

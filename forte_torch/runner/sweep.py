@@ -39,7 +39,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from forte_torch._safe_io import check_output_dir
-from forte_torch.exceptions import ConfigError, SceneRefusal, SummaryError
+from forte_torch.exceptions import ConfigError, Interrupted, SceneRefusal, SummaryError
 from forte_torch.runner.config import EpisodeConfig, check_run_name, set_path
 from forte_torch.runner.loop import run_episode, run_episodes
 from forte_torch.runner.records import (
@@ -75,15 +75,11 @@ class SweepConfig(BaseModel):
 
 def load_sweep_config(path: str | Path) -> SweepConfig:
     """Read a sweep config from ``.json`` or ``.toml``."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"sweep config {str(path)!r} does not exist")
+    from forte_torch._safe_io import LIMITS, read_text
     from forte_torch.runner.inputs import parse_json, parse_toml
 
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"sweep config {str(path)!r} cannot be read as UTF-8 text: {exc}") from None
+    path = Path(path)
+    text = read_text(path, what="sweep config", limit=LIMITS["config"])
     what = f"sweep config {str(path)!r}"
     if path.suffix == ".toml":
         if sys.version_info < (3, 11):
@@ -233,9 +229,13 @@ def _check_folder(run_dir: Path, summary: EpisodeSummary, raw: dict[str, Any]) -
     if summary.log_digest is None or summary.log_lines is None:
         return "no log digest"
     log = run_dir / STEPS_FILE
-    if not log.is_file():
+    if not os.path.lexists(log):
         return "missing log"
-    if log_digest(log) != (summary.log_lines, summary.log_digest):
+    try:
+        digest = log_digest(log)
+    except ConfigError as exc:  # a link, a FIFO, a folder, an unreadable or huge file
+        return f"step log not read ({exc})"
+    if digest != (summary.log_lines, summary.log_digest):
         return "log does not match"
     if summary.summary_digest is None:
         return "no summary digest (written by an older forte_torch): run again to check it"
@@ -361,7 +361,8 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
 
     Resume is the engine's business nowhere: runs whose folders verify (:func:`verify_run`)
     are skipped before anything is submitted, so Ctrl-C and the same call again resumes on
-    every engine. At the end (also after Ctrl-C or an error) the sweep writes
+    every engine; it raises :class:`~forte_torch.exceptions.Interrupted` with the runs
+    finished (see :func:`_interrupted`). At the end (also after Ctrl-C or an error) the sweep writes
     ``results.csv`` (and ``results.parquet`` with pandas and pyarrow), one row per finished
     run, to ``results_dir`` (default: the folder that holds every run folder; see
     :mod:`forte_torch.runner.results`); ``write_table=False`` writes none.
@@ -408,6 +409,8 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
                         record(cfg.run_name, _from_worker(cfg, d))
             finally:
                 results.close()
+    except KeyboardInterrupt:
+        raise _interrupted(configs, todo, summaries, ran) from None
     finally:
         if bar is not None:
             bar.close()
@@ -416,6 +419,21 @@ def run_sweep(configs: Sequence[EpisodeConfig], *, workers: int | None = 1, prog
     order = [c.run_name for c in configs]
     return SweepResult([summaries[n] for n in order if n in summaries], ran, skipped, damaged,
                        reasons)
+
+
+def _interrupted(configs: Sequence[EpisodeConfig], todo: Sequence[EpisodeConfig],
+                 summaries: dict[str, EpisodeSummary], ran: list[str]) -> Interrupted:
+    """What a Ctrl-C of a sweep says. A worker may have finished runs whose summaries never
+    reached this process: their folders verify, so they are counted (added to
+    ``summaries`` and ``ran``), and ``results.csv`` holds them."""
+    for cfg in todo:
+        if cfg.run_name not in summaries and cfg.out_dir is not None:
+            s, _ = _done(cfg)
+            if s is not None:
+                summaries[cfg.run_name] = s
+                ran.append(cfg.run_name)
+    done = sum(1 for c in configs if c.run_name in summaries)
+    return Interrupted(f"{done} of {len(configs)} runs finished", finished=done, total=len(configs))
 
 
 def _from_worker(cfg: EpisodeConfig, data: dict[str, Any]) -> EpisodeSummary:
@@ -491,6 +509,17 @@ def _progress(total: int, done: int, enabled: bool) -> Any:
     return tqdm(total=total, initial=done, desc="sweep", unit="run", dynamic_ncols=True)
 
 
+def _summary_paths(root: Path) -> list[Path]:
+    """Every path named ``summary.json`` under ``root``, whatever it is (a file, a link, a
+    FIFO, a folder: its reader says what is wrong), sorted; linked folders are not entered."""
+    out = []
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
+        if SUMMARY_FILE in dirnames or SUMMARY_FILE in filenames:
+            out.append(Path(dirpath) / SUMMARY_FILE)
+        dirnames[:] = sorted(d for d in dirnames if d != SUMMARY_FILE)
+    return sorted(out)
+
+
 def summaries_in(paths: Sequence[str | Path], *,
                  skipped: list[tuple[str, str]] | None = None) -> list[EpisodeSummary]:
     """Every valid ``summary.json`` under the given run or sweep folders (sorted by path),
@@ -502,21 +531,21 @@ def summaries_in(paths: Sequence[str | Path], *,
     ``(path, reason)`` is appended there for each one. A summary without a digest (an
     ``error`` run, or one written before summary digests) is read as it is.
     """
-    found: list[Path] = []
+    found: list[tuple[Path, Path | None]] = []  # (summary path, the folder it was found under)
     for p in paths:
         p = Path(p)
-        if p.is_file() and p.name == SUMMARY_FILE:
-            found.append(p)
-        elif (p / SUMMARY_FILE).is_file():
-            found.append(p / SUMMARY_FILE)
+        if p.name == SUMMARY_FILE and os.path.lexists(p) and not p.is_dir():
+            found.append((p, None))  # named by the user: load_summary says what it is
+        elif p.is_dir() and not os.path.lexists(p / SUMMARY_FILE):
+            found.extend((f, p) for f in _summary_paths(p))
         elif p.is_dir():
-            found.extend(sorted(p.rglob(SUMMARY_FILE)))
+            found.append((p / SUMMARY_FILE, p))
         else:
             raise ConfigError(f"{str(p)!r} is neither a run folder nor a sweep folder")
     out = []
-    for f in found:
+    for f, root in found:
         try:
-            summary, raw = load_summary(f)
+            summary, raw = load_summary(f, root=root)
         except SummaryError as exc:
             why: str | None = str(exc)
         else:

@@ -80,7 +80,8 @@ def _metrics(step: int) -> Metrics:
 
 def test_revision_lands_after_the_simulated_latency():
     planner = Counting()
-    mgr = PlanManager(planner, spring_facts(200.0), latency_s=1.0)
+    # a thread (asked for): the test reads the planner object's own record of its calls
+    mgr = PlanManager(planner, spring_facts(200.0), latency_s=1.0, isolation="thread")
     assert mgr.start().ok
     first = mgr.plan
     dt = 0.05
@@ -105,7 +106,8 @@ def test_revision_lands_after_the_simulated_latency():
 
 
 def test_hung_revision_is_a_failure_and_the_plan_stays():
-    mgr = PlanManager(HangsAfter(n_ok=1), spring_facts(), timeout_s=0.3, latency_s=0.5)
+    mgr = PlanManager(HangsAfter(n_ok=1), spring_facts(), timeout_s=0.3, latency_s=0.5,
+                      isolation="thread")  # the thread's abandonment is what is tested
     assert mgr.start().ok
     first = mgr.plan
     rec, _ = mgr.revise(_due(20, mgr.phase.name), _metrics(20), now_s=1.0)
@@ -147,9 +149,12 @@ def test_a_planner_that_sleeps_forever_does_not_stop_an_episode(tmp_path, latenc
 
 
 def test_a_first_plan_that_never_comes_ends_the_episode_cleanly(tmp_path):
-    summary, _ = _episode(tmp_path, HangsAfter(n_ok=0))
+    summary, _ = _episode(tmp_path, HangsAfter(n_ok=0))  # a test-module object: a worker process
     assert summary.status == "plan_error"
-    assert "abandoned" in (summary.error or "")
+    assert (summary.error or "").startswith("PlannerTimeoutError") and "killed" in summary.error
+    summary, _ = _episode(tmp_path / "thread", HangsAfter(n_ok=0), isolation="thread")
+    assert summary.status == "plan_error"
+    assert "abandoned" in (summary.error or "") and "told to stop" in summary.error
 
 
 def test_episode_revisions_land_late_with_sim_latency(tmp_path):

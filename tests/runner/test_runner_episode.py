@@ -77,6 +77,7 @@ class _FailingPlanner(ScriptedPlanner):
 def test_planner_exception_mid_episode_keeps_the_plan(tmp_path):
     planner = _FailingPlanner()
     s = run_episode({"scene_params": {"k": 200.0}, "steps": 45, "stop_on_success": False,
+                     "planner": {"isolation": "thread"},  # the test reads planner.calls
                      "out_dir": str(tmp_path / "r")}, planner=planner)
     assert planner.calls >= 2
     assert s.status in ("success", "budget") and s.steps == 45
