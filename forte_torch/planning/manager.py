@@ -384,6 +384,7 @@ def _lease(cfg: PlannerConfig) -> PlannerWorker:
                 stale.append(worker)
         if not idle:
             _IDLE.pop(_warm_key(cfg), None)
+        _ORDER[:] = [w for w in _ORDER if w is not found and w not in stale]
     for worker in stale:
         worker.close()
     return found if found is not None else PlannerWorker(_warm_key(cfg))
@@ -399,9 +400,7 @@ def _give_back(cfg: PlannerConfig, worker: PlannerWorker) -> None:
     evicted = []
     with _IDLE_LOCK:
         _IDLE.setdefault(_warm_key(cfg), []).append(worker)
-        _ORDER.append(worker)
-        live = {id(w) for ws in _IDLE.values() for w in ws}
-        _ORDER[:] = [w for w in _ORDER if id(w) in live]
+        _ORDER[:] = [w for w in _ORDER if w is not worker] + [worker]
         while len(_ORDER) > MAX_WARM_WORKERS:
             oldest = _ORDER.pop(0)
             for key, ws in list(_IDLE.items()):

@@ -267,3 +267,84 @@ def test_the_k_bound_follows_the_plants_timestep():
                                       "plant": {"timestep": 0.01}})
     EpisodeConfig.model_validate({"scene_params": {"k": 1400, "d_target": 0.005}, "plant": {"timestep": 0.01}})
     EpisodeConfig.model_validate({"scene_params": {"k": 3000, "d_target": 0.005}, "plant": {"timestep": 0.001}})
+
+
+# --------------------------------------------------------------------------- issue 33, item 5
+
+
+@pytest.mark.parametrize("value", ["3.0", "1e3", "2.5"])
+def test_an_integer_field_takes_integers_only_as_on_the_command_line(value, capsys):
+    from forte_torch.cli import main
+
+    assert main(["run", "--set", f"steps={value}", "--no-out"]) == 1
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "steps must be an integer" in err, err
+    with pytest.raises(SystemExit) as info:  # --steps 3.0 is refused the same way, by argparse
+        main(["run", "--steps", value, "--no-out"])
+    assert info.value.code == 2
+    with pytest.raises(ConfigError, match=r"seed must be an integer"):
+        EpisodeConfig.model_validate({"seed": 1.0})
+
+
+def test_every_scene_parameter_has_one_declared_range():
+    from forte_torch import _registry
+    from forte_torch.sim.scenes import available_scenes, scene_ranges
+
+    for scene in available_scenes():
+        _, spec = _registry.scene_entry(scene)
+        assert set(scene_ranges(scene)) == set(spec.defaults), scene
+
+
+@pytest.mark.parametrize(("scene", "params", "pattern"), [
+    ("wall_lift", {"mu": 1e-9}, r"mu must lie in \[1e-05, 5\]"),
+    ("foam_wall", {"mu_hand": 0.0}, r"mu_hand must lie in \[1e-05, 5\]"),
+    ("foam_wall", {"mu_floor": 1e-7}, r"mu_floor must lie in \[1e-05, 5\]"),
+    ("spring_button", {"k": 0.0}, r"k must lie in \(0, inf\)"),
+])
+def test_near_zero_scene_parameters_are_refused_by_their_one_range(scene, params, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        EpisodeConfig.model_validate({"scene": scene, "scene_params": params})
+    key = next(iter(params))
+    edge = {"mu": 1e-5, "mu_hand": 1e-5, "mu_floor": 1e-5}.get(key)
+    if edge is not None:  # the range's end itself is served
+        EpisodeConfig.model_validate({"scene": scene, "scene_params": {key: edge}})
+
+
+@pytest.mark.parametrize("timestep", ["1e-300", "1e-6", "0"])
+def test_a_physics_timestep_out_of_range_is_one_line(timestep, capsys):
+    from forte_torch.cli import main
+
+    assert main(["run", "spring_button", "--set", f"plant.timestep={timestep}", "--steps", "3",
+                 "--no-out"]) == 1
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "timestep must lie in [1e-05, 0.01] s" in err, err
+
+
+def test_an_import_interrupted_by_ctrl_c_is_an_interrupt_not_an_import_error(monkeypatch, capsys):
+    """MuJoCo's extension, interrupted while it initialises, raises ``ImportError:
+    initialization failed`` from the KeyboardInterrupt: the command is interrupted (130)."""
+    import signal
+
+    from forte_torch.cli import main
+
+    def run(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr("forte_torch.cli.report.run", run)
+
+    handler = signal.getsignal(signal.SIGINT)
+    try:
+        assert main(["report", "x"]) == 130
+    finally:
+        signal.signal(signal.SIGINT, handler)
+    err = capsys.readouterr().err
+    assert err.strip() == "forte report: interrupted"
+    def broken(args):
+        raise ImportError("no module named x")
+
+    monkeypatch.setattr("forte_torch.cli.report.run", broken)
+    with pytest.raises(ImportError, match="no module named x"):  # a real import error is not hidden
+        main(["report", "x"])
