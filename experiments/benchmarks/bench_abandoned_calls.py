@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     os.environ["FORTE_TORCH_ALLOW_PY_PLANNERS"] = "1"
     sys.path.insert(0, str(TESTS))
-    import _hostile_planners as hostile  # noqa: PLC0415 - the test suite's planners
+    import _hostile_planners as hostile  # the test suite's planners
 
     from forte_torch.planning import PlannerConfig
     from forte_torch.planning.calls import call_planner

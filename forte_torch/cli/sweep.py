@@ -32,18 +32,20 @@ def run(args: argparse.Namespace) -> int:
     from forte_torch.exceptions import Interrupted
 
     again = f"forte sweep {args.config}" + (f" --out {args.out}" if args.out else "")
+    stage = ["before any run of this invocation started"]
     try:
-        return _run(args)
+        return _run(args, stage)
     except Interrupted as exc:
         if exc.total is None:
             raise
         raise Interrupted(f"{exc.message}; `{again}` resumes", finished=exc.finished,
                           total=exc.total) from None
-    except KeyboardInterrupt:  # while it imported or checked, before run_sweep ran a run
-        raise Interrupted(f"before any run of this invocation started; `{again}` resumes") from None
+    except KeyboardInterrupt:  # outside the runs: while it started, wrote or printed
+        raise Interrupted(f"{stage[0]}; `{again}` resumes") from None
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, stage: list[str]) -> int:
+    """The sweep; ``stage[0]`` says, for an interrupt outside the runs, where it was."""
     from pydantic import ValidationError
 
     from forte_torch.exceptions import ConfigError
@@ -73,8 +75,10 @@ def _run(args: argparse.Namespace) -> int:
         for c in configs:
             print(c.out_dir)
         return 0
+    stage[0] = "while the sweep started its runs or wrote its results.csv"
     result = run_sweep(configs, workers=args.workers, progress=not args.no_progress,
                        engine=args.engine, address=args.address, batch=args.batch)
+    stage[0] = "after every run of this invocation finished (results.csv is written)"
     print(f"{len(result.ran)} run, {len(result.skipped)} skipped (already finished) "
           f"in {sweep.out_dir} (engine {args.engine}); results.csv written there")
     if result.damaged:  # each reason was logged as a warning line when the sweep started
