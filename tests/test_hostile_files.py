@@ -301,7 +301,7 @@ def test_a_hostile_file_never_crashes_hangs_or_leaks_a_reader(reader, kind, tmp_
         assert named, (out, err)  # the hostile file is named, the rest is served
         if reader.startswith("cache"):  # verify (and rekey, which verifies) fail; list lists
             assert rc == (0 if reader == "cache list" else 1) and any(w in ln for ln in named for w in
-                                   ("not read", "malformed", "facts", "not a cache entry")), named
+                                   ("cannot be read", "is not", "must hold", "malformed", "facts", "not a cache entry")), named
         elif reader == "plan --memory":
             assert rc == 0, (out, err)
         elif reader == "report RUNS":  # the good run's row only

@@ -448,7 +448,7 @@ def _entry_problems(entry: CacheEntry, osc: Any) -> list[CacheProblem]:
                                                root=root)
         except UnreadableFileError as exc:
             stored_raw = None
-            out.append(CacheProblem(raw.name, f"not read: {_reason(exc, raw)}"))
+            out.append(CacheProblem(raw.name, _reason(exc, raw)))
         if stored_raw is not None and stored_raw != entry.raw_text:
             out.append(CacheProblem(raw.name, "differs from the entry's raw_text"))
     plan_file = entry.path.with_suffix(".plan.json")
@@ -461,7 +461,7 @@ def _entry_problems(entry: CacheEntry, osc: Any) -> list[CacheProblem]:
         if derived["validated_plan"] is None:
             out.append(CacheProblem(plan_file.name, "exists, but the validator rejects the plan"))
         elif isinstance(stored_plan, Exception):
-            out.append(CacheProblem(plan_file.name, f"not read: {_reason(stored_plan, plan_file)}"))
+            out.append(CacheProblem(plan_file.name, _reason(stored_plan, plan_file)))
         elif stored_plan != json.loads(json.dumps(derived["validated_plan"])):
             out.append(CacheProblem(plan_file.name, "is not the validated plan"))
     return out
@@ -570,7 +570,7 @@ def load_cache_entries(directory: str | Path,
         except UnreadableFileError as exc:
             if problems is None:
                 raise
-            problems.append(CacheProblem(p.name, f"not read: {_reason(exc, p)}"))
+            problems.append(CacheProblem(p.name, _reason(exc, p)))
             continue
         if isinstance(data, dict) and data.get("format") == CACHE_FORMAT:
             entries.append(CacheEntry(p, data))
