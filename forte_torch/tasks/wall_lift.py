@@ -95,11 +95,14 @@ class WallLiftFamily(BoxWallFamily):
 
     def success(self, consecutive_in_band: int, need: int, reading: StepReading | None = None,
                 facts: SceneFacts | None = None) -> bool:
-        """The centre of mass ``lift_target`` above its start with the box on the wall."""
+        """The centre of mass ``lift_target`` above its start, the box on the wall and tilted
+        at most :data:`~forte_torch.tasks._box.TILT_MAX_DEG` (a box lifted by tipping it over
+        is not lifted)."""
         if reading is None or not reading.task:
             return False
         target = float((facts.extra if facts is not None else {}).get("lift_target", 0.10))
-        return bool(reading.task["lift_m"] >= target and reading.task["wall_gap_m"] <= ON_WALL_M)
+        return bool(reading.task["lift_m"] >= target and reading.task["wall_gap_m"] <= ON_WALL_M
+                    and reading.task.get("tilt_deg", 0.0) <= TILT_MAX_DEG)
 
     def template(self, facts: SceneFacts, level: StiffnessLevel) -> dict[str, Any]:
         """Approach the lower part of the near face, push the box to the wall, then press
