@@ -173,21 +173,28 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join([line, sep, *body])
 
 
-def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
+def write_text(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` (its folder made), atomically and never through a link."""
+    from forte_torch._safe_io import write_text_nofollow
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
-    return path
+    return write_text_nofollow(path, text, what="result file")
+
+
+def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
+    import io
+
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(header)
+    w.writerows(rows)
+    return write_text(path, buf.getvalue())
 
 
 def write_json(path: Path, data: Any) -> Path:
     from forte_torch.runner.records import jsonable
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(jsonable(data), indent=1) + "\n", encoding="utf-8")
-    return path
+    return write_text(path, json.dumps(jsonable(data), indent=1) + "\n")
 
 
 def pyplot():

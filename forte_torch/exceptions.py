@@ -68,7 +68,21 @@ class SceneError(ForteError, ValueError):
 class SceneRefusal(SceneError, ConfigError):
     """Well-formed scene parameters that the scene, or the robot at its pose, cannot serve
     (a foam too soft to reach its band, a spring too stiff for the arm's push): a limit of
-    the task, which a sweep records as a refused grid point rather than a crash."""
+    the task, which a sweep records as a refused grid point rather than a crash.
+
+    Attributes:
+        required_n, available_n: the force the point needs and the force the limit allows
+            [N] (``inf`` for a need no force meets; None where the refusal is not about a
+            force).
+        limit: which limit refuses it, in a few words (``"the foam's travel"``).
+    """
+
+    def __init__(self, message: str, *, required_n: float | None = None,
+                 available_n: float | None = None, limit: str | None = None) -> None:
+        super().__init__(message)
+        self.required_n = required_n
+        self.available_n = available_n
+        self.limit = limit
 
 
 class PlantError(ForteError):

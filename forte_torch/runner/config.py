@@ -154,13 +154,13 @@ class EpisodeConfig(BaseModel):
         try:
             facts = scene_facts(self.scene, **self.scene_params)
         except SceneRefusal as exc:  # kept as the type: a sweep records it as a refused point
-            raise SceneRefusal(f"scene_params: {exc}") from None
+            raise _again(exc, "scene_params") from None
         except ForteError as exc:
             raise ValueError(f"scene_params: {exc}") from None
         try:
             family_of_scene(self.scene).check_plant(facts, self.plant)
         except SceneRefusal as exc:
-            raise SceneRefusal(f"scene_params with plant: {exc}") from None
+            raise _again(exc, "scene_params with plant") from None
         except ForteError as exc:
             raise ValueError(f"scene_params with plant: {exc}") from None
         for (section, key), source in _DERIVED.items():
@@ -257,11 +257,22 @@ def _walk(model: type, loc: tuple[Any, ...]) -> tuple[list[str], Any]:
     return path, tp
 
 
+def _again(exc: SceneRefusal, where: str) -> SceneRefusal:
+    """``exc`` with ``where:`` before its message, its numbers kept."""
+    return SceneRefusal(f"{where}: {exc}", required_n=exc.required_n, available_n=exc.available_n,
+                        limit=exc.limit)
+
+
 def _config_error(exc: ValidationError, model: type) -> ConfigError:
     """The one-line error of a failed validation: a :class:`SceneRefusal` where the scene
     refused its parameters (what a sweep records), else a :class:`ConfigError`."""
-    refused = any(isinstance((e.get("ctx") or {}).get("error"), SceneRefusal) for e in exc.errors())
-    return (SceneRefusal if refused else ConfigError)(explain_validation_error(exc, model))
+    refusal = next((err for e in exc.errors() for err in [(e.get("ctx") or {}).get("error")]
+                    if isinstance(err, SceneRefusal)), None)
+    text = explain_validation_error(exc, model)
+    if refusal is None:
+        return ConfigError(text)
+    return SceneRefusal(text, required_n=refusal.required_n, available_n=refusal.available_n,
+                        limit=refusal.limit)
 
 
 def explain_validation_error(exc: ValidationError, model: type) -> str:

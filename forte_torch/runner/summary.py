@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -73,7 +73,8 @@ class EpisodeSummary:
         error: the error message (plant_error / plan_error / error).
         required_force_n, available_force_n: the family's force-budget check of the first
             plan: the least force its contact mode needs and what the robot can exert in
-            that direction at the contact pose [N] (None where the family does not judge);
+            that direction at the contact pose [N] (None where the family does not judge;
+            a need no force meets, a box that tips at any normal force, is ``"inf"``);
             feasibility: that verdict in words. ``status: "infeasible"`` when the check
             rejected the plan (``check_feasibility``).
         lift_m, final_lift_m, max_tilt_deg, max_wall_force_n, final_wall_gap_m: the box
@@ -138,7 +139,7 @@ class EpisodeSummary:
     sigma_press_rel_error_at_success: float | None
     estimator_updates: int
     error: str | None = None
-    required_force_n: float | None = None
+    required_force_n: float | Literal["inf"] | None = None
     available_force_n: float | None = None
     feasibility: str | None = None
     lift_m: float | None = None
@@ -284,6 +285,13 @@ def _after_name(text: str, path: Path) -> str:
     return f"{path.name} {text.split(head, 1)[1]}" if head in text else text
 
 
+def _need(required_n: float) -> float | str:
+    """A force-budget check's need [N] as a summary writes it: rounded, and ``"inf"`` where
+    no force meets it (JSON has no infinity, and null would read as 'not computed')."""
+    value = float(required_n)
+    return "inf" if value == math.inf else round_value(value)
+
+
 def round_value(x: Any, nd: int = 6) -> Any:
     """``x`` as JSON-ready data, floats rounded to ``nd`` places (non-finite -> None)."""
     t = type(x)
@@ -396,7 +404,7 @@ def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
         sigma_press_at_success=round_value(stats.sigma_at_success),
         sigma_press_rel_error_at_success=round_value(rel_error(stats.sigma_at_success, k_true)),
         estimator_updates=est_updates, error=error,
-        required_force_n=round_value(float(feas.required_N)) if feas is not None else None,
+        required_force_n=_need(feas.required_N) if feas is not None else None,
         available_force_n=round_value(float(feas.budget_N)) if feas is not None else None,
         feasibility=feas.message if feas is not None else None, **task_fields,
         friction=ep.friction_summary(),

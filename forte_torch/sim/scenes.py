@@ -42,6 +42,8 @@ __all__ = [
     "HOME_QPOS",
     "NOMINAL_FORCE_BUDGET",
     "ParamRange",
+    "Region",
+    "RegionAxis",
     "Scene",
     "SceneSpec",
     "available_scenes",
@@ -55,6 +57,7 @@ __all__ = [
     "resolve_params",
     "scene_facts",
     "scene_ranges",
+    "scene_region",
 ]
 
 #: Home joint configuration [rad] (REFERENCE.md): gripper pointing down.
@@ -177,6 +180,68 @@ class ParamRange:
         return f"{left}{lo}, {hi}{right}" + (f" {self.unit}" if self.unit else "")
 
 
+@dataclass(frozen=True)
+class RegionAxis:
+    """One axis of a family's declared region: ``lo`` to ``hi``, drawn uniformly in the
+    value (``log=False``) or in its logarithm (stiffnesses)."""
+
+    lo: float
+    hi: float
+    log: bool = False
+    unit: str = ""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lo) and math.isfinite(self.hi) and self.lo <= self.hi):
+            raise SceneError(f"a region axis needs finite lo <= hi, got [{self.lo!r}, {self.hi!r}]")
+        if self.log and self.lo <= 0:
+            raise SceneError(f"a log-uniform region axis needs lo > 0, got {self.lo!r}")
+
+    def draw(self, u: float) -> float:
+        """The value at ``u`` in [0, 1] along the axis (log-uniform where ``log``)."""
+        if self.log:
+            return math.exp(math.log(self.lo) + u * (math.log(self.hi) - math.log(self.lo)))
+        return self.lo + u * (self.hi - self.lo)
+
+    def __str__(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{self.lo:g}-{self.hi:g}{unit}" + (" (log-uniform)" if self.log else "")
+
+
+@dataclass(frozen=True)
+class Region:
+    """The scene parameters a family claims to serve, zero-shot: a box of :class:`RegionAxis`
+    (each axis a scene parameter, or a name ``params`` maps to scene parameters) from which
+    points are drawn (``experiments/region_sweep.py``). Every point drawn is either served
+    (the run succeeds, or its failure is the controller's) or refused before motion by the
+    family's feasibility check, with the force needed and the force available.
+
+    Attributes:
+        axes: axis name -> :class:`RegionAxis`.
+        params: ``(axis values) -> scene parameters`` (None: the axes are scene parameters),
+            e.g. a band's lower edge and width -> ``force_band``.
+        note: what the region says in words (the issue or source it comes from).
+    """
+
+    axes: Mapping[str, RegionAxis]
+    params: Callable[[Mapping[str, float]], dict[str, Any]] | None = None
+    note: str = ""
+
+    def point(self, u: Mapping[str, float]) -> dict[str, Any]:
+        """The scene parameters at ``u`` (axis name -> a number in [0, 1]), each axis value
+        rounded to 4 significant digits (a point is then the same on any machine, and its
+        run name short)."""
+        values = {name: float(f"{axis.draw(float(u[name])):.4g}") for name, axis in self.axes.items()}
+        return dict(self.params(values)) if self.params is not None else values
+
+    def draw(self, rng: Any) -> dict[str, Any]:
+        """One point drawn with ``rng`` (a :class:`random.Random`): each axis uniform in
+        [0, 1], in the order of :attr:`axes`."""
+        return self.point({name: rng.random() for name in self.axes})
+
+    def __str__(self) -> str:
+        return ", ".join(f"{name} {axis}" for name, axis in self.axes.items())
+
+
 def resolve_params(name: str, defaults: Mapping[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
     unknown = sorted(set(params) - set(defaults))
     if unknown:
@@ -263,6 +328,8 @@ class SceneSpec:
         ranges: parameter name -> the :class:`ParamRange` it accepts, checked by
             :func:`check_params` before ``validate`` runs (which then checks only how the
             parameters fit together). Every parameter in ``defaults`` should have one.
+        region: the parameters the family claims to serve (:class:`Region`; None: none
+            declared). It lies inside ``ranges``.
     """
 
     defaults: dict[str, Any]
@@ -275,6 +342,7 @@ class SceneSpec:
     home_qpos: tuple[float, ...] = HOME_QPOS
     kp_rot: float = PAPER_KP_ROT
     ranges: Mapping[str, ParamRange] = field(default_factory=dict)
+    region: Region | None = None
 
 
 def check_params(name: str, spec: SceneSpec, params: Mapping[str, Any]) -> dict[str, Any]:
@@ -287,6 +355,12 @@ def check_params(name: str, spec: SceneSpec, params: Mapping[str, Any]) -> dict[
         if key in p:
             p[key] = rng.check(key, p[key])
     return spec.validate(name, spec.defaults, p)
+
+
+def scene_region(name: str) -> Region | None:
+    """The region scene ``name``'s family claims to serve (:attr:`SceneSpec.region`)."""
+    _, spec = _registry.scene_entry(name)
+    return spec.region
 
 
 def scene_ranges(name: str) -> dict[str, ParamRange]:

@@ -32,6 +32,7 @@ from forte_torch.sim.scenes import (
     HAND_BODIES,
     NOMINAL_FORCE_BUDGET,
     ParamRange,
+    Region,
     SceneSpec,
     floor_xml,
     fmt,
@@ -135,7 +136,8 @@ def box_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any]) -
             raise SceneRefusal(
                 f"k_eff={p['k_eff']:g} N/m with force_band top {top:g} N: the foam's "
                 f"{100 * FOAM_TRAVEL_M:g} cm travel gives at most {reach:g} N before its rigid stop, "
-                f"below the band top; use k_eff >= {top / FOAM_TRAVEL_M:g} N/m or a band top <= {reach:g} N")
+                f"below the band top; use k_eff >= {top / FOAM_TRAVEL_M:g} N/m or a band top <= {reach:g} N",
+                required_n=float(top), available_n=float(reach), limit="the foam's travel")
     return p
 
 
@@ -228,7 +230,7 @@ def box_wall_facts(name: str, p: dict[str, Any], *, family: str, description: st
 
 
 def box_wall_spec(defaults: dict[str, Any], facts: Callable[[str, dict[str, Any]], SceneFacts], *,
-                  compliant: bool) -> SceneSpec:
+                  compliant: bool, region: Region | None = None) -> SceneSpec:
     """A box-and-wall scene: the floor, the box, a rigid or compliant wall and their pairs."""
     def xml(name: str, p: dict[str, Any]) -> str:
         return merge_robot_xml(name, floor_xml() + box_xml(p) + wall_xml(p, compliant=compliant),
@@ -237,7 +239,7 @@ def box_wall_spec(defaults: dict[str, Any], facts: Callable[[str, dict[str, Any]
     return SceneSpec(defaults=defaults, validate=box_params, facts=facts, xml=xml,
                      object_bodies=OBJECT_BODIES, contact_groups=CONTACT_GROUPS,
                      contact_pairs=CONTACT_PAIRS, home_qpos=BOX_HOME_QPOS, kp_rot=BOX_KP_ROT,
-                     ranges={k: r for k, r in BOX_RANGES.items() if k in defaults})
+                     ranges={k: r for k, r in BOX_RANGES.items() if k in defaults}, region=region)
 
 
 # --------------------------------------------------------------------------- robot capacity

@@ -18,11 +18,26 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-from forte_torch.sim.scenes import SceneSpec
+from forte_torch.sim.scenes import Region, RegionAxis, SceneSpec
 from forte_torch.tasks._box import BoxWallFamily, box_wall_facts, box_wall_spec
 from forte_torch.types import SceneFacts
 
-__all__ = ["ForceHoldFamily"]
+__all__ = ["FOAM_REGION", "ForceHoldFamily"]
+
+
+def _foam_band(values: Mapping[str, float]) -> dict[str, Any]:
+    lo = round(values["band_lo"], 3)
+    return {"k_eff": values["k_eff"], "force_band": (lo, round(lo + values["band_width"], 3))}
+
+
+#: The region the foam wall claims to serve (issue 34): k_eff from 100 to 2000 N/m, a band
+#: whose lower edge lies in 2-6 N and whose width in 3-6 N (those the foam's travel cannot
+#: reach are refused by the scene).
+FOAM_REGION = Region({"k_eff": RegionAxis(100.0, 2000.0, log=True, unit="N/m"),
+                      "band_lo": RegionAxis(2.0, 6.0, unit="N"),
+                      "band_width": RegionAxis(3.0, 6.0, unit="N")},
+                     params=_foam_band,
+                     note="k_eff 100-2000 N/m (log-uniform), band lower edge 2-6 N, width 3-6 N")
 
 FAMILY = "force_hold"
 
@@ -46,7 +61,7 @@ class ForceHoldFamily(BoxWallFamily):
         "foam_wall": box_wall_spec(
             {"k_eff": 200.0, "box_mass": 0.573, "gap": 0.155, "mu": 0.5, "mu_hand": 1.0,
              "mu_floor": 0.1, "force_band": (3.0, 8.0)},
-            _foam_facts, compliant=True),
+            _foam_facts, compliant=True, region=FOAM_REGION),
     }
     task_prompt = (
         "Push the box against the wall and hold the wall-normal force inside the force band "

@@ -62,6 +62,8 @@ from forte_torch.sim.scenes import (
     HOME_QPOS,
     NOMINAL_FORCE_BUDGET,
     ParamRange,
+    Region,
+    RegionAxis,
     SceneSpec,
     floor_xml,
     fmt,
@@ -120,7 +122,6 @@ def max_stable_k(cap_mass: float, damping: float, timestep: float = PlantConfig.
     return STABLE_K_MARGIN * (4.0 * cap_mass + 2.0 * damping * timestep) / timestep**2
 
 
-@functools.lru_cache(maxsize=64)
 def press_capacity(top: tuple[float, float, float], axis: tuple[float, float, float], depth: float,
                    kp: float, max_offset: float) -> float:
     """The force [N] the arm can push along the press ``axis`` at the pressing pose, rounded
@@ -135,6 +136,14 @@ def press_capacity(top: tuple[float, float, float], axis: tuple[float, float, fl
     tops out at about 39 N, and this gives 35.37 N; the tilted cap at 45 degrees gives
     8.95 N against k = 800's 11.2 N floor.
     """
+    return press_capacity_parts(top, axis, depth, kp, max_offset)[0]
+
+
+@functools.lru_cache(maxsize=64)
+def press_capacity_parts(top: tuple[float, float, float], axis: tuple[float, float, float],
+                         depth: float, kp: float, max_offset: float) -> tuple[float, float, float]:
+    """:func:`press_capacity` and its two limits, each rounded to 0.01 N: ``(available,
+    the OSC's action box, the motors' torques)``; the first is the least of the other two."""
     import numpy as np
 
     from forte_torch.sim.reach import capacity_data, force_capacity, site_rotation, solve_ik
@@ -145,7 +154,7 @@ def press_capacity(top: tuple[float, float, float], axis: tuple[float, float, fl
     target = np.asarray(top, dtype=np.float64) + depth * np.asarray(axis, dtype=np.float64)
     q, _ = solve_ik(m, "ee_site", target, rot, np.asarray(HOME_QPOS, dtype=np.float64))
     cap = force_capacity(capacity_data(m, q, "ee_site", kp=kp), axis, max_offset=max_offset)
-    return round(float(cap.available_n), 2)
+    return (round(float(cap.available_n), 2), round(float(cap.osc_n), 2), round(float(cap.torque_n), 2))
 
 
 # --------------------------------------------------------------------------- scenes
@@ -173,12 +182,12 @@ def _spring_params(name: str, defaults: dict[str, Any], params: Mapping[str, Any
     top = hi_frac * p["k"] * p["d_target"]
     if top > MAX_FORCE_N:
         k_max = MAX_FORCE_N / (hi_frac * p["d_target"])
-        raise SceneError(
+        raise SceneRefusal(
             f"k={p['k']:g} N/m at d_target={p['d_target']:g} m asks for F* = "
             f"{p['k'] * p['d_target']:.4g} N, whose band top {top:.4g} N exceeds the plan "
             f"schema's {MAX_FORCE_N:g} N force bound; use k <= {math.floor(k_max)} N/m (or a "
-            "smaller d_target)"
-        )
+            "smaller d_target)", required_n=float(top), available_n=float(MAX_FORCE_N),
+            limit="the plan schema's force bound")
     k_top = max_stable_k(p["cap_mass"], p["damping"])
     if p["k"] > k_top:
         raise SceneError(
@@ -284,12 +293,23 @@ def _spring_xml(name: str, p: dict[str, Any]) -> str:
     return merge_robot_xml(name, floor_xml() + _button_xml(p))
 
 
-def _spring_spec(**extra_defaults: float) -> SceneSpec:
+#: The regions the spring scenes claim to serve (issue 34): the upright button over k from
+#: 20 to 5000 N/m and d* from 1 to 3 cm; the tilted one over k from 50 to 1200 N/m and a tilt
+#: from 0 to 40 degrees at the default d* (2 cm).
+SPRING_REGION = Region({"k": RegionAxis(20.0, 5000.0, log=True, unit="N/m"),
+                        "d_target": RegionAxis(0.01, 0.03, unit="m")},
+                       note="k 20-5000 N/m (log-uniform), d* 1-3 cm")
+TILTED_REGION = Region({"k": RegionAxis(50.0, 1200.0, log=True, unit="N/m"),
+                        "tilt_deg": RegionAxis(0.0, 40.0, unit="deg")},
+                       note="k 50-1200 N/m (log-uniform), tilt 0-40 deg")
+
+
+def _spring_spec(*, region: Region, **extra_defaults: float) -> SceneSpec:
     """A spring-button scene; the tilted button only adds ``tilt_deg``."""
     return SceneSpec(
         defaults={"k": 200.0, **extra_defaults, "damping": 5.0, "d_target": 0.02,
                   "cap_mass": 0.02},
-        validate=_spring_params, facts=_spring_facts, xml=_spring_xml,
+        validate=_spring_params, facts=_spring_facts, xml=_spring_xml, region=region,
         ranges={k: r for k, r in SPRING_RANGES.items() if k != "tilt_deg" or extra_defaults},
         object_bodies={"button": "button"},
         contact_groups={"hand": HAND_BODIES, "button": ("button",)},
@@ -427,7 +447,9 @@ class SpringFamily(TaskFamily):
     """Press the spring button to the target depth and hold the force (Table I)."""
 
     name = FAMILY
-    scenes: ClassVar[Mapping[str, SceneSpec]] = {"spring_button": _spring_spec(), "tilted_spring": _spring_spec(tilt_deg=20.0)}
+    scenes: ClassVar[Mapping[str, SceneSpec]] = {
+        "spring_button": _spring_spec(region=SPRING_REGION),
+        "tilted_spring": _spring_spec(region=TILTED_REGION, tilt_deg=20.0)}
     task_prompt = (
         "Press the spring-loaded button straight down with the open hand and hold a steady "
         "force for 20 consecutive control steps."
@@ -460,15 +482,19 @@ class SpringFamily(TaskFamily):
         k, dt = facts.declared_stiffness, float(plant.timestep)
         if facts.target_force is not None and facts.target_depth:
             lo = spring_band(facts.target_force)[0]
-            cap = press_capacity(tuple(facts.contact_point), tuple(facts.press_axis), float(facts.target_depth),
-                                 float(plant.osc.kp), float(plant.osc.max_offset))
+            cap, osc_n, torque_n = press_capacity_parts(
+                tuple(facts.contact_point), tuple(facts.press_axis), float(facts.target_depth),
+                float(plant.osc.kp), float(plant.osc.max_offset))
             if lo > cap:
+                limit = ("the OSC's action box (plant.osc.max_offset)" if osc_n < torque_n
+                         else "the arm's joint torques at the pressing pose")
                 k_top = cap / (ValidatorConfig().band_lo_frac * float(facts.target_depth))
                 raise SceneRefusal(
                     f"k={k:g} N/m puts the band's floor at {lo:g} N (0.7 k d*), beyond the {cap:g} N the "
                     f"arm can push along the press axis at the pressing pose (the OSC's action box, "
                     f"plant.osc.max_offset={plant.osc.max_offset:g} m with kp={plant.osc.kp:g}); use "
-                    f"k <= {math.floor(k_top)} N/m, a smaller d_target or a larger max_offset")
+                    f"k <= {math.floor(k_top)} N/m, a smaller d_target or a larger max_offset",
+                    required_n=float(lo), available_n=float(cap), limit=limit)
         if k is None or dt == PlantConfig.timestep:
             return
         m, c = float(facts.extra["cap_mass"]), float(facts.extra["damping"])
@@ -477,7 +503,8 @@ class SpringFamily(TaskFamily):
             raise SceneRefusal(
                 f"k={k:g} N/m is stiffer than the plant simulates stably with cap_mass={m:g} kg "
                 f"and damping={c:g} N*s/m at plant.timestep={dt:g} s; use k <= {math.floor(k_top)} "
-                "N/m or a smaller timestep (0.8 (4 m + 2 c dt) / dt^2)")
+                "N/m or a smaller timestep (0.8 (4 m + 2 c dt) / dt^2)",
+                limit="the simulation's stability at this timestep")
 
     def plans_contact_set(self, facts: SceneFacts) -> bool:
         """The tilted cap: a set on its top face keeps the hand on the cap."""

@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 
 from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import GRAVITY
-from forte_torch.sim.scenes import SceneSpec
+from forte_torch.sim.scenes import Region, RegionAxis, SceneSpec
 from forte_torch.tasks._box import (
     BOX_HALF,
     GOAL_MARGIN_M,
@@ -35,11 +35,18 @@ from forte_torch.tasks._box import (
 from forte_torch.tasks.base import StepReading, plan_dict, plan_phase
 from forte_torch.types import SceneFacts, StiffnessLevel
 
-__all__ = ["WallLiftFamily"]
+__all__ = ["LIFT_REGION", "WallLiftFamily"]
 
 FAMILY = "wall_lift"
 #: The box counts as on the wall while its gap to the wall is at most this [m] (the authors').
 ON_WALL_M = 0.005
+
+
+#: The region the wall lift claims to serve (issue 34): box mass 30-300 g, box-wall friction
+#: 0.2-0.8, hand-box friction 0.7-1.2; points the arm cannot lift are refused with both forces.
+LIFT_REGION = Region({"box_mass": RegionAxis(0.03, 0.3, unit="kg"),
+                      "mu": RegionAxis(0.2, 0.8), "mu_hand": RegionAxis(0.7, 1.2)},
+                     note="box mass 30-300 g, mu_wall 0.2-0.8, mu_hand 0.7-1.2")
 
 
 def _lift_facts(name: str, p: dict[str, Any]) -> SceneFacts:
@@ -60,7 +67,8 @@ class WallLiftFamily(BoxWallFamily):
     name = FAMILY
     scenes: ClassVar[Mapping[str, SceneSpec]] = {
         "wall_lift": box_wall_spec({"box_mass": 0.573, "mu": 0.5, "mu_hand": 1.0, "mu_floor": 0.1,
-                                    "gap": 0.155, "lift_target": 0.10}, _lift_facts, compliant=False),
+                                    "gap": 0.155, "lift_target": 0.10}, _lift_facts, compliant=False,
+                                   region=LIFT_REGION),
     }
     task_prompt = "Press the box against the wall and slide it upwards along the wall."
     watchers = ("over_force", "contact_lost", "drop", "stall")

@@ -256,3 +256,26 @@ def test_rollout_ablation_tiny(tmp_path):
     assert {r["rollout"] for r in runs} == {"contact", "mujoco"}
     assert all(r["steps"] == 15 and r["mppi_ms_per_step"] > 0 for r in runs)
     assert "| mujoco |" in text
+
+
+def test_region_sweep_tiny(tmp_path):
+    out = tmp_path / "region"
+    text = run_script("region_sweep.py", "--tiny", "--draw-seed", "3", "--out", str(out), cwd=tmp_path)
+    assert_files(out, "region.md", "points.json", "results.csv", *(f"{s}.md" for s in (
+        "spring_button", "tilted_spring", "foam_wall", "wall_lift")))
+    points = json.loads((out / "points.json").read_text(encoding="utf-8"))
+    assert set(points) == {"spring_button", "tilted_spring", "foam_wall", "wall_lift"}
+    for rows in points.values():
+        assert len(rows) == 2 and all(r["verdict"] in ("success", "failed", "refused") for r in rows)
+        for r in rows:  # a refused point names both forces and the limit
+            if r["verdict"] == "refused":
+                assert r["required_n"] is not None and r["available_n"] is not None and r["limit"], r
+    assert "served" in text and "refused before motion" in text
+    # the same draw seed draws the same points, whichever process draws them
+    import random
+
+    from forte_torch.sim.scenes import scene_region
+
+    rng = random.Random("region:3:wall_lift")
+    region = scene_region("wall_lift")
+    assert [r["params"] for r in points["wall_lift"]] == [region.draw(rng) for _ in range(2)]

@@ -98,7 +98,7 @@ def _interrupt(argv: list[str], cwd: Path, moment: float, *, twice: bool = False
         pytest.fail(f"the command hung after SIGINT: {err.decode()[-2000:]}")
     exit_s = time.perf_counter() - sent
     if proc.returncode == -signal.SIGINT and not err and (
-            b"results.csv written there" in out or out.startswith(b"| run") and b"\nwall " in out):
+            b"results.csv written there" in out or (out.startswith(b"| run") and b"\nwall " in out)):
         # the command had finished and printed its result: the SIGINT met the interpreter's
         # own shutdown, after Python gave SIGINT its default action back (a shell shows 130)
         finished_before = True
