@@ -194,7 +194,8 @@ class Episode:
         # the validator's verdict on the plan, carried by the attempt; judged here only for
         # a plan no validator saw
         self.feasibility = (first.feasibility if first.feasibility is not None
-                            else _feasibility(self.family, self.facts, first.plan))
+                            else _feasibility(self.family, self.facts, first.plan,
+                                              self.plant.config.osc))
         if self.feasibility is not None and self.feasibility.feasible and self.plans.monitor is not None:
             # rule edits stay under the force the check trusts; where its verdict is
             # infeasible and the run goes on (a forced run, or the spring's nominal 7.5 N
@@ -482,10 +483,11 @@ class Episode:
         return finish_episode(self, status=status, error=error, steps=steps, sigma=sigma)
 
 
-def _feasibility(family: Any, facts: Any, plan: Any) -> Any:
-    """The family's force-budget verdict on the plan in force (None if it cannot judge)."""
+def _feasibility(family: Any, facts: Any, plan: Any, osc: Any = None) -> Any:
+    """The family's force-budget verdict on the plan in force under the plant's OSC gains
+    (None if it cannot judge)."""
     try:
-        return family.feasibility(facts, plan)
+        return family.feasibility(facts, plan, osc=osc)
     except (ConfigError, ValueError):
         return None
 

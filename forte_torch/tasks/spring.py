@@ -47,6 +47,7 @@ from typing import Any, ClassVar
 from forte_torch.exceptions import SceneError, SceneRefusal
 from forte_torch.planning.schema import MAX_FORCE_N, PhasePlan
 from forte_torch.planning.validators import (
+    Feasibility,
     PlanEditor,
     ValidationResult,
     ValidatorConfig,
@@ -470,6 +471,29 @@ class SpringFamily(TaskFamily):
 
     def validator(self, config: ValidatorConfig) -> SpringValidator:
         return SpringValidator(config=config)
+
+    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None, *,
+                    osc: Any = None) -> Feasibility:
+        """The band's floor against the push the arm can make along the press axis at the
+        pressing pose under ``osc``'s gains (:func:`press_capacity_parts`: the least of the
+        OSC's action box and the motors' torques), the same judge :meth:`check_plant`
+        refuses a point by; without a target depth, the base rule (the band's floor against
+        the force budget)."""
+        if facts.target_force is None or not facts.target_depth:
+            return super().feasibility(facts, plan)
+        from forte_torch.control.config import OSCConfig
+
+        osc = osc if osc is not None else OSCConfig()
+        lo = spring_band(facts.target_force)[0]
+        cap, osc_n, torque_n = press_capacity_parts(
+            tuple(facts.contact_point), tuple(facts.press_axis), float(facts.target_depth),
+            float(osc.kp), float(osc.max_offset))
+        ok = lo <= cap
+        msg = (f"{facts.task_family} needs at least {lo:.2f} N (the band's floor, 0.7 k d*) along the "
+               f"press axis; the arm can push {cap:.2f} N there (action box {osc_n:.2f} N, joint "
+               f"torques {torque_n:.2f} N): " + ("feasible" if ok else "infeasible"))
+        return Feasibility(feasible=ok, required_N=lo, budget_N=cap, message=msg, mode="press",
+                           details={"normal_n": lo, "osc_n": osc_n, "torque_n": torque_n})
 
     def check_plant(self, facts: SceneFacts, plant: Any) -> None:
         """Refuse a k the plant cannot serve (:class:`~forte_torch.exceptions.SceneRefusal`).
