@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -88,6 +89,8 @@ def summary_row(summary: EpisodeSummary, config: Mapping[str, Any] | None = None
                 row[f"{key}_{i}"] = value[i] if value else None
         elif key in _MAPPINGS:
             row.update({f"{key}.{k}": v for k, v in (value or {}).items()})
+        elif key == "required_force_n" and value == "inf":
+            row[key] = math.inf  # a number column: the CSV writes inf, parquet an IEEE infinity
         else:
             row[key] = value
     if config is not None:

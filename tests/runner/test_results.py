@@ -174,3 +174,32 @@ def test_every_documented_step_key_is_written(written_keys):
 def test_experiments_readme_shows_the_field_table():
     assert step_fields_markdown() in README.read_text(encoding="utf-8"), \
         "paste forte_torch.runner.fields.step_fields_markdown() into experiments/README.md"
+
+
+def test_an_unbounded_need_is_written_inf_in_the_summary_and_the_results(tmp_path):
+    """A box the hand slips on at any normal force (mu_hand < mu_wall) needs an unbounded
+    force: the summary says "inf" (not null, which reads as 'not computed'), results.csv
+    writes inf, and results.parquet holds an IEEE infinity."""
+    import math
+
+    from forte_torch.runner.summary import load_summary
+    from forte_torch.runner.sweep import SweepConfig, expand_sweep, run_sweep
+
+    sweep = SweepConfig(out_dir=str(tmp_path / "out"), base={"scene": "wall_lift", "plots": False},
+                        runs=[{"name": "slips", "scene_params": {"box_mass": 0.1, "mu": 0.8,
+                                                                  "mu_hand": 0.7}}])
+    res = run_sweep([c for c in expand_sweep(sweep) if c.run_name == "slips"], progress=False)
+    s = res.summaries[0]
+    assert s.status == "infeasible" and s.steps == 0 and s.required_force_n == "inf"
+    assert s.available_force_n is not None and math.isfinite(s.available_force_n)
+    raw = load_summary(tmp_path / "out" / "slips" / "summary.json")[1]
+    assert raw["required_force_n"] == "inf"
+    import csv
+
+    with (tmp_path / "out" / "results.csv").open(encoding="utf-8") as fh:
+        row = next(csv.DictReader(fh))
+    assert row["required_force_n"] == "inf"
+    pd = pytest.importorskip("pandas")
+    pytest.importorskip("pyarrow")
+    frame = pd.read_parquet(tmp_path / "out" / "results.parquet")
+    assert frame["required_force_n"].iloc[0] == math.inf
