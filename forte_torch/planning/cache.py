@@ -44,6 +44,7 @@ __all__ = [
     "DERIVED_FACTS",
     "CacheEntry",
     "CacheEntryExistsError",
+    "CacheMissError",
     "CacheProblem",
     "CachedPlanner",
     "FilePlanner",
@@ -51,6 +52,7 @@ __all__ = [
     "declared_facts",
     "decoding_config",
     "entry_record_problems",
+    "facts_distance",
     "facts_from_dict",
     "facts_hash",
     "load_cache_entries",
@@ -74,6 +76,53 @@ LEGACY_META = {"decoder": "generate", "prompt_style": "full"}
 
 class CacheEntryExistsError(PlannerError):
     """A cache entry with this key and seed is already stored; it is never overwritten."""
+
+
+class CacheMissError(PlannerError):
+    """A cache planner has no plan for the call: a revision (revision prompts carry the
+    run's own measurements, so none is ever cached), or a scene without any entry. The
+    plan manager answers a revision's miss with the rule edit."""
+
+
+#: Declared facts that do not place a scene (text, names) and so do not enter the distance
+#: of :func:`facts_distance`.
+_NOT_MEASURED = ("scene", "task_family", "objects", "description")
+
+
+def _leaves(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, Mapping):
+        out: dict[str, Any] = {}
+        for k, v in data.items():
+            out.update(_leaves(v, f"{prefix}{k}."))
+        return out
+    if isinstance(data, (list, tuple)):
+        out = {}
+        for i, v in enumerate(data):
+            out.update(_leaves(v, f"{prefix}{i}."))
+        return out
+    return {prefix[:-1]: data}
+
+
+def facts_distance(a: SceneFacts | Mapping[str, Any], b: SceneFacts | Mapping[str, Any]) -> float:
+    """How far two scenes' declared facts (:func:`declared_facts`) lie apart: the root of the
+    summed squared relative differences of their numbers (``|x - y| / max(|x|, |y|)``, so a
+    stiffness 2x off counts 0.5 and a friction 0.5 against 0.6 counts 0.17), plus 1 for each
+    number one has and the other lacks or that differs in kind. The text facts (scene name,
+    objects, description) do not count."""
+    da = {k: v for k, v in _leaves(declared_facts(a)).items() if k.split(".")[0] not in _NOT_MEASURED}
+    db = {k: v for k, v in _leaves(declared_facts(b)).items() if k.split(".")[0] not in _NOT_MEASURED}
+    total = 0.0
+    for key in sorted(set(da) | set(db)):
+        x, y = da.get(key), db.get(key)
+        if x == y:
+            continue
+        num = (int, float)
+        if isinstance(x, num) and isinstance(y, num) and not isinstance(x, bool) and not isinstance(y, bool):
+            scale = max(abs(float(x)), abs(float(y)))
+            total += ((float(x) - float(y)) / scale) ** 2 if scale > 0 else 0.0
+        else:
+            total += 1.0
+    return total ** 0.5
 
 
 def decoding_config(meta: Mapping[str, Any]) -> dict[str, Any]:
@@ -407,7 +456,10 @@ def _entry_problems(entry: CacheEntry, osc: Any) -> list[CacheProblem]:
             name, f"a lookup on this machine misses: its facts key here is {facts_hash(live)[:8]}, "
             f"the entry's {entry.facts_hash[:8]}"))
     stored_derived = {"force_budget": facts.force_budget, "robot": facts.extra.get("robot")}
-    live_derived = {"force_budget": live.force_budget, "robot": live.extra.get("robot")}
+    # an entry written before its family derived robot facts (the spring family's press
+    # capacity) is compared on its force budget only
+    live_derived = {"force_budget": live.force_budget,
+                    "robot": live.extra.get("robot") if stored_derived["robot"] is not None else None}
     drift = _numbers_differ(json.loads(json.dumps(stored_derived, default=repr)),
                             json.loads(json.dumps(live_derived, default=repr)))
     if drift:
@@ -662,9 +714,67 @@ class CachedPlanner(TextPlanner):
             return e
         return None
 
+    def _replayable(self, e: CacheEntry) -> bool:
+        """Whether ``e`` is an entry this planner may replay at all (its filters, the
+        current validator version, a raw text)."""
+        if entry_record_problems(e.data) or e.raw_text is None:
+            return False
+        meta = e.data.get("meta", {})
+        if self.prompt_style is not None and prompt_style_of(meta) != self.prompt_style:
+            return False
+        if (meta.get("example") is not None) != (self.memory is not None):
+            return False  # a prompt with a recalled plan only for a cache with a memory
+        return ((self.model_id is None or e.model_id == self.model_id)
+                and (self.decoding is None or e.decoding == self.decoding)
+                and e.validator_version == VALIDATOR_VERSION)
+
+    def nearest(self, context: PlanContext) -> tuple[CacheEntry, float] | None:
+        """The entry an episode replays where no entry holds its exact key, and the facts
+        distance to it (:func:`facts_distance`); None when the cache has no entry of the
+        scene.
+
+        The rule (the same wherever a cache planner runs: the CLI, sweeps, the experiment
+        scripts): among the replayable entries of the same scene, those whose declared
+        facts lie nearest (within 1e-9 of the least distance); of them, the one whose
+        sample seed is :attr:`seed`, else the one at ``seed mod n`` in seed order (n of
+        them), else (``seed`` None) the lowest seed. Its raw text is validated against the
+        asking scene's facts, as any planner's is."""
+        scene = context.facts.scene
+        scored = []
+        for e in load_cache_entries(self.directory, []):
+            if e.data.get("scene") != scene or not self._replayable(e):
+                continue
+            try:
+                d = facts_distance(context.facts, e.data.get("facts", {}))
+            except (TypeError, ValueError):
+                continue  # a facts record that does not compare: `forte cache verify` names it
+            scored.append((d, e))
+        if not scored:
+            return None
+        best = min(d for d, _ in scored)
+        near = sorted((e for d, e in scored if d <= best + 1e-9),
+                      key=lambda e: (e.seed if isinstance(e.seed, int) else -1, e.path.name))
+        if self.seed is None:
+            return near[0], best
+        same = [e for e in near if e.seed == self.seed]
+        return (same[0] if same else near[self.seed % len(near)]), best
+
+    def scenes(self) -> dict[str, int]:
+        """Scene name -> how many replayable entries this planner has for it."""
+        out: dict[str, int] = {}
+        for e in load_cache_entries(self.directory, []):
+            if self._replayable(e):
+                out[str(e.data.get("scene"))] = out.get(str(e.data.get("scene")), 0) + 1
+        return dict(sorted(out.items()))
+
     def generate(self, context: PlanContext) -> PlannerOutput:
         t0 = time.perf_counter()
         entry = self.lookup(context)
+        match, distance = "exact", 0.0
+        if entry is None and self.fallback is None and not context.is_revision:
+            found = self.nearest(context)
+            if found is not None:
+                (entry, distance), match = found, "nearest"
         if entry is None:
             if self.fallback is not None:
                 out = self.fallback.generate(context)
@@ -676,20 +786,26 @@ class CachedPlanner(TextPlanner):
                         pass  # a stale entry of the same name stays as it is; verify reports it
                 return out
             messages = self.messages(context)
-            err = PlannerError(
-                f"no cached plan in {self.directory} for scene {context.facts.scene!r} "
-                f"(model {self.model_id or 'any'}, seed {self.seed}, "
-                f"{self.prompt_style or DEFAULT_PROMPT_STYLE} prompt {prompt_hash(messages)[:8]}); "
-                f"fill it with `forte plan --task {context.facts.scene} --planner smollm2 "
-                f"--prompt-style {self.prompt_style or DEFAULT_PROMPT_STYLE} --out {self.directory}`"
-            )
+            if context.is_revision:
+                err: PlannerError = CacheMissError(
+                    "a plan cache holds first plans only (a revision prompt carries the run's own "
+                    "measurements); the revision falls to the rule edit")
+            else:
+                have = ", ".join(f"{k} ({n})" for k, n in self.scenes().items()) or "none"
+                err = CacheMissError(
+                    f"no cached plan in {self.directory} for scene {context.facts.scene!r} "
+                    f"(model {self.model_id or 'any'}, {self.prompt_style or 'any'} prompt style); "
+                    f"scenes with plans: {have}; fill it with `forte plan --task "
+                    f"{context.facts.scene} --planner smollm2 --prompt-style "
+                    f"{self.prompt_style or DEFAULT_PROMPT_STYLE} --out {self.directory}`")
             return PlannerOutput(self.name, self.model_id or "unknown", None,
                                  render_messages(messages), prompt_hash(messages),
                                  time.perf_counter() - t0, err, {})
         d = entry.data
         return PlannerOutput(self.name, entry.model_id, entry.raw_text, str(d["prompt_text"]),
                              entry.prompt_hash, time.perf_counter() - t0, None,
-                             {**dict(d.get("meta", {})), "cache_file": entry.path.name})
+                             {**dict(d.get("meta", {})), "cache_file": entry.path.name,
+                              "cache_match": match, "cache_distance": round(distance, 6)})
 
 
 class FilePlanner:

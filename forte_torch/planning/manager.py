@@ -150,6 +150,13 @@ class PlanManager:
         self._pending: tuple[PendingCall | ProcessCall, float, dict[str, Any]] | None = None
         self.revision_delays_s: list[float] = []
         self.not_landed = 0
+        #: a cache planner without a model behind it: revisions are never cached, so a due
+        #: model revision is a miss that falls to the rule edit (counted as
+        #: ``revision_cache_miss``), not a planner failure
+        self.replays_only = _replays_only(planner)
+        self.cache_misses = 0
+        if self.replays_only:
+            _check_coverage(self._callee, facts)
 
     # ---- state
     @property
@@ -278,10 +285,16 @@ class PlanManager:
         mode = RevisionMode.RULE if self.revision_mode == "rule_only" else result.revision.mode
         if in_flight and mode is RevisionMode.MODEL:
             mode = RevisionMode.RULE  # the model is busy: the bounded rule edit acts meanwhile
+        cache_miss = mode is RevisionMode.MODEL and self.replays_only
+        if cache_miss:  # no cache holds a revision: the rule edit answers it
+            mode = RevisionMode.RULE
+            self.cache_misses += 1
         record: dict[str, Any] = {"reasons": list(result.revision.reasons),
                                   "mode": mode.value if mode else None}
         if in_flight:
             record["model_in_flight"] = True
+        if cache_miss:
+            record["cache_miss"] = True
         mon = self._monitor
         if mode is RevisionMode.MODEL:
             ctx = self._context(current_plan=mon.plan, phase_index=mon.state.phase_index,
@@ -349,7 +362,35 @@ class PlanManager:
             out["planner_timeout"] = self.timeouts
         if self.not_landed:
             out["revision_not_landed"] = self.not_landed
+        if self.cache_misses:
+            out["revision_cache_miss"] = self.cache_misses
         return out
+
+
+def _check_coverage(planner: Any, facts: SceneFacts) -> None:
+    """Refuse, before anything runs, a cache planner with no entry of the scene at all (a
+    one-line :class:`ConfigError` naming the scenes that have plans and how to make one)."""
+    from forte_torch.planning.cache import CachedPlanner
+
+    if not isinstance(planner, CachedPlanner):
+        return
+    have = planner.scenes()
+    if facts.scene not in have:
+        listed = ", ".join(f"{k} ({n})" for k, n in have.items()) or "none"
+        raise ConfigError(
+            f"the plan cache {str(planner.directory)!r} holds no plan for scene {facts.scene!r} that "
+            f"this planner replays (model {planner.model_id or 'any'}, prompt style "
+            f"{planner.prompt_style or 'any'}); scenes with plans: {listed}; make one with "
+            f"`forte plan --task {facts.scene} --planner smollm2 --out {planner.directory}`")
+
+
+def _replays_only(planner: Any) -> bool:
+    """Whether ``planner`` replays a plan cache with no model behind it."""
+    from forte_torch.planning.cache import CachedPlanner
+
+    if isinstance(planner, PlannerConfig):
+        return planner.name == "cache"
+    return isinstance(planner, CachedPlanner) and planner.fallback is None
 
 
 # --------------------------------------------------------------------------- warm workers

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
@@ -79,6 +80,10 @@ class PlanAttempt:
     elapsed_s: float = 0.0
     model_id: str = ""
     failure_text: str | None = None
+    #: where the plan came from, as plain data that crosses a process boundary: the cache
+    #: entry a cache planner replayed and how it matched (``cache_file``, ``cache_match``
+    #: ``exact`` or ``nearest``, ``cache_distance``), a plan file, a sample's seed
+    source: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def failed(cls, failure: str, *, elapsed_s: float = 0.0, model_id: str = "") -> PlanAttempt:

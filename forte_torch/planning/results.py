@@ -103,4 +103,10 @@ def propose(planner: Planner, context: PlanContext, *, checks: PlanChecks | bool
                            model_id=out.model_id,
                            failure_text=None if out.error is not None else "the planner wrote no text")
     attempt = process_raw_text(out.raw_text, context.facts, checks=checks)
-    return dataclasses.replace(attempt, output=out, model_id=out.model_id)
+    source = {k: out.meta[k] for k in SOURCE_KEYS if k in out.meta}
+    return dataclasses.replace(attempt, output=out, model_id=out.model_id, source=source)
+
+
+#: The planner-output ``meta`` keys a :class:`~forte_torch.planning.outcome.PlanAttempt`
+#: keeps as its ``source`` (where the plan came from).
+SOURCE_KEYS = ("cache_file", "cache_match", "cache_distance", "plan_file", "seed", "memory_record")

@@ -16,6 +16,7 @@ submits anything, so resume works the same on every engine.
   ignored, so a terminal's Ctrl-C reaches only the sweep's own process, which prints no
   traceback from them); the interrupted sweep kills them at once and ends, so nothing keeps
   running. The runs they had finished are in their run folders, which the sweep reads back.
+  A worker whose sweep process is killed outright (SIGTERM, SIGKILL) exits within a second.
 * ``ray``: each job is a Ray task (``num_cpus=1``). Without ``address`` Ray starts a local
   runtime with ``workers`` CPUs (default: all of them); with one (``"auto"``, ``"ray://head:10001"``, ``"HOST:6379"``)
   it joins that cluster, and ``workers`` caps the tasks in flight (default: the cluster's
@@ -31,6 +32,7 @@ import multiprocessing as mp
 import os
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -99,6 +101,20 @@ def _children_ignore_sigint() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
+def _exit_with_parent() -> None:
+    """In a pool worker: exit when the sweep's process is gone (killed by SIGTERM or SIGKILL,
+    which no handler of it sees), so that no worker outlives its sweep."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="forte-sweep-parent", daemon=True).start()
+
+
 def _submit(pool: ProcessPoolExecutor, fn: JobFn, job: Job) -> Future:
     """``pool.submit(fn, job)``; a worker process it starts ignores SIGINT."""
     with _children_ignore_sigint():
@@ -125,7 +141,7 @@ def _pool(fn: JobFn, jobs: Sequence[Job], workers: int,
     ctx = mp.get_context("spawn")
     broken: list[int] = []
     before = set(mp.active_children())
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_exit_with_parent)
     pending: dict[Future, int] = {}
     try:
         for i, job in enumerate(jobs):
@@ -162,7 +178,7 @@ def _alone(fn: JobFn, jobs: Sequence[Job], todo: list[int], workers: int, ctx: A
         while queue or running:
             while queue and len(running) < workers:
                 i = queue.pop()
-                solo = ProcessPoolExecutor(max_workers=1, mp_context=ctx)
+                solo = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_exit_with_parent)
                 running[_submit(solo, fn, jobs[i])] = (i, solo)
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:

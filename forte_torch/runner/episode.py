@@ -164,6 +164,7 @@ class Episode:
         self.recent: deque[dict[str, Any]] = deque(maxlen=5)
         self.task_steps: list[dict[str, float]] = []
         self.feasibility: Any = None
+        self.plan_source: dict[str, Any] | None = None
         self._params_memo: tuple[Any, ...] | None = None
         # the body's friction, identified online (control.friction=estimated, a family that lifts)
         self.friction: FrictionEstimator | None = None
@@ -177,6 +178,7 @@ class Episode:
         """Ask for the first plan and set the controller's start (:attr:`sigma0`); the
         summary if it failed. The loop then attaches a :class:`ControllerRow`."""
         first = self.plans.start()
+        self.plan_source = dict(first.source) or None  # the cache entry replayed, and how
         self.obs = self.plant.observe()
         sigma0 = self._prior(self.cfg.estimator.topology)
         self.controller: ControllerRow | None = None
@@ -194,8 +196,7 @@ class Episode:
         # the validator's verdict on the plan, carried by the attempt; judged here only for
         # a plan no validator saw
         self.feasibility = (first.feasibility if first.feasibility is not None
-                            else _feasibility(self.family, self.facts, first.plan,
-                                              self.plant.config.osc))
+                            else _feasibility(self.family, self.facts, first.plan))
         if self.feasibility is not None and self.feasibility.feasible and self.plans.monitor is not None:
             # rule edits stay under the force the check trusts; where its verdict is
             # infeasible and the run goes on (a forced run, or the spring's nominal 7.5 N
@@ -483,11 +484,10 @@ class Episode:
         return finish_episode(self, status=status, error=error, steps=steps, sigma=sigma)
 
 
-def _feasibility(family: Any, facts: Any, plan: Any, osc: Any = None) -> Any:
-    """The family's force-budget verdict on the plan in force under the plant's OSC gains
-    (None if it cannot judge)."""
+def _feasibility(family: Any, facts: Any, plan: Any) -> Any:
+    """The family's force-budget verdict on the plan in force (None if it cannot judge)."""
     try:
-        return family.feasibility(facts, plan, osc=osc)
+        return family.feasibility(facts, plan)
     except (ConfigError, ValueError):
         return None
 

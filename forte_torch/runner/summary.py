@@ -77,6 +77,9 @@ class EpisodeSummary:
             a need no force meets, a box that tips at any normal force, is ``"inf"``);
             feasibility: that verdict in words. ``status: "infeasible"`` when the check
             rejected the plan (``check_feasibility``).
+        plan_source: where the first plan came from (the planner's record of it: a cache
+            planner's entry ``cache_file``, ``cache_match`` ``exact`` or ``nearest`` and the
+            facts distance ``cache_distance``; a plan file; a sample's seed), or None.
         lift_m, final_lift_m, max_tilt_deg, max_wall_force_n, final_wall_gap_m: the box
             families' ground truth over the episode (the largest and the final
             centre-of-mass rise [m], the largest tilt [deg], the largest wall-normal force
@@ -148,6 +151,7 @@ class EpisodeSummary:
     max_wall_force_n: float | None = None
     final_wall_gap_m: float | None = None
     friction: dict[str, Any] | None = None
+    plan_source: dict[str, Any] | None = None
     hold_steps: int = 0
     hold_in_band_steps: int = 0
     hold_in_band_ratio: float | None = None
@@ -407,7 +411,7 @@ def finish_episode(ep: Any, *, status: str, error: str | None, steps: int,
         required_force_n=_need(feas.required_N) if feas is not None else None,
         available_force_n=round_value(float(feas.budget_N)) if feas is not None else None,
         feasibility=feas.message if feas is not None else None, **task_fields,
-        friction=ep.friction_summary(),
+        friction=ep.friction_summary(), plan_source=getattr(ep, "plan_source", None),
         hold_steps=stats.hold_steps, hold_in_band_steps=stats.hold_in_band_steps,
         hold_in_band_ratio=round(stats.hold_in_band_steps / stats.hold_steps, 6) if stats.hold_steps else None,
         log_lines=ep.log.lines,

@@ -823,11 +823,9 @@ class BoxWallFamily(TaskFamily):
         lo = float(self.evaluation_band(facts)[0]) if self.evaluation_band(facts) else 0.0
         return {"mode": "press", "normal_n": lo, "up_n": 0.0, "how": f"hold {lo:g} N against the wall"}
 
-    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None, *,
-                    osc: Any = None) -> Feasibility:
+    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None) -> Feasibility:
         """The required force (:meth:`required_force`) against the robot's capacity along
-        its direction at the contact pose (:func:`capacity_along`; the facts carry it, for
-        the plant's gains: ``osc`` is not read)."""
+        its direction at the contact pose (:func:`capacity_along`)."""
         req = self.required_force(facts, plan)
         n, up = float(req["normal_n"]), float(req["up_n"])
         press = [float(c) for c in facts.press_axis]

@@ -95,13 +95,11 @@ class TaskFamily:
         """The family's validator with the rule numbers ``config`` (full or paper set)."""
         raise NotImplementedError(f"task family {self.name!r} defines no validator")
 
-    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None, *,
-                    osc: Any = None) -> Feasibility:
+    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None) -> Feasibility:
         """Force-budget check: by default the task needs the lower edge of its evaluation
         band, which must fit the budget (``plan``: the plan whose contact modes are judged,
-        for families that read them; ``osc``: the plant's
-        :class:`~forte_torch.control.OSCConfig`, for families whose capacity depends on its
-        gains and that do not carry it in their facts; None: the default gains)."""
+        for families that read them). A family whose capacity depends on the plant's gains
+        reads it from the facts :meth:`robot_facts` completed."""
         band = self.evaluation_band(facts)
         need = float(band[0]) if band is not None else 0.0
         ok = need <= facts.force_budget

@@ -38,6 +38,7 @@ press axis (see :class:`~forte_torch.planning.ValidatorConfig`); ``paper`` leave
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Mapping
@@ -472,22 +473,35 @@ class SpringFamily(TaskFamily):
     def validator(self, config: ValidatorConfig) -> SpringValidator:
         return SpringValidator(config=config)
 
-    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None, *,
-                    osc: Any = None) -> Feasibility:
-        """The band's floor against the push the arm can make along the press axis at the
-        pressing pose under ``osc``'s gains (:func:`press_capacity_parts`: the least of the
-        OSC's action box and the motors' torques), the same judge :meth:`check_plant`
-        refuses a point by; without a target depth, the base rule (the band's floor against
-        the force budget)."""
+    def robot_facts(self, facts: SceneFacts, osc: Any) -> SceneFacts:
+        """The facts with the push the arm can make along the press axis at the pressing
+        pose under ``osc``'s gains (:func:`press_capacity_parts`), as ``extra["robot"]``
+        (``press_n``, ``osc_n``, ``torque_n``); the force budget the prompt shows stays the
+        nominal one. Without a target depth, the facts as declared."""
         if facts.target_force is None or not facts.target_depth:
-            return super().feasibility(facts, plan)
-        from forte_torch.control.config import OSCConfig
-
-        osc = osc if osc is not None else OSCConfig()
-        lo = spring_band(facts.target_force)[0]
+            return facts
         cap, osc_n, torque_n = press_capacity_parts(
             tuple(facts.contact_point), tuple(facts.press_axis), float(facts.target_depth),
             float(osc.kp), float(osc.max_offset))
+        extra = dict(facts.extra)
+        extra["robot"] = {"press_n": cap, "osc_n": osc_n, "torque_n": torque_n}
+        return dataclasses.replace(facts, extra=extra)
+
+    def feasibility(self, facts: SceneFacts, plan: PhasePlan | None = None) -> Feasibility:
+        """The band's floor against the push the arm can make along the press axis at the
+        pressing pose (the least of the OSC's action box and the motors' torques: the facts'
+        ``extra["robot"]`` from :meth:`robot_facts`, else the default gains'), the same judge
+        :meth:`check_plant` refuses a point by; without a target depth, the base rule (the
+        band's floor against the force budget)."""
+        if facts.target_force is None or not facts.target_depth:
+            return super().feasibility(facts, plan)
+        robot = facts.extra.get("robot")
+        if not isinstance(robot, Mapping) or "press_n" not in robot:
+            from forte_torch.control.config import OSCConfig
+
+            robot = self.robot_facts(facts, OSCConfig()).extra["robot"]
+        lo = spring_band(facts.target_force)[0]
+        cap, osc_n, torque_n = float(robot["press_n"]), float(robot["osc_n"]), float(robot["torque_n"])
         ok = lo <= cap
         msg = (f"{facts.task_family} needs at least {lo:.2f} N (the band's floor, 0.7 k d*) along the "
                f"press axis; the arm can push {cap:.2f} N there (action box {osc_n:.2f} N, joint "

@@ -128,12 +128,14 @@ def test_sim_latency_config_is_checked():
 
 
 def _episode(tmp_path, planner, **planner_cfg):
+    """One 45-step episode with ``planner`` called in a thread (these tests are about a
+    thread's abandoned calls and the simulated latency; ``isolation=`` overrides)."""
     from forte_torch.runner import EpisodeConfig, run_episode
 
     cfg = EpisodeConfig(scene="spring_button", scene_params={"k": 200}, steps=45, seed=0,
                         stop_on_success=False, out_dir=str(tmp_path),
                         mppi={"num_samples": 32, "horizon": 8},
-                        planner={"timeout_s": 0.5, **planner_cfg})
+                        planner={"timeout_s": 0.5, "isolation": "thread", **planner_cfg})
     summary = run_episode(cfg, planner=planner)
     log = Path(summary.run_dir) / "steps.jsonl" if summary.run_dir else None
     steps = [json.loads(line) for line in log.read_text().splitlines()] if log is not None and log.exists() else None
@@ -149,7 +151,8 @@ def test_a_planner_that_sleeps_forever_does_not_stop_an_episode(tmp_path, latenc
 
 
 def test_a_first_plan_that_never_comes_ends_the_episode_cleanly(tmp_path):
-    summary, _ = _episode(tmp_path, HangsAfter(n_ok=0))  # a test-module object: a worker process
+    # a test-module object under the default isolation: a worker process
+    summary, _ = _episode(tmp_path, HangsAfter(n_ok=0), isolation="auto")
     assert summary.status == "plan_error"
     assert (summary.error or "").startswith("PlannerTimeoutError") and "killed" in summary.error
     summary, _ = _episode(tmp_path / "thread", HangsAfter(n_ok=0), isolation="thread")

@@ -69,9 +69,15 @@ def test_cache_round_trip_and_replay(tmp_path, spring200):
     # No validator: the same cached text, schema only.
     raw = propose(replay, ctx, checks=False)
     assert raw.repairs == () and raw.plan == PhasePlan.model_validate_json(out.raw_text)
-    # Another scene's facts miss the cache with a message that says how to fill it.
-    miss = propose(replay, PlanContext(facts=spring_facts(50.0)))
-    assert not miss.ok and "forte plan" in miss.failure
+    # Other facts of the scene replay the nearest entry, validated for them (issue 39) ...
+    near = propose(replay, PlanContext(facts=spring_facts(50.0)))
+    assert near.ok and near.output.meta["cache_match"] == "nearest"
+    assert near.output.meta["cache_distance"] > 0 and near.source["cache_file"] == entry.path.name
+    # ... and a scene with no entry misses with a message that says how to fill it.
+    from forte_torch.tasks import planner_facts
+
+    miss = propose(replay, PlanContext(facts=planner_facts("foam_wall", {})))
+    assert not miss.ok and "CacheMissError" in miss.failure and "forte plan" in miss.failure
 
 
 def test_cache_miss_falls_back_and_stores(tmp_path, spring200):

@@ -234,3 +234,29 @@ def test_a_second_interrupt_stops_at_once(tmp_path):
     r = _interrupt(["sweep", "sweep.json", "--workers", "2", "--no-progress"], base, 4.0, twice=True)
     assert r["rc"] == 130 and r["exit_s"] <= EXIT_WITHIN_S and not r["left"], r
     assert "Traceback" not in r["err"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
+def test_a_sweep_killed_outright_leaves_no_worker(tmp_path, sig):
+    """SIGTERM or SIGKILL to the sweep's own process (not its group: no handler runs): its
+    pool workers see their parent gone and exit within a second or two."""
+    base = _sweep_dir(tmp_path)
+    ready = base / ".ready"
+    tests = Path(__file__).resolve().parents[1]
+    env = {**os.environ, _MARK.split("=")[0]: _MARK.split("=")[1],
+           "PYTHONPATH": os.pathsep.join([str(tests), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, "-c", _LAUNCH, str(ready), "sweep", "sweep.json",
+                             "--workers", "2", "--no-progress"], cwd=base, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    while not ready.exists():
+        time.sleep(0.01)
+    deadline = time.perf_counter() + 30
+    while len(_marked()) < 3 and time.perf_counter() < deadline:  # the sweep and its 2 workers
+        time.sleep(0.1)
+    assert len(_marked()) >= 3, _marked()
+    os.kill(proc.pid, sig)
+    proc.wait(timeout=10)
+    t0 = time.perf_counter()
+    while _marked() and time.perf_counter() - t0 < 5.0:
+        time.sleep(0.1)
+    assert _marked() == [], f"workers outlived their sweep: {_marked()}"
