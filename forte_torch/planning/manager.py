@@ -289,6 +289,9 @@ class PlanManager:
         if cache_miss:  # no cache holds a revision: the rule edit answers it
             mode = RevisionMode.RULE
             self.cache_misses += 1
+            # the monitor counts it as a model call that gave no plan (after max_failures of
+            # them its revisions are the rule edit's alone), as a failed call would be
+            self._monitor.record_failure("cache miss: a plan cache holds no revision")
         record: dict[str, Any] = {"reasons": list(result.revision.reasons),
                                   "mode": mode.value if mode else None}
         if in_flight:
