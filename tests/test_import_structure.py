@@ -32,7 +32,8 @@ PKG_DIR = Path(__file__).resolve().parents[1] / PACKAGE
 #: here by hand.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("core", ("forte_torch.exceptions", "forte_torch.types", "forte_torch._lazy", "forte_torch._paths",
-              "forte_torch._registry", "forte_torch._safe_io", "forte_torch._tensor")),
+              "forte_torch._procs", "forte_torch._registry", "forte_torch._safe_io",
+              "forte_torch._tensor")),
     ("spd", ("forte_torch.spd",)),
     ("estimation", ("forte_torch.estimation",)),
     ("kinematics", ("forte_torch.kinematics",)),

@@ -57,6 +57,7 @@ import weakref
 from multiprocessing.connection import Connection
 from typing import Any
 
+from forte_torch._procs import exit_with_parent
 from forte_torch.exceptions import ConfigError, ForteError, PlannerError
 from forte_torch.planning.calls import _call_now
 from forte_torch.planning.factory import PlannerConfig
@@ -551,19 +552,6 @@ class ProcessCall:
 # --------------------------------------------------------------------------- the worker side
 
 
-def _watch_parent() -> None:
-    """In the worker: exit when the caller is gone (it was killed without closing us)."""
-    parent = os.getppid()
-
-    def watch() -> None:
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="forte-worker-parent", daemon=True).start()
-
-
 #: Planners a worker keeps built for the per-call configs it was sent (oldest dropped).
 _BUILT_MAX = 8
 
@@ -581,7 +569,7 @@ def _configured(built: dict[PlannerConfig, Any], config: PlannerConfig) -> Any:
 
 def _serve(conn: Connection) -> None:
     """The worker's loop: build the planner, then answer calls until told to stop."""
-    _watch_parent()
+    exit_with_parent("forte-worker-parent")  # the caller was killed without closing us
     try:
         recipe = pickle.loads(conn.recv_bytes())
         if isinstance(recipe, PlannerConfig):

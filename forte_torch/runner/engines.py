@@ -32,12 +32,12 @@ import multiprocessing as mp
 import os
 import signal
 import threading
-import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from forte_torch._procs import exit_with_parent
 from forte_torch.exceptions import ConfigError, did_you_mean
 
 __all__ = ["ENGINES", "run_jobs"]
@@ -101,18 +101,11 @@ def _children_ignore_sigint() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
-def _exit_with_parent() -> None:
-    """In a pool worker: exit when the sweep's process is gone (killed by SIGTERM or SIGKILL,
-    which no handler of it sees), so that no worker outlives its sweep."""
-    parent = os.getppid()
-
-    def watch() -> None:
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="forte-sweep-parent", daemon=True).start()
+def _exit_with_parent(sweep_pid: int) -> None:
+    """A pool worker's initializer: exit when the sweep's process ``sweep_pid`` is gone
+    (killed by SIGTERM or SIGKILL, which no handler of it sees; also before the worker got
+    this far), so that no worker outlives its sweep."""
+    exit_with_parent("forte-sweep-parent", parent=sweep_pid)
 
 
 def _submit(pool: ProcessPoolExecutor, fn: JobFn, job: Job) -> Future:
@@ -141,7 +134,8 @@ def _pool(fn: JobFn, jobs: Sequence[Job], workers: int,
     ctx = mp.get_context("spawn")
     broken: list[int] = []
     before = set(mp.active_children())
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_exit_with_parent)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_exit_with_parent,
+                               initargs=(os.getpid(),))
     pending: dict[Future, int] = {}
     try:
         for i, job in enumerate(jobs):
@@ -178,7 +172,8 @@ def _alone(fn: JobFn, jobs: Sequence[Job], todo: list[int], workers: int, ctx: A
         while queue or running:
             while queue and len(running) < workers:
                 i = queue.pop()
-                solo = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_exit_with_parent)
+                solo = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_exit_with_parent,
+                               initargs=(os.getpid(),))
                 running[_submit(solo, fn, jobs[i])] = (i, solo)
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
