@@ -208,7 +208,8 @@ def test_interrupts_of_a_ray_sweep(tmp_path, moment):
 
 @pytest.mark.parametrize("moment", [0.2, 2.5, 5.0])
 def test_interrupts_of_forte_run(tmp_path, moment):
-    r = _interrupt(["run", "spring_button", "--steps", "400", "--set", "stop_on_success=false",
+    # 3000 steps (about 30 s and more): any moment here lands in the run, on any machine
+    r = _interrupt(["run", "spring_button", "--steps", "3000", "--set", "stop_on_success=false",
                     "--set", "plots=false", "--out", "r"], tmp_path, moment)
     _check_clean(r, "run")
     if "stopped before it finished" in r["err"]:  # else: still importing, nothing written yet
