@@ -97,10 +97,11 @@ def _interrupt(argv: list[str], cwd: Path, moment: float, *, twice: bool = False
         out, err = proc.communicate()
         pytest.fail(f"the command hung after SIGINT: {err.decode()[-2000:]}")
     exit_s = time.perf_counter() - sent
-    if proc.returncode == -signal.SIGINT and not err and (
+    if proc.returncode in (0, -signal.SIGINT) and not err and (
             b"results.csv written there" in out or (out.startswith(b"| run") and b"\nwall " in out)):
         # the command had finished and printed its result: the SIGINT met the interpreter's
-        # own shutdown, after Python gave SIGINT its default action back (a shell shows 130)
+        # own shutdown, after Python gave SIGINT its default action back (-2: a shell shows
+        # 130), or a process that was already exiting (0)
         finished_before = True
     left: list[str] = []
     deadline = sent + EXIT_WITHIN_S
@@ -221,7 +222,7 @@ def test_interrupts_of_forte_run(tmp_path, moment):
 def test_interrupt_of_forte_plan_and_of_a_model_planner_worker(tmp_path):
     # a planner that sleeps for ever, in this process (forte plan) ...
     r = _interrupt(["plan", "--task", "spring_button", "--planner", "py:_hostile_planners:sleeping",
-                    "--out", "plans"], tmp_path, 1.5)
+                    "--out", "plans"], tmp_path, 6.0)  # past the imports: in the planner's call
     _check_clean(r, "plan")
     assert "0 of 1 sample(s) written" in r["err"]
     # ... and in a worker process of an episode (the worker is in a session of its own)
