@@ -243,8 +243,15 @@ def _ray(fn: JobFn, jobs: Sequence[Job], workers: int | None, address: str | Non
                         out = lost(jobs[i], WORKER_DIED)
                     yield i, out
         finally:
-            for ref in pending:
-                ray.cancel(ref, force=True)
+            if pending and not started:  # a cluster's tasks outlive us: cancel those not done
+                try:
+                    _, still = ray.wait(list(pending), num_returns=len(pending), timeout=0)
+                    for ref in still:
+                        ray.cancel(ref, force=True)
+                except Exception as exc:  # a task that ended meanwhile: nothing left to stop
+                    _log.warning("sweep engine: cancelling Ray tasks: %s", exc)
+            # a runtime this sweep started is shut down whole, its workers with it (cancelling
+            # a task that ends at that moment can abort Ray's core worker)
     finally:
         if started:
             ray.shutdown()
