@@ -372,11 +372,17 @@ class ForceController:
             return action, np.zeros(action.shape[0], dtype=bool)
         capping = (self._latched[idx] | c.safety_cap) & self._past_surface[idx]
         hi = self._band[idx, 1]
-        k_n = _quad(normal, self._kc.numpy()[idx])
-        cap = c.safety_factor * hi / np.where(k_n > 0, k_n, 1.0)
-        u_n = _dot(normal, action)
-        capped = capping & (hi > 0) & (k_n > 0) & (u_n > cap)
-        out = np.where(capped[:, None], action - (u_n - cap)[:, None] * normal, action)
+        kc = self._kc.numpy()[idx]
+        k_n = _quad(normal, kc)
+        # the normal part of the quasi-static force, n^T K_c u: under a coupled K_c an offset
+        # along the face changes it too (at the box pose an upward offset pulls the hand off the
+        # face), so the cap reads the whole offset, and takes the excess off along n
+        kc_u = kc[:, :, 0] * action[:, 0:1] + kc[:, :, 1] * action[:, 1:2] + kc[:, :, 2] * action[:, 2:3]
+        f_n = _dot(normal, kc_u)
+        cap = c.safety_factor * hi
+        capped = capping & (hi > 0) & (k_n > 0) & (f_n > cap)
+        excess = (f_n - cap) / np.where(k_n > 0, k_n, 1.0)
+        out = np.where(capped[:, None], action - excess[:, None] * normal, action)
         return out, capped
 
     def _noise_scale(self, idx: Any, normal: torch.Tensor, pushing: np.ndarray) -> np.ndarray | None:
