@@ -49,6 +49,7 @@ if TYPE_CHECKING:
 
 __all__ = ["BOX_HALF", "BOX_HOME_QPOS", "BOX_XY", "GOAL_MARGIN_M", "LIFT_V", "TILT_MAX_DEG", "WALL_HALF", "BoxWallFamily", "BoxWallValidator",
            "box_wall_facts", "box_wall_spec", "capacity_along", "lift_requirement", "robot_capacity",
+           "robot_push_stiffness",
            "set_trims", "tilt_deg"]
 
 #: Half edge [m] of the 16 cm box.
@@ -286,6 +287,19 @@ def capacity_along(robot: Mapping[str, Any], direction) -> ForceCapacity:
 
     caps = (force_capacity(pose, direction, max_offset=robot["max_offset"]) for pose in robot["poses"])
     return min(caps, key=lambda c: c.available_n, default=ForceCapacity(math.inf, math.inf, math.inf))
+
+
+def robot_push_stiffness(facts: SceneFacts) -> float | None:
+    """``k_n = n^T K_c n`` [N/m] at the contact pose along the press axis, from the facts'
+    robot data (:func:`robot_capacity`); None where the facts carry none."""
+    robot = facts.extra.get("robot")
+    try:
+        kc = robot["poses"][0]["k_c"]  # type: ignore[index]
+        n = [float(c) for c in facts.press_axis]
+        k = sum(n[i] * float(kc[i][j]) * n[j] for i in range(3) for j in range(3))
+    except (KeyError, IndexError, TypeError, ValueError):
+        return None
+    return k if math.isfinite(k) and k > 0 else None
 
 
 def lift_requirement(mode: str, *, mass: float, mu_wall: float, mu_hand: float,

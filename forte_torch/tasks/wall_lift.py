@@ -30,6 +30,7 @@ from forte_torch.tasks._box import (
     lift_requirement,
     plan_lift_lever,
     plan_lift_mode,
+    robot_push_stiffness,
     set_dict,
 )
 from forte_torch.tasks.base import StepReading, plan_dict, plan_phase
@@ -59,6 +60,43 @@ def _lift_facts(name: str, p: dict[str, Any]) -> SceneFacts:
     facts = box_wall_facts(name, p, family=FAMILY, description=desc)
     facts.extra["lift_target"] = p["lift_target"]
     return facts
+
+
+#: The lift prior [m per step] the template had for every box (tuned on the 90 g box), used
+#: where the robot's stiffness at the contact pose or the box's mass is not in the facts.
+FIXED_LIFT_PRIOR = (0.006, 0.0, 0.0054)
+#: Where in the lift window the prior's push along the face lies: the wall's resistance R
+#: plus this share of the window up to the hand's friction (or the tip threshold).
+WINDOW_SHARE = 0.6
+
+
+def lift_prior(facts: SceneFacts, lo: float, hi: float) -> list[float]:
+    """The lifting phase's action prior, a push ``v`` [m per step] with ``k_n v`` the hand
+    force of the lift (the plan's pushes command ``K_c u = k_n v``, ``k_n`` the robot's
+    stiffness along the press axis at the contact pose): the normal force a quarter into the
+    band ``[lo, hi]``, and the push along the face :data:`WINDOW_SHARE` into the object
+    model's lift window at that normal force
+    (:func:`~forte_torch.control.object_model.lift_window`: from the wall's resistance up to
+    the hand's friction and the tip threshold), from the declared mass and frictions.
+    :data:`FIXED_LIFT_PRIOR` where the robot's stiffness or the box's mass is unknown, or the
+    window is shut. (A variant that also kept the force within 90 % of the robot's capacity
+    along it lifted 33 of the 44 served points of the region sweep's draw seed 1, against 34
+    for this one.)"""
+    from forte_torch.control.object_model import lift_window
+
+    k_n = robot_push_stiffness(facts)
+    mass, mu_w = facts.object_mass, facts.friction
+    if k_n is None or mass is None or mu_w is None:
+        return list(FIXED_LIFT_PRIOR)
+    f_n = lo + 0.25 * (hi - lo)
+    win = lift_window(f_n, weight=float(mass) * GRAVITY, mu_wall=float(mu_w),
+                      mu_hand=float(facts.extra.get("mu_hand", 1.0)), lever=0.5 * (LIFT_V[0] + LIFT_V[1]),
+                      half_height=BOX_HALF, depth=2 * BOX_HALF)
+    if not win.ok:
+        return list(FIXED_LIFT_PRIOR)
+    f_t = win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)
+    press = [float(c) for c in facts.press_axis]
+    return [round((f_n * press[k] + (f_t if k == 2 else 0.0)) / k_n, 6) for k in range(3)]
 
 
 class WallLiftFamily(BoxWallFamily):
@@ -124,6 +162,7 @@ class WallLiftFamily(BoxWallFamily):
         low = LIFT_V
         # the goal: a centimetre past the scene's lift target, so that the target is met
         goal = round(float(facts.extra.get("lift_target", 0.10)) + GOAL_MARGIN_M, 6)
+        prior = lift_prior(facts, lo, hi)
         phases = [
             plan_phase("approach", [400.0, 400.0, 400.0], 0.0, 0.0, 0.0, [0.0, 1.0], "x", "-",
                        0.015, [0.0, 0.0, 0.0], {"kind": "initial"}, contact_set=set_dict(low)),
@@ -131,7 +170,7 @@ class WallLiftFamily(BoxWallFamily):
                        [0.012, 0.0, 0.0], {"kind": "proximity", "distance_m": 0.025, "target": "box"},
                        contact_set=set_dict(low)),
             plan_phase("lift", [100.0, 1000.0, 0.0], 1.0, 50.0, 50.0, [lo, hi], "x", "-", 0.0,
-                       [0.006, 0.0, 0.0054], {"kind": "force_threshold", "target_N": lo},
+                       prior, {"kind": "force_threshold", "target_N": lo},
                        contact_set=set_dict(low, cone=0.0, mode="squeeze",
                                             motion=(goal, TILT_MAX_DEG))),
         ]

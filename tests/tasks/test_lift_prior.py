@@ -1,0 +1,58 @@
+"""The wall lift's template pushes with the force the object model says lifts this box."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from forte_torch._registry import get_family
+from forte_torch.control.config import OSCConfig
+from forte_torch.control.object_model import lift_window
+from forte_torch.planning.validators import GRAVITY
+from forte_torch.sim.scenes import scene_facts
+from forte_torch.tasks._box import BOX_HALF, LIFT_V, robot_push_stiffness
+from forte_torch.tasks.wall_lift import FIXED_LIFT_PRIOR, WINDOW_SHARE, lift_prior
+from forte_torch.types import StiffnessLevel
+
+
+def _facts(**params):
+    fam = get_family("wall_lift")
+    return fam, fam.robot_facts(scene_facts("wall_lift", **params), OSCConfig())
+
+
+@pytest.mark.parametrize("mass, mu, mu_hand", [(0.09, 0.5, 1.0), (0.27, 0.25, 0.8), (0.175, 0.27, 0.93)])
+def test_the_lift_prior_is_a_push_inside_the_lift_window(mass: float, mu: float, mu_hand: float) -> None:
+    fam, facts = _facts(box_mass=mass, mu=mu, mu_hand=mu_hand)
+    plan = fam.template(facts, StiffnessLevel.MEDIUM)
+    lift = plan["phases"][-1]
+    lo, hi = lift["force_band"]
+    k_n = robot_push_stiffness(facts)
+    assert k_n is not None and 100 < k_n < 5000
+    f = [k_n * v for v in lift["action_prior"]]  # the force the push commands
+    f_n = lo + 0.25 * (hi - lo)
+    torch.testing.assert_close(torch.tensor(f[0]), torch.tensor(f_n), rtol=1e-4, atol=1e-3)
+    assert f[1] == 0.0
+    win = lift_window(f_n, weight=mass * GRAVITY, mu_wall=mu, mu_hand=mu_hand,
+                      lever=0.5 * (LIFT_V[0] + LIFT_V[1]), half_height=BOX_HALF, depth=2 * BOX_HALF)
+    assert win.ok and win.lo_n < f[2] < win.hi_n  # slides the box, within the hand's friction
+    torch.testing.assert_close(torch.tensor(f[2]), torch.tensor(win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)),
+                               rtol=1e-4, atol=1e-3)
+
+
+def test_a_heavier_box_gets_a_harder_push_up() -> None:
+    _, light = _facts(box_mass=0.09, mu=0.5, mu_hand=1.0)
+    _, heavy = _facts(box_mass=0.25, mu=0.5, mu_hand=1.0)
+    lo, hi = 2.0, 13.0
+    assert lift_prior(heavy, lo, hi)[2] > lift_prior(light, lo, hi)[2]
+
+
+def test_without_the_robots_stiffness_the_fixed_prior() -> None:
+    facts = scene_facts("wall_lift", box_mass=0.09)  # no robot data in the facts
+    assert robot_push_stiffness(facts) is None
+    assert lift_prior(facts, 2.0, 10.0) == list(FIXED_LIFT_PRIOR)
+    # a shut window (the hand's friction below the wall's) also falls back
+    _, slick = _facts(box_mass=0.09, mu=0.8, mu_hand=0.75)
+    assert lift_prior(slick, 2.0, 10.0) == list(FIXED_LIFT_PRIOR)
+    assert all(math.isfinite(v) for v in lift_prior(slick, 2.0, 10.0))
