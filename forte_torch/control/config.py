@@ -361,7 +361,10 @@ class ControllerConfig:
             ``motion``), the rollout predicts the body's slide and tilt with the quasi-static
             object model and the cost adds the motion term
             (:mod:`forte_torch.control.object_model`); False: the goal is ignored, the loop before.
-        motion_weight: the motion term's weight on the rise still to go [1/m^2].
+        motion_weight: the motion term's weight on the rise still to go [1/m^2]. 2e5: at the
+            earlier 2e4 the lift held its band but pushed the box up at about the wall's
+            resistance, 0.3-0.5 mm a step, and ran out of steps (on ten failing points of the
+            region sweep, draw seed 1: 0/10 at 2e4, 8/10 at 8e4, 9/10 at 2e5).
         tilt_weight: the motion term's weight on the predicted tilt [1/rad^2].
         friction: what the object model takes for the body's friction: ``declared`` (the
             scene facts' mu and mu_hand) or ``estimated`` (the online estimate, from the prior
@@ -402,7 +405,7 @@ class ControllerConfig:
     face_stick: float = 1.0
     push_cone: str = "mean"
     object_model: bool = True
-    motion_weight: float = 2e4
+    motion_weight: float = 2e5
     tilt_weight: float = 1e3
     friction: str = "declared"
     friction_prior: tuple[float, float] | None = None
