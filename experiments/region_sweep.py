@@ -43,6 +43,8 @@ import _common as C
 
 from forte_torch.exceptions import ConfigError, SceneRefusal
 from forte_torch.runner import EpisodeConfig, EpisodeSummary
+from forte_torch.runner.config import set_path
+from forte_torch.runner.inputs import parse_json_or_text
 from forte_torch.runner.sweep import run_sweep
 from forte_torch.sim.scenes import scene_facts, scene_region
 
@@ -73,7 +75,17 @@ def _config(scene: str, i: int, params: dict[str, Any], args: argparse.Namespace
     if spring:
         fields.update(steps=SPRING_STEPS if not args.tiny else 60,
                       hold_after_success=HOLD_STEPS if not args.tiny else 10)
-    return C.episode(f"{scene}_p{i:02d}", tiny=args.tiny, **fields)
+    data = C.episode(f"{scene}_p{i:02d}", tiny=args.tiny, **fields)
+    for key, raw in args.set:  # an ablation: the same points with one setting changed
+        set_path(data, key, parse_json_or_text(raw, what=f"--set {key}"), what="--set")
+    return data
+
+
+def _kv(text: str) -> tuple[str, str]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set wants path=value, got {text!r}")
+    key, raw = text.split("=", 1)
+    return key, raw
 
 
 #: Refusals by a limit of the arm or the object (the rest are limits of our controller or
@@ -224,6 +236,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--tiny", action="store_true", help="smoke run: 2 points a scene, short episodes")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--set", type=_kv, action="append", default=[], metavar="PATH=VALUE",
+                    help="override an episode field on every point, as `forte run --set` (an "
+                         "ablation; give it its own --out)")
+    ap.add_argument("--only", type=int, nargs="+", default=None, metavar="INDEX",
+                    help="run only these point indices (the others are drawn but not run)")
     args = ap.parse_args(argv)
     if args.tiny:
         args.points = min(args.points, 2)
@@ -237,6 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     for scene in args.scenes:
         points[scene] = []
         for i, params in enumerate(draw_points(scene, args.points, args.draw_seed)):
+            if args.only is not None and i not in args.only:
+                continue
             entry: dict[str, Any] = {"index": i, "params": params}
             data = _config(scene, i, params, args)
             data["out_dir"] = str(out / scene / data["name"])
@@ -255,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{sum(len(v) for v in points.values()) - len(configs)} refused when checked")
     for s in res.summaries:
         scene, i = by_dir[str(s.run_dir)] if str(s.run_dir) in by_dir else by_dir[str(Path(s.run_dir))]
-        points[scene][i].update(judge(scene, s))
+        next(p for p in points[scene] if p["index"] == i).update(judge(scene, s))
     tables = [f"# Region sweep, draw seed {args.draw_seed}, episode seed {args.seed}, planner "
               f"{args.planner}, {args.points} points a scene", ""]
     for scene in args.scenes:
