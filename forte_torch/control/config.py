@@ -374,6 +374,9 @@ class ControllerConfig:
             revisions' validation does not take the estimate yet.
         friction_prior: (mu_wall, mu_hand), the estimator's start; None: the prior the plan's
             motion goal states (``contact_set.motion.friction``), else the declared ones.
+        friction_optimistic: with ``friction=estimated``, plan with the least wall friction
+            the readings allow until a slip has measured it
+            (:attr:`~forte_torch.estimation.friction.FrictionConfig.optimistic`).
     """
 
     __pydantic_config__: ClassVar[dict[str, Any]] = _STRICT
@@ -409,6 +412,7 @@ class ControllerConfig:
     tilt_weight: float = 1e3
     friction: str = "declared"
     friction_prior: tuple[float, float] | None = None
+    friction_optimistic: bool = True
 
     def __post_init__(self) -> None:
         own = "control."
@@ -418,6 +422,8 @@ class ControllerConfig:
         _finite("tilt_weight", self.tilt_weight, 0.0, 1e9, lo_open=False, owner=own)
         if self.friction not in ("declared", "estimated"):
             raise ConfigError(f"{own}friction must be 'declared' or 'estimated', got {self.friction!r}")
+        if not isinstance(self.friction_optimistic, bool):
+            raise ConfigError(f"{own}friction_optimistic must be true or false, got {self.friction_optimistic!r}")
         if self.friction_prior is not None:
             fp = tuple(self.friction_prior)
             if len(fp) != 2 or not all(isinstance(v, int | float) and math.isfinite(v) and 0 <= v <= 5 for v in fp):

@@ -63,6 +63,15 @@ class FrictionConfig:
             interface is at least this (below it the bound says nothing).
         window: how many recent lower bounds the median is taken over.
         mu_max: ratios above this are skipped as implausible.
+        optimistic: until a slip has measured the wall's friction, plan with the least wall
+            friction the readings allow (:attr:`FrictionEstimator.plan_mu_wall`): the median
+            of the recent stick bounds, 0 before any, and never above the estimate. A prior
+            that is too high is otherwise never corrected: under it the object model says no
+            push lifts the body, so the controller never pushes hard enough to make it slide
+            (the wall lift with the prior mu_wall 1.0 against 0.5: 0/10 without, Table III).
+            With it, the wall's first slips are averaged (the n-th at rate ``max(rate, 1/n)``):
+            a slide of the body is a direct reading, and the short slides a too-high prior
+            allows (2-5 slips a run) left the estimate at 0.59-0.76 at rate 0.2.
     """
 
     rate: float = 0.2
@@ -72,6 +81,7 @@ class FrictionConfig:
     min_load_n: float = 0.5
     window: int = 5
     mu_max: float = 3.0
+    optimistic: bool = True
 
     def __post_init__(self) -> None:
         if not (0.0 < self.rate <= 1.0):
@@ -82,6 +92,8 @@ class FrictionConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"FrictionConfig.{name} must be a finite number > 0, got {v!r}")
+        if not isinstance(self.optimistic, bool):
+            raise ConfigError(f"FrictionConfig.optimistic must be true or false, got {self.optimistic!r}")
         if not (isinstance(self.window, int) and 1 <= self.window <= 1000):
             raise ConfigError(f"FrictionConfig.window must be an int in [1, 1000], got {self.window!r}")
 
@@ -110,9 +122,17 @@ class _One:
     slips: int = 0
     sticks: int = 0
 
-    def measure(self, mu: float, rate: float) -> None:
-        self.value += rate * (mu - self.value)
+    def measure(self, mu: float, rate: float, *, mean_first: bool = False) -> None:
+        """Move the estimate ``rate`` of the way to ``mu``; with ``mean_first`` the first
+        slips are averaged (rate ``1/n`` for the n-th while above ``rate``): the prior is
+        dropped at the first measurement."""
         self.slips += 1
+        step = max(rate, 1.0 / self.slips) if mean_first else rate
+        self.value += step * (mu - self.value)
+
+    def least(self) -> float:
+        """The least value the recent stick readings allow: their median (0 before any)."""
+        return statistics.median(self.bounds) if self.bounds else 0.0
 
     def bound(self, mu: float, window: int) -> None:
         self.bounds.append(mu)
@@ -149,6 +169,16 @@ class FrictionEstimator:
     def mu_hand(self) -> float:
         return self._hand.value
 
+    @property
+    def plan_mu_wall(self) -> float:
+        """The wall friction to plan with: :attr:`mu_wall`, or while no slip has measured it
+        and ``config.optimistic``, the least the stick readings allow (never above the
+        estimate). Pushing at that level either slides the body (a slip measures the
+        friction) or sticks and raises the bound."""
+        if self.config.optimistic and self._wall.slips == 0:
+            return min(self._wall.value, self._wall.least())
+        return self._wall.value
+
     def counts(self) -> dict[str, int]:
         """How many slip and stick readings each friction took, and the skipped steps."""
         return {"wall_slip": self._wall.slips, "wall_stick": self._wall.sticks,
@@ -175,7 +205,7 @@ class FrictionEstimator:
         if v_body > cfg.slide_speed and load_w > 0:
             mu = load_w / f_n
             if mu <= cfg.mu_max:
-                self._wall.measure(mu, cfg.rate)
+                self._wall.measure(mu, cfg.rate, mean_first=cfg.optimistic)
                 wall = "slip"
         elif abs(v_body) <= cfg.slide_speed and load_w >= cfg.min_load_n:
             mu = load_w / f_n

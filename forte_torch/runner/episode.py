@@ -29,7 +29,7 @@ import torch
 from forte_torch._safe_io import check_output_dir, check_target, make_output_dir
 from forte_torch.control.config import ControllerConfig
 from forte_torch.control.controller import ControllerRow
-from forte_torch.estimation.friction import FrictionEstimator
+from forte_torch.estimation.friction import FrictionConfig, FrictionEstimator
 from forte_torch.estimation.priors import prior_matrix
 from forte_torch.exceptions import ConfigError, PlantError
 from forte_torch.planning.manager import PlanManager
@@ -203,7 +203,9 @@ class Episode:
             # budget against a k = 1600 band), its figure is no limit of the plant
             self.plans.monitor.force_cap_n = float(self.feasibility.budget_N)
         if self._friction_wanted:
-            self.friction = FrictionEstimator(*self._friction_prior(first.plan))
+            self.friction = FrictionEstimator(
+                *self._friction_prior(first.plan),
+                FrictionConfig(optimistic=self.cfg.control.friction_optimistic))
         if self.cfg.estimator.prior is None:
             sigma0 = self._prior(first.plan.stiffness_prior)
         self.topology = tuple(lvl.value for lvl in first.plan.stiffness_prior)
@@ -393,7 +395,7 @@ class Episode:
         """(mu_wall, mu_hand) the object model takes: the online estimate with
         ``control.friction=estimated``; None: the declared ones."""
         est = self.friction
-        return None if est is None else (est.mu_wall, est.mu_hand)
+        return None if est is None else (est.plan_mu_wall, est.mu_hand)
 
     def _friction_prior(self, plan: Any) -> tuple[float, float]:
         """The friction estimator's start: ``control.friction_prior``, else the prior the
@@ -415,6 +417,7 @@ class Episode:
                                "mu_hand": float(self.facts.extra.get("mu_hand", 1.0))}
         if self.friction is not None:
             out.update(prior=list(self.friction.prior), mu_wall_est=round(self.friction.mu_wall, 6),
+                       mu_wall_plan=round(self.friction.plan_mu_wall, 6),
                        mu_hand_est=round(self.friction.mu_hand, 6), readings=self.friction.counts())
         return out
 

@@ -84,3 +84,42 @@ def test_a_hand_creeping_with_the_sliding_box_is_no_slip():
     est = FrictionEstimator(0.5, 1.0)
     out = _run(est, 20, f_n=8.0, f_t=0.8 * 8.0, v_body=0.01, v_hand=0.03)
     assert out.hand == "slip" and est.mu_hand < 1.0
+
+
+def _close(a: float, b: float, rel: float = 1e-9) -> None:
+    import torch
+
+    torch.testing.assert_close(torch.tensor(float(a), dtype=torch.float64), torch.tensor(float(b), dtype=torch.float64),
+                               rtol=rel, atol=1e-12)
+
+
+def test_a_high_prior_is_planned_with_the_least_the_readings_allow_until_a_slip():
+    """Under a too-high mu_wall the object model says no push lifts the box, so the plan
+    takes the least wall friction the stick readings allow (0 before any) until a slip."""
+    est = FrictionEstimator(1.0, 1.0)
+    _close(est.plan_mu_wall, 0.0)
+    _close(est.mu_wall, 1.0)
+    _run(est, 4, f_n=8.0, f_t=W + 0.3 * 8.0, v_body=0.0)   # 3 stick readings at a ratio of 0.3
+    _close(est.plan_mu_wall, 0.3)
+    _close(est.mu_wall, 1.0)                               # the estimate itself only rises
+    # the first slip drops the prior: the estimate is the measurement, and the plan follows it
+    est.update(f_n=8.0, f_t=W + 0.5 * 8.0, body_rise=0.02, hand_rise=0.02, weight=W, dt=DT)
+    assert est.counts()["wall_slip"] == 1
+    _close(est.mu_wall, 0.5)
+    _close(est.plan_mu_wall, 0.5)
+
+
+def test_the_pessimistic_estimator_keeps_the_prior_and_the_constant_rate():
+    est = FrictionEstimator(1.0, 1.0, FrictionConfig(optimistic=False))
+    _run(est, 4, f_n=8.0, f_t=W + 0.3 * 8.0, v_body=0.0)
+    _close(est.plan_mu_wall, 1.0)
+    est.update(f_n=8.0, f_t=W + 0.5 * 8.0, body_rise=0.02, hand_rise=0.02, weight=W, dt=DT)
+    _close(est.mu_wall, 1.0 + 0.2 * (0.5 - 1.0))
+    with pytest.raises(ConfigError, match="optimistic"):
+        FrictionConfig(optimistic=1)  # type: ignore[arg-type]
+
+
+def test_a_low_prior_is_planned_no_higher_than_itself():
+    est = FrictionEstimator(0.25, 1.0)
+    _run(est, 4, f_n=8.0, f_t=W + 0.4 * 8.0, v_body=0.0)
+    _close(est.plan_mu_wall, 0.25)                         # never above the estimate
