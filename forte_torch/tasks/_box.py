@@ -638,7 +638,7 @@ class BoxWallValidator:
             lo_b, hi_b = float(facts.force_band[0]), min(float(facts.force_band[1]), hi_b)
         target_obj = self.manipulated if self.manipulated in facts.objects else (
             facts.objects[0] if facts.objects else self.manipulated)
-        need_n = float(feas.details.get("normal_n", feas.required_N))
+        need_n = float(feas.details.get("floor_n", feas.details.get("normal_n", feas.required_N)))
         if cfg.contact_target and self.band_floor_from_feasibility:
             ensure_lift(ed)
         for i, ph in enumerate(ed.data["phases"]):
@@ -712,7 +712,7 @@ class BoxWallValidator:
                            f"more than the robot's {now.budget_N:.2f} N: the hand lifts from the "
                            f"template's height v in {list(LIFT_V)}")
             now = self.feasibility(facts, PhasePlan.model_validate(ed.data))
-        need = round6(float(now.details.get("normal_n", now.required_N)))
+        need = round6(float(now.details.get("floor_n", now.details.get("normal_n", now.required_N))))
         if not (now.feasible and math.isfinite(need)):
             return
         for i in range(1, len(phases)):
@@ -852,6 +852,8 @@ class BoxWallFamily(TaskFamily):
         ok = need <= avail.available_n
         details = {"normal_n": n, "up_n": up, "osc_n": avail.osc_n, "torque_n": avail.torque_n,
                    "how": req["how"]}
+        if "floor_n" in req:  # the least normal force that moves the object at all (the band's floor)
+            details["floor_n"] = float(req["floor_n"])
         if facts.object_mass is not None and facts.friction:
             details["paper_rule_n"] = facts.object_mass * GRAVITY / facts.friction
         msg = (f"{facts.task_family} ({req['mode']}): {req['how']}; needs {need:.2f} N, the robot "

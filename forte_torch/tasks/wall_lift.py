@@ -99,6 +99,32 @@ def lift_prior(facts: SceneFacts, lo: float, hi: float) -> list[float]:
     return [round((f_n * press[k] + (f_t if k == 2 else 0.0)) / k_n, 6) for k in range(3)]
 
 
+#: The push phase's least push [m per step] (the contract's floor, 12 mm a step).
+PUSH_FLOOR = 0.012
+#: The push phase presses this much past the lift's force trigger.
+TRIGGER_MARGIN = 1.2
+
+
+def push_prior(facts: SceneFacts, trigger: float) -> float:
+    """The push phase's push along the press axis [m per step]: at least :data:`PUSH_FLOOR`,
+    and enough that its force ``k_n v`` passes the lifting phase's force trigger by
+    :data:`TRIGGER_MARGIN` (the push phase has no force term below its band: it presses
+    with what its prior commands, and at 12 mm a step that is about 9.5 N, under the
+    trigger of the heavier boxes, which then never start their lift)."""
+    k_n = robot_push_stiffness(facts)
+    if k_n is None:
+        return PUSH_FLOOR
+    return round(max(PUSH_FLOOR, TRIGGER_MARGIN * trigger / k_n), 6)
+
+
+#: The least width [N] of the lift window the feasibility check asks for: the pushes along
+#: the face between the wall's resistance and the least of the hand's friction and the tip
+#: threshold. On the region sweep's draw seeds 1 and 2 (90 served points, the scripted
+#: planner), every served lift whose widest window within the robot's reach was under
+#: 0.35 N failed (10 of 10, 0-2.6 cm of lift), and every one above 1.25 N but one succeeded.
+LIFT_MARGIN_N = 0.35
+
+
 class WallLiftFamily(BoxWallFamily):
     """Slide the box up the wall: push it to the wall, press, and carry it up."""
 
@@ -113,7 +139,8 @@ class WallLiftFamily(BoxWallFamily):
     lift = True
     hold_phase = "lift"
 
-    def required_force(self, facts: SceneFacts, plan: PhasePlan | None) -> dict[str, Any]:
+    def required_force(self, facts: SceneFacts, plan: PhasePlan | None,
+                       margin_n: float | None = None) -> dict[str, Any]:
         """The least hand force that the object model says lifts the box without tipping it:
         the plan's lifting mode (:func:`lift_requirement`: the hand's friction must carry
         the wall's resistance), and at the plan's contact height the normal force at which
@@ -137,7 +164,22 @@ class WallLiftFamily(BoxWallFamily):
                 n, up = upright, max(up, float(slide_threshold(upright, mass * GRAVITY, mu_w)))
                 how += (f"; at the contact height v = {lever:g} the box slides without tipping from "
                         f"N = {upright:.2f} N (upward push {up:.2f} N)")
-        return {"mode": mode, "normal_n": n, "up_n": up, "how": how}
+        m = LIFT_MARGIN_N if margin_n is None else float(margin_n)
+        floor = n
+        if mode == "squeeze" and m > 0 and math.isfinite(n):
+            # the lift window (the pushes between the wall's resistance and the least of the
+            # hand's friction and the tip threshold) must be m wide for the box to rise
+            w = mass * GRAVITY
+            slope = (1.0 - lever) * BOX_HALF / (2 * BOX_HALF) - mu_w
+            mu_h = float(facts.extra.get("mu_hand", 1.0))
+            n1 = (w + m) / (mu_h - mu_w) if mu_h > mu_w else math.inf
+            n2 = (0.5 * w + m) / slope if slope > 0 else math.inf
+            n = max(n1, n2)
+            up = w + mu_w * n + m if math.isfinite(n) else math.inf
+            how += (f"; a lift window of {m:g} N (the box rises within the step budget) needs "
+                    + (f"N = {n:.2f} N with an upward push {up:.2f} N" if math.isfinite(n)
+                       else "more than any normal force gives"))
+        return {"mode": mode, "normal_n": n, "up_n": up, "how": how, "floor_n": floor}
 
     def success(self, consecutive_in_band: int, need: int, reading: StepReading | None = None,
                 facts: SceneFacts | None = None) -> bool:
@@ -153,8 +195,8 @@ class WallLiftFamily(BoxWallFamily):
     def template(self, facts: SceneFacts, level: StiffnessLevel) -> dict[str, Any]:
         """Approach the lower part of the near face, push the box to the wall, then press
         and carry it up by the hand's friction (a squeeze), low on the face."""
-        feas = self.feasibility(facts, None)
-        need = float(feas.details.get("normal_n", 2.0))
+        # the band's floor from the least force that lifts at all (no window margin)
+        need = float(self.required_force(facts, None, margin_n=0.0)["normal_n"])
         budget = self.force_budget(facts)
         lo = round(min(max(1.3 * need, 2.0), 0.8 * budget), 3) if need == need and need != float("inf") \
             else round(0.5 * budget, 3)
@@ -167,7 +209,8 @@ class WallLiftFamily(BoxWallFamily):
             plan_phase("approach", [400.0, 400.0, 400.0], 0.0, 0.0, 0.0, [0.0, 1.0], "x", "-",
                        0.015, [0.0, 0.0, 0.0], {"kind": "initial"}, contact_set=set_dict(low)),
             plan_phase("push", [0.0, 1000.0, 1000.0], 0.0, 20.0, 0.0, [lo, hi], "x", "-", 0.0,
-                       [0.012, 0.0, 0.0], {"kind": "proximity", "distance_m": 0.025, "target": "box"},
+                       [push_prior(facts, lo), 0.0, 0.0],
+                       {"kind": "proximity", "distance_m": 0.025, "target": "box"},
                        contact_set=set_dict(low)),
             plan_phase("lift", [100.0, 1000.0, 0.0], 1.0, 50.0, 50.0, [lo, hi], "x", "-", 0.0,
                        prior, {"kind": "force_threshold", "target_N": lo},

@@ -94,15 +94,19 @@ def test_box_wall_absent_object_and_axis():
 
 def test_wall_lift_infeasible_reports_the_numbers():
     """573 g at mu = 0.5 by a friction squeeze (mu_hand = 1): N >= m g / (1 - 0.5) = 11.24 N
-    with an upward push m g + 0.5 N = 11.24 N, 15.9 N in all, against the robot's capacity
-    along that direction at the contact pose."""
+    lifts at all (the band's floor), and a lift window of LIFT_MARGIN_N needs
+    N = (m g + 0.35) / 0.5 with an upward push m g + 0.5 N + 0.35, 16.9 N in all, against the
+    robot's capacity along that direction at the contact pose."""
+    from forte_torch.tasks.wall_lift import LIFT_MARGIN_N as m
+
     facts = wall_facts("wall_lift", mass=0.573)
     feas = judge_feasibility(facts)
     assert not feas.feasible and feas.mode == "squeeze"
     w = 0.573 * 9.81
-    assert feas.details["normal_n"] == pytest.approx(w / 0.5)
-    assert feas.details["up_n"] == pytest.approx(w + 0.5 * w / 0.5)
-    assert feas.required_N == pytest.approx(math.hypot(w / 0.5, 2 * w))
+    assert feas.details["floor_n"] == pytest.approx(w / 0.5)
+    assert feas.details["normal_n"] == pytest.approx((w + m) / 0.5)
+    assert feas.details["up_n"] == pytest.approx(w + 0.5 * (w + m) / 0.5 + m)
+    assert feas.required_N == pytest.approx(math.hypot((w + m) / 0.5, 2 * w + 2 * m))
     assert 7.5 < feas.budget_N < feas.required_N
     assert f"{feas.required_N:.2f}" in feas.message and f"{feas.budget_N:.2f}" in feas.message
     plan = PhasePlan.model_validate(scripted_plan_dict(wall_facts("wall_lift", mass=0.09)))

@@ -56,3 +56,37 @@ def test_without_the_robots_stiffness_the_fixed_prior() -> None:
     _, slick = _facts(box_mass=0.09, mu=0.8, mu_hand=0.75)
     assert lift_prior(slick, 2.0, 10.0) == list(FIXED_LIFT_PRIOR)
     assert all(math.isfinite(v) for v in lift_prior(slick, 2.0, 10.0))
+
+
+def test_a_lift_window_too_narrow_to_raise_the_box_is_refused_before_motion() -> None:
+    """200 g, mu_wall 0.67, mu_hand 1.05: the hand can just balance the wall at the
+    template's contact height (10.2 N of the robot's 10.5 N), but the lift window there stays
+    under LIFT_MARGIN_N within the robot's reach, and such points never lifted in the region
+    sweep: the check refuses it, while the band's floor stays the least force that lifts."""
+    from forte_torch.tasks.wall_lift import LIFT_MARGIN_N
+
+    fam, facts = _facts(box_mass=0.2, mu=0.666, mu_hand=1.046)
+    bare = fam.required_force(facts, None, margin_n=0.0)
+    req = fam.required_force(facts, None)
+    assert req["normal_n"] > bare["normal_n"] and req["up_n"] > bare["up_n"]
+    torch.testing.assert_close(torch.tensor(req["floor_n"]), torch.tensor(bare["normal_n"]))
+    feas = fam.feasibility(facts, None)
+    assert not feas.feasible
+    assert math.isfinite(feas.required_N) and feas.required_N > feas.budget_N > 0
+    assert f"lift window of {LIFT_MARGIN_N:g} N" in feas.message
+    # the 90 g box of the paper keeps a wide window
+    fam, light = _facts(box_mass=0.09, mu=0.5, mu_hand=1.0)
+    assert fam.feasibility(light, None).feasible
+
+
+def test_the_push_phase_presses_past_the_lifts_force_trigger() -> None:
+    from forte_torch.tasks.wall_lift import PUSH_FLOOR, TRIGGER_MARGIN
+
+    for mass, mu, mu_hand in ((0.09, 0.5, 1.0), (0.2, 0.55, 1.1)):
+        fam, facts = _facts(box_mass=mass, mu=mu, mu_hand=mu_hand)
+        plan = fam.template(facts, StiffnessLevel.MEDIUM)
+        push, lift = plan["phases"][1], plan["phases"][2]
+        trigger = lift["trigger"]["target_N"]
+        k_n = robot_push_stiffness(facts)
+        assert push["action_prior"][0] >= PUSH_FLOOR
+        assert k_n * push["action_prior"][0] >= TRIGGER_MARGIN * trigger - 1e-3
