@@ -274,7 +274,7 @@ def clip_band(ed: PlanEditor, i: int, lo_b: float, hi_b: float, why: str) -> Non
 
 #: Bumped whenever a rule's output changes. Plan-cache entries record it (with the rule set),
 #: and ``forte cache verify`` re-validates every entry to catch a rule change it missed.
-VALIDATOR_VERSION = 5
+VALIDATOR_VERSION = 6
 
 #: Rule sets: ``full`` (ours, with the contact-target contract) and ``paper`` (the paper's
 #: rules only, for ablations).

@@ -302,6 +302,64 @@ def robot_push_stiffness(facts: SceneFacts) -> float | None:
     return k if math.isfinite(k) and k > 0 else None
 
 
+#: The lift prior [m per step] the template had for every box (tuned on the 90 g box), used
+#: where the robot's stiffness at the contact pose or the box's mass is not in the facts.
+FIXED_LIFT_PRIOR = (0.006, 0.0, 0.0054)
+#: Where in the lift window the prior's push along the face lies: the wall's resistance R
+#: plus this share of the window up to the hand's friction (or the tip threshold).
+WINDOW_SHARE = 0.6
+
+
+def lift_prior(facts: SceneFacts, lo: float, hi: float, lever: float | None = None) -> list[float]:
+    """The lifting phase's action prior, a push ``v`` [m per step] with ``k_n v`` the hand
+    force of the lift (the plan's pushes command ``K_c u = k_n v``, ``k_n`` the robot's
+    stiffness along the press axis at the contact pose): the normal force a quarter into the
+    band ``[lo, hi]``, and the push along the face :data:`WINDOW_SHARE` into the object
+    model's lift window at that normal force
+    (:func:`~forte_torch.control.object_model.lift_window`: from the wall's resistance up to
+    the hand's friction and the tip threshold), from the declared mass and frictions.
+    :data:`FIXED_LIFT_PRIOR` where the robot's stiffness or the box's mass is unknown, or the
+    window is shut. (A variant that also kept the force within 90 % of the robot's capacity
+    along it lifted 33 of the 44 served points of the region sweep's draw seed 1, against 34
+    for this one.)"""
+    from forte_torch.control.object_model import lift_window
+
+    k_n = robot_push_stiffness(facts)
+    mass, mu_w = facts.object_mass, facts.friction
+    if k_n is None or mass is None or mu_w is None:
+        return list(FIXED_LIFT_PRIOR)
+    f_n = lo + 0.25 * (hi - lo)
+    win = lift_window(f_n, weight=float(mass) * GRAVITY, mu_wall=float(mu_w),
+                      mu_hand=float(facts.extra.get("mu_hand", 1.0)),
+                      lever=0.5 * (LIFT_V[0] + LIFT_V[1]) if lever is None else float(lever),
+                      half_height=BOX_HALF, depth=2 * BOX_HALF)
+    if not win.ok:
+        return list(FIXED_LIFT_PRIOR)
+    f_t = win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)
+    press = [float(c) for c in facts.press_axis]
+    v = [round((f_n * press[k] + (f_t if k == 2 else 0.0)) / k_n, 6) for k in range(3)]
+    v[2] = max(v[2], LIFT_PRIOR_M)  # the contract's least upward push
+    return v
+
+
+#: The push phase's least push [m per step] (the contract's floor, 12 mm a step).
+PUSH_FLOOR = 0.012
+#: The push phase presses this much past the lift's force trigger.
+TRIGGER_MARGIN = 1.2
+
+
+def push_prior(facts: SceneFacts, trigger: float) -> float:
+    """The push phase's push along the press axis [m per step]: at least :data:`PUSH_FLOOR`,
+    and enough that its force ``k_n v`` passes the lifting phase's force trigger by
+    :data:`TRIGGER_MARGIN` (the push phase has no force term below its band: it presses
+    with what its prior commands, and at 12 mm a step that is about 9.5 N, under the
+    trigger of the heavier boxes, which then never start their lift)."""
+    k_n = robot_push_stiffness(facts)
+    if k_n is None:
+        return PUSH_FLOOR
+    return round(max(PUSH_FLOOR, TRIGGER_MARGIN * trigger / k_n), 6)
+
+
 def lift_requirement(mode: str, *, mass: float, mu_wall: float, mu_hand: float,
                      cone_deg: float) -> tuple[float, float, str]:
     """The least hand force that slides the box up the wall in ``mode``, as (normal N [N],
@@ -619,6 +677,7 @@ class BoxWallValidator:
     config: ValidatorConfig = field(default_factory=ValidatorConfig)
     manipulated: str = "box"
     band_floor_from_feasibility: bool = False
+    with_robot: Callable[[SceneFacts], SceneFacts] | None = None
 
     def __call__(self, plan: PhasePlan, facts: SceneFacts) -> ValidationResult:
         cfg = self.config
@@ -684,6 +743,7 @@ class BoxWallValidator:
             contact_target_rules(ed, facts, cfg, lift_family=self.band_floor_from_feasibility)
             if self.band_floor_from_feasibility and feas.feasible:
                 self._lift_within_reach(ed, facts)
+                lift_force_rules(ed, self.with_robot(facts) if self.with_robot is not None else facts)
         phases = ed.data["phases"]
         for i in range(len(phases) - 1):  # after the triggers are repaired
             nxt, standoff = phases[i + 1]["trigger"], phases[i]["contact"]["standoff_m"]
@@ -730,6 +790,119 @@ def _at_height(plan: PhasePlan, v: tuple[float, float]) -> PhasePlan:
         if ph["contact"].get("contact_set") is not None:
             ph["contact"]["contact_set"]["range_v"] = list(v)
     return PhasePlan.model_validate(data)
+
+
+#: A lifting band's floor, where the contract lowers it: this many times the least normal
+#: force that lifts (the template's), and at least :data:`LIFT_BAND_FLOOR_N`.
+LIFT_BAND_FLOOR_FACTOR = 1.3
+LIFT_BAND_FLOOR_N = 2.0
+#: The share of the robot's force capacity a lift's push may ask for in the contract.
+LIFT_CAPACITY_SHARE = 0.9
+
+
+def _lift_band_top(facts: SceneFacts, lever: float, hi: float) -> tuple[float, float] | None:
+    """``(top, floor)`` for a squeeze at contact height ``lever``: ``top`` the largest
+    normal force up to ``hi`` at which the window's push (:func:`lift_prior`'s) fits
+    :data:`LIFT_CAPACITY_SHARE` of the robot's force along it, ``floor`` the least normal
+    force that lifts at all; None where the facts cannot say (no robot data, or no normal
+    force opens the window within reach)."""
+    from forte_torch.control.object_model import lift_window, min_lift_normal, min_upright_normal
+
+    robot = facts.extra.get("robot")
+    if not isinstance(robot, dict) or facts.object_mass is None or facts.friction is None:
+        return None
+    w, mu_w = float(facts.object_mass) * GRAVITY, float(facts.friction)
+    mu_h = float(facts.extra.get("mu_hand", 1.0))
+    floor = max(min_lift_normal(weight=w, mu_wall=mu_w, mu_hand=mu_h),
+                min_upright_normal(lever, weight=w, mu_wall=mu_w, half_height=BOX_HALF, depth=2 * BOX_HALF))
+    if not math.isfinite(floor) or floor >= hi:
+        return None
+    press = [float(c) for c in facts.press_axis]
+    top = None
+    for k in range(61):
+        f_n = floor + (hi - floor) * k / 60
+        win = lift_window(f_n, weight=w, mu_wall=mu_w, mu_hand=mu_h, lever=lever,
+                          half_height=BOX_HALF, depth=2 * BOX_HALF)
+        if not win.ok:
+            continue
+        f_t = win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)
+        force = [f_n * press[j] + (f_t if j == 2 else 0.0) for j in range(3)]
+        size = math.sqrt(sum(c * c for c in force))
+        try:
+            cap = capacity_along(robot, [c / size for c in force]).available_n
+        except (KeyError, IndexError, TypeError, ValueError):
+            return None
+        if size <= LIFT_CAPACITY_SHARE * cap:
+            top = f_n
+    return None if top is None else (top, floor)
+
+
+def lift_force_rules(ed: Any, facts: SceneFacts) -> None:
+    """The lift contract's forces, on the plan as repaired so far (its bands, triggers and
+    contact heights final), where the facts carry the robot's stiffness ``k_n`` at the
+    contact pose (a push ``v`` commands ``k_n v``):
+
+    - the phase that closes the gap pushes past the next phase's force trigger
+      (:func:`push_prior`: at 12 mm a step the push stayed at about 9.5 N, under the
+      trigger of the heavier boxes, and the lift never started);
+    - a squeezing phase's prior lies in the object model's lift window: its normal force
+      within the band and its push along the face between the wall's resistance and the
+      least of the hand's friction and the tip threshold; else it is the window's push
+      (:func:`lift_prior`; a SmolLM2 plan's 1 mm in and 10 mm up a step pushed with 0.8 N
+      of normal force and slipped).
+    """
+    from forte_torch.control.object_model import lift_window
+
+    k_n = robot_push_stiffness(facts)
+    if k_n is None or facts.object_mass is None or facts.friction is None:
+        return
+    phases = ed.data["phases"]
+    last = len(phases) - 1
+    nxt = phases[2]["trigger"] if last > 1 else None
+    if nxt is not None and nxt["kind"] == "force_threshold":
+        need = push_prior(facts, float(nxt["target_N"]))
+        prior = list(phases[1]["action_prior"])
+        if prior[0] < need - 1e-9:
+            ed.set("phases.1.action_prior", [round6(need), prior[1], prior[2]],
+                   f"the push commands k_n v = {k_n * prior[0]:.2f} N, under the next phase's "
+                   f"trigger {float(nxt['target_N']):g} N: it pushes {need:g} m/step "
+                   f"({TRIGGER_MARGIN:g} x the trigger)")
+    mu_h = float(facts.extra.get("mu_hand", 1.0))
+    for i in range(2, last + 1):
+        ph = phases[i]
+        cs = ph["contact"].get("contact_set")
+        if cs is None or cs["mode"] != "squeeze" or not _lifts(ph):
+            continue
+        lo, hi = (float(v) for v in ph["force_band"])
+        lever = 0.5 * (float(cs["range_v"][0]) + float(cs["range_v"][1]))
+        top = _lift_band_top(facts, lever, hi)
+        if top is not None and lo > top[0]:
+            new_lo = round6(max(LIFT_BAND_FLOOR_N, LIFT_BAND_FLOOR_FACTOR * top[1]))
+            if new_lo < lo and new_lo <= hi:
+                ed.set(f"phases.{i}.force_band", [new_lo, round6(hi)],
+                       f"at a normal force of {lo:g} N the push up that lifts the box does not fit "
+                       f"the robot's force at the contact pose (it fits up to {top[0]:.2f} N): the "
+                       f"band starts at {LIFT_BAND_FLOOR_FACTOR:g} x the least lifting force "
+                       f"{top[1]:.2f} N (the template's floor)")
+                lo = new_lo
+                trig = ph["trigger"]
+                if trig["kind"] == "force_threshold" and float(trig["target_N"]) > lo:
+                    ed.set(f"phases.{i}.trigger.target_N", lo,
+                           f"the phase starts at its band's lower edge ({lo:g} N)")
+        prior = [float(v) for v in ph["action_prior"]]
+        f_n, f_t = k_n * prior[0], k_n * prior[2]
+        win = lift_window(f_n, weight=float(facts.object_mass) * GRAVITY, mu_wall=float(facts.friction),
+                          mu_hand=mu_h, lever=lever, half_height=BOX_HALF, depth=2 * BOX_HALF)
+        top_t = max(win.hi_n, k_n * LIFT_PRIOR_M)  # the contract's least upward push may pass it
+        if lo - 1e-6 <= f_n <= hi + 1e-6 and win.ok and win.lo_n < f_t <= top_t + 1e-6:
+            continue
+        want = lift_prior(facts, lo, hi, lever=lever)
+        if want == list(FIXED_LIFT_PRIOR):  # no window in the band: nothing better to offer
+            continue
+        ed.set(f"phases.{i}.action_prior", want,
+               f"the prior pushes with {f_n:.2f} N into the face and {f_t:.2f} N up, outside the "
+               f"lift window ({win.why}; band [{lo:g}, {hi:g}] N): the window's push, "
+               f"{k_n * want[0]:.2f} N in and {k_n * want[2]:.2f} N up")
 
 
 def _lifts(phase: Mapping[str, Any]) -> bool:
@@ -800,7 +973,7 @@ class BoxWallFamily(TaskFamily):
     def validator(self, config: ValidatorConfig) -> BoxWallValidator:
         return BoxWallValidator(family=self.name, feasibility=self.feasibility,
                                 budget=self.force_budget, config=config,
-                                band_floor_from_feasibility=self.lift)
+                                band_floor_from_feasibility=self.lift, with_robot=self._with_robot)
 
     def force_budget(self, facts: SceneFacts) -> float:
         """The robot's capacity along the press axis at the contact pose [N] (the facts'
@@ -825,11 +998,16 @@ class BoxWallFamily(TaskFamily):
 
     def _robot(self, facts: SceneFacts) -> Mapping[str, Any]:
         robot = facts.extra.get("robot")
-        if robot is None:  # facts without the plant's numbers: the default OSC gains
-            from forte_torch.control.config import OSCConfig
+        return robot if robot is not None else self._with_robot(facts).extra["robot"]
 
-            robot = self.robot_facts(facts, OSCConfig()).extra["robot"]
-        return robot
+    def _with_robot(self, facts: SceneFacts) -> SceneFacts:
+        """The facts with the robot's numbers: their own, or (facts without the plant's
+        numbers) the default OSC gains'."""
+        if facts.extra.get("robot") is not None:
+            return facts
+        from forte_torch.control.config import OSCConfig
+
+        return self.robot_facts(facts, OSCConfig())
 
     def required_force(self, facts: SceneFacts, plan: PhasePlan | None) -> dict[str, Any]:
         """The least force the task needs and its direction (a hold presses the band's lower

@@ -19,24 +19,30 @@ from typing import Any, ClassVar
 from forte_torch.planning.schema import PhasePlan
 from forte_torch.planning.validators import GRAVITY
 from forte_torch.sim.scenes import Region, RegionAxis, SceneSpec
-from forte_torch.tasks._box import (
+from forte_torch.tasks._box import (  # the lift's pushes, shared with the validator's contract
     BOX_HALF,
+    FIXED_LIFT_PRIOR,
     GOAL_MARGIN_M,
     LIFT_V,
+    PUSH_FLOOR,
     TILT_MAX_DEG,
+    TRIGGER_MARGIN,
+    WINDOW_SHARE,
     BoxWallFamily,
     box_wall_facts,
     box_wall_spec,
+    lift_prior,
     lift_requirement,
     plan_lift_lever,
     plan_lift_mode,
-    robot_push_stiffness,
+    push_prior,
     set_dict,
 )
 from forte_torch.tasks.base import StepReading, plan_dict, plan_phase
 from forte_torch.types import SceneFacts, StiffnessLevel
 
-__all__ = ["LIFT_REGION", "WallLiftFamily"]
+__all__ = ["FIXED_LIFT_PRIOR", "LIFT_MARGIN_N", "LIFT_REGION", "PUSH_FLOOR", "TRIGGER_MARGIN", "WINDOW_SHARE",
+           "WallLiftFamily", "lift_prior", "push_prior"]
 
 FAMILY = "wall_lift"
 #: The box counts as on the wall while its gap to the wall is at most this [m] (the authors').
@@ -60,61 +66,6 @@ def _lift_facts(name: str, p: dict[str, Any]) -> SceneFacts:
     facts = box_wall_facts(name, p, family=FAMILY, description=desc)
     facts.extra["lift_target"] = p["lift_target"]
     return facts
-
-
-#: The lift prior [m per step] the template had for every box (tuned on the 90 g box), used
-#: where the robot's stiffness at the contact pose or the box's mass is not in the facts.
-FIXED_LIFT_PRIOR = (0.006, 0.0, 0.0054)
-#: Where in the lift window the prior's push along the face lies: the wall's resistance R
-#: plus this share of the window up to the hand's friction (or the tip threshold).
-WINDOW_SHARE = 0.6
-
-
-def lift_prior(facts: SceneFacts, lo: float, hi: float) -> list[float]:
-    """The lifting phase's action prior, a push ``v`` [m per step] with ``k_n v`` the hand
-    force of the lift (the plan's pushes command ``K_c u = k_n v``, ``k_n`` the robot's
-    stiffness along the press axis at the contact pose): the normal force a quarter into the
-    band ``[lo, hi]``, and the push along the face :data:`WINDOW_SHARE` into the object
-    model's lift window at that normal force
-    (:func:`~forte_torch.control.object_model.lift_window`: from the wall's resistance up to
-    the hand's friction and the tip threshold), from the declared mass and frictions.
-    :data:`FIXED_LIFT_PRIOR` where the robot's stiffness or the box's mass is unknown, or the
-    window is shut. (A variant that also kept the force within 90 % of the robot's capacity
-    along it lifted 33 of the 44 served points of the region sweep's draw seed 1, against 34
-    for this one.)"""
-    from forte_torch.control.object_model import lift_window
-
-    k_n = robot_push_stiffness(facts)
-    mass, mu_w = facts.object_mass, facts.friction
-    if k_n is None or mass is None or mu_w is None:
-        return list(FIXED_LIFT_PRIOR)
-    f_n = lo + 0.25 * (hi - lo)
-    win = lift_window(f_n, weight=float(mass) * GRAVITY, mu_wall=float(mu_w),
-                      mu_hand=float(facts.extra.get("mu_hand", 1.0)), lever=0.5 * (LIFT_V[0] + LIFT_V[1]),
-                      half_height=BOX_HALF, depth=2 * BOX_HALF)
-    if not win.ok:
-        return list(FIXED_LIFT_PRIOR)
-    f_t = win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)
-    press = [float(c) for c in facts.press_axis]
-    return [round((f_n * press[k] + (f_t if k == 2 else 0.0)) / k_n, 6) for k in range(3)]
-
-
-#: The push phase's least push [m per step] (the contract's floor, 12 mm a step).
-PUSH_FLOOR = 0.012
-#: The push phase presses this much past the lift's force trigger.
-TRIGGER_MARGIN = 1.2
-
-
-def push_prior(facts: SceneFacts, trigger: float) -> float:
-    """The push phase's push along the press axis [m per step]: at least :data:`PUSH_FLOOR`,
-    and enough that its force ``k_n v`` passes the lifting phase's force trigger by
-    :data:`TRIGGER_MARGIN` (the push phase has no force term below its band: it presses
-    with what its prior commands, and at 12 mm a step that is about 9.5 N, under the
-    trigger of the heavier boxes, which then never start their lift)."""
-    k_n = robot_push_stiffness(facts)
-    if k_n is None:
-        return PUSH_FLOOR
-    return round(max(PUSH_FLOOR, TRIGGER_MARGIN * trigger / k_n), 6)
 
 
 #: The least width [N] of the lift window the feasibility check asks for: the pushes along
@@ -195,6 +146,7 @@ class WallLiftFamily(BoxWallFamily):
     def template(self, facts: SceneFacts, level: StiffnessLevel) -> dict[str, Any]:
         """Approach the lower part of the near face, push the box to the wall, then press
         and carry it up by the hand's friction (a squeeze), low on the face."""
+        facts = self._with_robot(facts)  # the pushes read the robot's stiffness at the contact pose
         # the band's floor from the least force that lifts at all (no window margin)
         need = float(self.required_force(facts, None, margin_n=0.0)["normal_n"])
         budget = self.force_budget(facts)

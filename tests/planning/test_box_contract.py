@@ -128,3 +128,39 @@ def test_an_inverted_contact_set_range_is_put_in_order(foam):
     res = process_raw_text(PhasePlan.model_validate(data).model_dump_json(), foam, checks="paper")
     assert list(res.plan.phases[1].contact.contact_set.range_u) == [-0.2, 0.2]
     assert any("inverted contact-set range" in r.reason for r in res.repairs)
+
+
+def test_a_lift_the_robot_cannot_push_up_gets_a_band_and_prior_that_lift(lift90):
+    """The cached SmolLM2 lift that never lifted through the CLI (0/10): a 10 N trigger its
+    12 mm push never reached, a band of [10, 13] N at which the push up does not fit the
+    robot's force, and a prior of 1 mm in and 10 mm up a step (0.8 N into the face)."""
+    from forte_torch._registry import get_family
+    from forte_torch.control.object_model import lift_window
+    from forte_torch.planning.validators import GRAVITY
+    from forte_torch.tasks._box import BOX_HALF, TRIGGER_MARGIN, robot_push_stiffness
+
+    lift90 = get_family("wall_lift")._with_robot(lift90)
+    data = scripted_plan_dict(lift90)
+    for ph in data["phases"][1:]:
+        ph["force_band"] = [10.0, 13.0]
+    data["phases"][1]["action_prior"] = [0.012, 0.0, 0.0]
+    data["phases"][2]["action_prior"] = [0.001, 0.0, 0.01]
+    data["phases"][2]["trigger"] = {"kind": "force_threshold", "target_N": 10.0}
+    res = validate_plan(PhasePlan.model_validate(data), lift90)
+    rep = {r.field: r for r in res.repairs}
+    k_n = robot_push_stiffness(lift90)
+    lift = res.plan.phases[2]
+    lo, hi = lift.force_band
+    assert "phases.2.force_band" in rep and lo < 10.0 and hi == 13.0
+    assert lift.trigger.target_N == pytest.approx(lo)
+    # the lift's prior: a normal force in the band and a push up inside the lift window
+    f_n, f_t = k_n * lift.action_prior[0], k_n * lift.action_prior[2]
+    assert lo <= f_n <= hi
+    cs = lift.contact.contact_set
+    win = lift_window(f_n, weight=0.09 * GRAVITY, mu_wall=0.5, mu_hand=1.0,
+                      lever=0.5 * (cs.range_v[0] + cs.range_v[1]), half_height=BOX_HALF, depth=2 * BOX_HALF)
+    assert win.ok and win.lo_n < f_t <= max(win.hi_n, k_n * LIFT_PRIOR_M)
+    # the push that closes the gap passes the lift's trigger
+    assert k_n * res.plan.phases[1].action_prior[0] >= TRIGGER_MARGIN * lift.trigger.target_N - 1e-3
+    again = validate_plan(res.plan, lift90)
+    assert again.repairs == () and again.plan == res.plan

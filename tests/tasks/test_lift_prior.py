@@ -12,7 +12,7 @@ from forte_torch.control.config import OSCConfig
 from forte_torch.control.object_model import lift_window
 from forte_torch.planning.validators import GRAVITY
 from forte_torch.sim.scenes import scene_facts
-from forte_torch.tasks._box import BOX_HALF, LIFT_V, robot_push_stiffness
+from forte_torch.tasks._box import BOX_HALF, LIFT_PRIOR_M, LIFT_V, robot_push_stiffness
 from forte_torch.tasks.wall_lift import FIXED_LIFT_PRIOR, WINDOW_SHARE, lift_prior
 from forte_torch.types import StiffnessLevel
 
@@ -37,8 +37,9 @@ def test_the_lift_prior_is_a_push_inside_the_lift_window(mass: float, mu: float,
     win = lift_window(f_n, weight=mass * GRAVITY, mu_wall=mu, mu_hand=mu_hand,
                       lever=0.5 * (LIFT_V[0] + LIFT_V[1]), half_height=BOX_HALF, depth=2 * BOX_HALF)
     assert win.ok and win.lo_n < f[2] < win.hi_n  # slides the box, within the hand's friction
-    torch.testing.assert_close(torch.tensor(f[2]), torch.tensor(win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)),
-                               rtol=1e-4, atol=1e-3)
+    # the window's push, or the contract's least upward push where that is more
+    want = max(win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n), k_n * LIFT_PRIOR_M)
+    torch.testing.assert_close(torch.tensor(f[2]), torch.tensor(want), rtol=1e-4, atol=1e-3)
 
 
 def test_a_heavier_box_gets_a_harder_push_up() -> None:
