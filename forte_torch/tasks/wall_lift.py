@@ -72,7 +72,7 @@ def _lift_facts(name: str, p: dict[str, Any]) -> SceneFacts:
 #: the face between the wall's resistance and the least of the hand's friction and the tip
 #: threshold. On the region sweep's draw seeds 1 and 2 (90 served points, the scripted
 #: planner), every served lift whose widest window within the robot's reach was under
-#: 0.35 N failed (10 of 10, 0-2.6 cm of lift), and every one above 1.25 N but one succeeded.
+#: 0.35 N failed (10 of 10, 0-2.6 cm of lift), and every one above 1.25 N succeeded.
 LIFT_MARGIN_N = 0.35
 
 

@@ -279,3 +279,16 @@ def test_region_sweep_tiny(tmp_path):
     rng = random.Random("region:3:wall_lift")
     region = scene_region("wall_lift")
     assert [r["params"] for r in points["wall_lift"]] == [region.draw(rng) for _ in range(2)]
+
+
+def test_region_sweep_ablation_on_a_subset(tmp_path):
+    """--only runs the named points of the same draw, --set changes a field on each."""
+    out = tmp_path / "region_set"
+    run_script("region_sweep.py", "--tiny", "--draw-seed", "3", "--scenes", "spring_button", "--only", "0",
+               "--set", "control.motion_weight=1000", "--out", str(out), cwd=tmp_path)
+    points = json.loads((out / "points.json").read_text(encoding="utf-8"))
+    assert [r["index"] for r in points["spring_button"]] == [0]
+    runs = [p for p in (out / "spring_button").iterdir() if p.is_dir()]
+    assert len(runs) == 1 and runs[0].name.endswith("p00")
+    cfg = json.loads((runs[0] / "config.json").read_text(encoding="utf-8"))
+    assert cfg["control"]["motion_weight"] == 1000
