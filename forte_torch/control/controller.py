@@ -364,9 +364,19 @@ class ForceController:
         self._backoff_steps[idx] += 1
         return normal * (target / np.maximum(k_n, 1e-6))[:, None]
 
-    def _cap(self, idx: Any, action: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Past the surface, limit the push along n so that the quasi-static force it asks
-        for, K_c u, stays at or below ``safety_factor`` x F_max; (actions, capped mask)."""
+    def _cap(self, idx: Any, action: np.ndarray, normal: np.ndarray,
+             held: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Past the surface, limit the push along n so that the normal force it asks for stays
+        at or below ``safety_factor`` x F_max; (actions, capped mask).
+
+        Where the face holds the hand (``held``: a contact set's face with ``face_stick``,
+        the pad's friction on the box faces), the hand does not slide and the force is the
+        quasi-static ``n^T K_c u`` of the whole offset: under the coupled K_c of the box pose an
+        upward offset lowers it, and a cap on the offset along n alone left the lift pushing
+        up with 0-4 N into the face. Elsewhere (a point target, where the hand may slide
+        along the surface) the offset along n is judged, ``k_n u_n``: at k = 1600 on the
+        cap's rim the whole-offset reading let 14 of the old loop's over-force steps through
+        where this one lets 10. Either way the excess is taken off along n."""
         c = self.config
         if not c.safety:
             return action, np.zeros(action.shape[0], dtype=bool)
@@ -374,11 +384,11 @@ class ForceController:
         hi = self._band[idx, 1]
         kc = self._kc.numpy()[idx]
         k_n = _quad(normal, kc)
-        # the normal part of the quasi-static force, n^T K_c u: under a coupled K_c an offset
-        # along the face changes it too (at the box pose an upward offset pulls the hand off the
-        # face), so the cap reads the whole offset, and takes the excess off along n
+        # held: the normal part of the quasi-static force of the whole offset, n^T K_c u;
+        # else the offset along n, k_n u_n
         kc_u = kc[:, :, 0] * action[:, 0:1] + kc[:, :, 1] * action[:, 1:2] + kc[:, :, 2] * action[:, 2:3]
-        f_n = _dot(normal, kc_u)
+        whole = held if held is not None else np.zeros(action.shape[0], dtype=bool)
+        f_n = np.where(whole, _dot(normal, kc_u), k_n * _dot(normal, action))
         cap = c.safety_factor * hi
         capped = capping & (hi > 0) & (k_n > 0) & (f_n > cap)
         excess = (f_n - cap) / np.where(k_n > 0, k_n, 1.0)
@@ -563,7 +573,10 @@ class ForceController:
                 target = p.goal
             held = self._hold_tangent(raw, target, x_ee, n_np, self._push_steps[idx])
             raw = np.where(holding[:, None], held, raw)
-        action, capped = self._cap(idx, raw, n_np)
+        held = np.zeros(len(rows), dtype=bool)
+        if p.has_set and p.face_stick is not None:  # a contact set's face holds the hand
+            held = p.face_stick.detach().to(torch.float64).reshape(-1).expand(len(rows)).numpy() > 0
+        action, capped = self._cap(idx, raw, n_np, held)
         back = self.backing_off[idx]
         if back.any():
             b_rows = np.flatnonzero(back)

@@ -6,6 +6,7 @@ one-row controllers stepped alone; equality is bitwise (assert_close with zero t
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from torch.testing import assert_close
@@ -105,15 +106,17 @@ def test_a_latched_push_is_capped_at_the_safety_force() -> None:
     prior = torch.tensor([[0.0, 0.0, -0.05]], dtype=D)  # a deep push
     a, logs = ctl.act([0], torch.zeros(1, 3, dtype=D), torch.zeros(1, 3, dtype=D), [_params(2.0, 6.0)], prior,
                       push=[False])
+    k_n = float(N @ KC @ N)
     assert logs[0].get("safety_cap") is True
-    # the quasi-static normal force the capped offset asks for, n^T K_c u, is the safety force
-    assert_close(float(N @ KC @ a[0]), 1.2 * 6.0)
+    # a point target (no contact set): the offset along n is capped
+    assert_close(float(a[0] @ N), 1.2 * 6.0 / k_n)
 
 
 def test_the_cap_reads_the_normal_force_of_the_whole_offset() -> None:
-    """Under a coupled K_c an offset along the face changes the normal force: the cap judges
-    n^T K_c u, not k_n u_n. (It judged u_n, and on the wall lift a latched cap held u_n while
-    the MPPI pushed up, so that the normal force fell to 3-4 N and the pad slipped.)"""
+    """Where the face holds the hand, an offset along the face changes the normal force under
+    a coupled K_c: the cap judges n^T K_c u there, and k_n u_n where the hand may slide. (It
+    judged u_n everywhere, and on the wall lift a latched cap held u_n while the MPPI pushed
+    up, so that the normal force fell to 3-4 N and the pad slipped.)"""
     kc = torch.tensor([[790.0, 0.0, -637.0], [0.0, 315.0, 0.0], [-637.0, 0.0, 782.0]], dtype=D)
     n = torch.tensor([1.0, 0.0, 0.0], dtype=D)
     ctl = ForceController(estimator=EstimatorConfig(), mppi=MPPIConfig(num_samples=8, horizon=4, dtype="float64"),
@@ -125,12 +128,17 @@ def test_the_cap_reads_the_normal_force_of_the_whole_offset() -> None:
     # row 0: in and up, u_n 30 mm (k_n u_n = 23.7 N) but n^T K_c u = 23.7 - 19.1 = 4.6 N: not capped;
     # row 1: straight in at 30 mm, 23.7 N: capped to 12 N
     u = torch.tensor([[0.030, 0.0, 0.030], [0.030, 0.0, 0.0]], dtype=D).numpy()
-    out, capped = ctl._cap([0, 1], u, n.expand(2, 3).numpy())
+    held = np.array([True, True])
+    out, capped = ctl._cap([0, 1], u, n.expand(2, 3).numpy(), held)
     assert capped.tolist() == [False, True]
     assert_close(torch.from_numpy(out[0]), torch.from_numpy(u[0]), rtol=0, atol=0)
     assert_close(float(n @ kc @ torch.from_numpy(out[1])), 1.2 * 10.0)
     assert_close(torch.from_numpy(out[1] - u[1]) @ torch.tensor([0.0, 1.0, 1.0], dtype=D),
                  torch.tensor(0.0, dtype=D))  # taken off along n only
+    # a hand the face does not hold: the offset along n, k_n u_n = 23.7 N, is capped on both
+    out, capped = ctl._cap([0, 1], u, n.expand(2, 3).numpy(), np.array([False, False]))
+    assert capped.tolist() == [True, True]
+    assert_close(torch.from_numpy(out[:, 0]), torch.full((2,), 1.2 * 10.0 / 790.0, dtype=D))
 
 
 def test_act_without_a_robot_model_or_held_stiffness_is_refused() -> None:

@@ -100,15 +100,23 @@ def test_the_motion_goal_is_in_the_schema_only_where_asked():
 
 def test_the_lift_verdict_is_the_object_model_s():
     fam = family_of_scene("wall_lift")
+    from forte_torch.tasks.wall_lift import LIFT_MARGIN_N as m
+
+    w = 0.09 * 9.81
     light = fam.feasibility(planner_facts("wall_lift", {"box_mass": 0.09}), None)
-    assert light.feasible and light.required_N == pytest.approx(math.hypot(0.09 * 9.81 / 0.5, 0.09 * 9.81 * 2))
+    # the least force that lifts at all (the band's floor), and the force for a lift window
+    # of m: the squeeze's (W + m) / (mu_h - mu_w) or, binding here, the upright one at the
+    # template's v = -0.6, (W / 2 + m) / ((1 - v) a / d - mu_w)
+    n = max((w + m) / 0.5, (w / 2 + m) / (1.6 * 0.5 - 0.5))
+    assert light.feasible and light.details["floor_n"] == pytest.approx(w / 0.5)
+    assert light.required_N == pytest.approx(math.hypot(n, w + 0.5 * n + m))
     # at mu_wall 0.8 the wall's friction turns the box about its upper edge before it slides,
     # whatever the force, with the template's contact at v = -0.6 (1 - 2 mu_wall <= v)
     sticky = fam.feasibility(planner_facts("wall_lift", {"box_mass": 0.05, "mu": 0.8}), None)
     assert not sticky.feasible and "tips" in sticky.message
     # 573 g at mu 0.5: the squeeze needs more than the arm has (the paper's verdict too)
     heavy = fam.feasibility(planner_facts("wall_lift", {}), None)
-    assert not heavy.feasible and heavy.required_N == pytest.approx(15.9, abs=0.01)
+    assert not heavy.feasible and heavy.required_N == pytest.approx(16.89, abs=0.01)
     # where the tip binds, the verdict raises the normal force to what keeps the box upright
     d = fam.template(planner_facts("wall_lift", {"box_mass": 0.09, "mu": 0.2}), StiffnessLevel.HIGH)
     from forte_torch.planning.schema import PhasePlan
@@ -116,8 +124,9 @@ def test_the_lift_verdict_is_the_object_model_s():
     for ph in d["phases"]:
         ph["contact"]["contact_set"]["range_v"] = [0.1, 0.3]
     high = fam.feasibility(planner_facts("wall_lift", {"box_mass": 0.09, "mu": 0.2}), PhasePlan.model_validate(d))
-    w = 0.09 * 9.81
-    assert high.details["normal_n"] == pytest.approx(w / (1 - 0.4 - 0.2))
+    assert high.details["floor_n"] == pytest.approx(w / (1 - 0.4 - 0.2))
+    # with the window: (W / 2 + m) / ((1 - 0.2) 0.5 - 0.2) for the tip, (W + m) / 0.8 for the squeeze
+    assert high.details["normal_n"] == pytest.approx(max((w / 2 + m) / 0.2, (w + m) / 0.8))
 
 
 def test_the_lift_prompt_asks_for_the_motion_goal_in_both_styles():
