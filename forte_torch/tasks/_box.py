@@ -310,6 +310,24 @@ FIXED_LIFT_PRIOR = (0.006, 0.0, 0.0054)
 WINDOW_SHARE = 0.6
 
 
+def _window_at(facts: SceneFacts, f_n: float, lever: float | None) -> Any:
+    """The object model's :class:`~forte_torch.control.object_model.LiftWindow` at normal
+    force ``f_n`` for the facts' box (declared mass and frictions) with the contact at
+    ``lever`` (the template's :data:`LIFT_V` when None); needs ``object_mass`` and
+    ``friction``."""
+    from forte_torch.control.object_model import lift_window
+
+    return lift_window(f_n, weight=float(facts.object_mass) * GRAVITY, mu_wall=float(facts.friction),
+                       mu_hand=float(facts.extra.get("mu_hand", 1.0)),
+                       lever=0.5 * (LIFT_V[0] + LIFT_V[1]) if lever is None else float(lever),
+                       half_height=BOX_HALF, depth=2 * BOX_HALF)
+
+
+def _window_push(win: Any) -> float:
+    """The push along the face :data:`WINDOW_SHARE` into an open lift window [N]."""
+    return win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)
+
+
 def lift_prior(facts: SceneFacts, lo: float, hi: float, lever: float | None = None) -> list[float]:
     """The lifting phase's action prior, a push ``v`` [m per step] with ``k_n v`` the hand
     force of the lift (the plan's pushes command ``K_c u = k_n v``, ``k_n`` the robot's
@@ -322,20 +340,14 @@ def lift_prior(facts: SceneFacts, lo: float, hi: float, lever: float | None = No
     window is shut. (A variant that also kept the force within 90 % of the robot's capacity
     along it lifted 33 of the 44 served points of the region sweep's draw seed 1, against 34
     for this one.)"""
-    from forte_torch.control.object_model import lift_window
-
     k_n = robot_push_stiffness(facts)
-    mass, mu_w = facts.object_mass, facts.friction
-    if k_n is None or mass is None or mu_w is None:
+    if k_n is None or facts.object_mass is None or facts.friction is None:
         return list(FIXED_LIFT_PRIOR)
     f_n = lo + 0.25 * (hi - lo)
-    win = lift_window(f_n, weight=float(mass) * GRAVITY, mu_wall=float(mu_w),
-                      mu_hand=float(facts.extra.get("mu_hand", 1.0)),
-                      lever=0.5 * (LIFT_V[0] + LIFT_V[1]) if lever is None else float(lever),
-                      half_height=BOX_HALF, depth=2 * BOX_HALF)
+    win = _window_at(facts, f_n, lever)
     if not win.ok:
         return list(FIXED_LIFT_PRIOR)
-    f_t = win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)
+    f_t = _window_push(win)
     press = [float(c) for c in facts.press_axis]
     v = [round((f_n * press[k] + (f_t if k == 2 else 0.0)) / k_n, 6) for k in range(3)]
     v[2] = max(v[2], LIFT_PRIOR_M)  # the contract's least upward push
@@ -806,7 +818,7 @@ def _lift_band_top(facts: SceneFacts, lever: float, hi: float) -> tuple[float, f
     :data:`LIFT_CAPACITY_SHARE` of the robot's force along it, ``floor`` the least normal
     force that lifts at all; None where the facts cannot say (no robot data, or no normal
     force opens the window within reach)."""
-    from forte_torch.control.object_model import lift_window, min_lift_normal, min_upright_normal
+    from forte_torch.control.object_model import min_lift_normal, min_upright_normal
 
     robot = facts.extra.get("robot")
     if not isinstance(robot, dict) or facts.object_mass is None or facts.friction is None:
@@ -821,11 +833,10 @@ def _lift_band_top(facts: SceneFacts, lever: float, hi: float) -> tuple[float, f
     top = None
     for k in range(61):
         f_n = floor + (hi - floor) * k / 60
-        win = lift_window(f_n, weight=w, mu_wall=mu_w, mu_hand=mu_h, lever=lever,
-                          half_height=BOX_HALF, depth=2 * BOX_HALF)
+        win = _window_at(facts, f_n, lever)
         if not win.ok:
             continue
-        f_t = win.lo_n + WINDOW_SHARE * (win.hi_n - win.lo_n)
+        f_t = _window_push(win)
         force = [f_n * press[j] + (f_t if j == 2 else 0.0) for j in range(3)]
         size = math.sqrt(sum(c * c for c in force))
         try:
@@ -851,8 +862,6 @@ def lift_force_rules(ed: Any, facts: SceneFacts) -> None:
       (:func:`lift_prior`; a SmolLM2 plan's 1 mm in and 10 mm up a step pushed with 0.8 N
       of normal force and slipped).
     """
-    from forte_torch.control.object_model import lift_window
-
     k_n = robot_push_stiffness(facts)
     if k_n is None or facts.object_mass is None or facts.friction is None:
         return
@@ -867,7 +876,6 @@ def lift_force_rules(ed: Any, facts: SceneFacts) -> None:
                    f"the push commands k_n v = {k_n * prior[0]:.2f} N, under the next phase's "
                    f"trigger {float(nxt['target_N']):g} N: it pushes {need:g} m/step "
                    f"({TRIGGER_MARGIN:g} x the trigger)")
-    mu_h = float(facts.extra.get("mu_hand", 1.0))
     for i in range(2, last + 1):
         ph = phases[i]
         cs = ph["contact"].get("contact_set")
@@ -891,8 +899,7 @@ def lift_force_rules(ed: Any, facts: SceneFacts) -> None:
                            f"the phase starts at its band's lower edge ({lo:g} N)")
         prior = [float(v) for v in ph["action_prior"]]
         f_n, f_t = k_n * prior[0], k_n * prior[2]
-        win = lift_window(f_n, weight=float(facts.object_mass) * GRAVITY, mu_wall=float(facts.friction),
-                          mu_hand=mu_h, lever=lever, half_height=BOX_HALF, depth=2 * BOX_HALF)
+        win = _window_at(facts, f_n, lever)
         top_t = max(win.hi_n, k_n * LIFT_PRIOR_M)  # the contract's least upward push may pass it
         if lo - 1e-6 <= f_n <= hi + 1e-6 and win.ok and win.lo_n < f_t <= top_t + 1e-6:
             continue

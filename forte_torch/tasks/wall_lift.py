@@ -97,7 +97,11 @@ class WallLiftFamily(BoxWallFamily):
         the wall's resistance), and at the plan's contact height the normal force at which
         the wall still balances the moment
         (:func:`~forte_torch.control.object_model.min_upright_normal`)."""
-        from forte_torch.control.object_model import min_upright_normal, slide_threshold
+        from forte_torch.control.object_model import (
+            min_lift_normal,
+            min_upright_normal,
+            slide_threshold,
+        )
 
         mode, cone = plan_lift_mode(plan)
         mass, mu_w = float(facts.object_mass or 0.0), float(facts.friction or 0.0)
@@ -119,13 +123,11 @@ class WallLiftFamily(BoxWallFamily):
         floor = n
         if mode == "squeeze" and m > 0 and math.isfinite(n):
             # the lift window (the pushes between the wall's resistance and the least of the
-            # hand's friction and the tip threshold) must be m wide for the box to rise
+            # hand's friction and the tip threshold) must be m wide for the box to rise (the thresholds' margins over W and W / 2 read as a heavier body's)
             w = mass * GRAVITY
-            slope = (1.0 - lever) * BOX_HALF / (2 * BOX_HALF) - mu_w
-            mu_h = float(facts.extra.get("mu_hand", 1.0))
-            n1 = (w + m) / (mu_h - mu_w) if mu_h > mu_w else math.inf
-            n2 = (0.5 * w + m) / slope if slope > 0 else math.inf
-            n = max(n1, n2)
+            n = max(min_lift_normal(weight=w + m, mu_wall=mu_w, mu_hand=float(facts.extra.get("mu_hand", 1.0))),
+                    min_upright_normal(lever, weight=w + 2 * m, mu_wall=mu_w, half_height=BOX_HALF,
+                                       depth=2 * BOX_HALF))
             up = w + mu_w * n + m if math.isfinite(n) else math.inf
             how += (f"; a lift window of {m:g} N (the box rises within the step budget) needs "
                     + (f"N = {n:.2f} N with an upward push {up:.2f} N" if math.isfinite(n)
